@@ -1,0 +1,165 @@
+"""Airframe files: one TOML file holds every physical parameter of a vehicle and its load.
+
+Both sides read the same file: the controller (``offboard``) takes masses, inertia and cable
+length for its model; the simulator (``sim_bridge``) takes all of it; the mixer takes the rotor
+geometry and constants. Everything is validated on load and a bad value raises
+:class:`AirframeError` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+DEFAULT_AIRFRAME = "default.toml"
+
+
+class AirframeError(ValueError):
+    """An airframe file or value is invalid; the message names the offending field."""
+
+
+@dataclass(frozen=True)
+class Body:
+    """Rigid-body parameters of the slung-load system (thesis Table 3.1), SI units."""
+
+    m_q: float = 1.6
+    m_p: float = 0.16
+    L: float = 1.0
+    J: tuple[float, float, float] = (0.03, 0.03, 0.05)
+    g: float = 9.81
+    drag_q: float = 0.0
+    drag_p: float = 0.0
+
+
+@dataclass(frozen=True)
+class Rotors:
+    """Rotor geometry and constants for the mixer (thesis eq. 2.4)."""
+
+    configuration: str = "x"
+    arm_length: float = 0.25
+    arm_angle_deg: float = 45.0
+    k_u: float = 8.0
+    k_tau: float = 0.1
+    pwm_min: float = 1000.0
+    pwm_max: float = 2000.0
+    time_constant: float = 0.0
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """A whole vehicle: name, rigid-body parameters and rotors."""
+
+    name: str = "thesis-table-3.1"
+    body: Body = field(default_factory=Body)
+    rotors: Rotors = field(default_factory=Rotors)
+    source: str = "<defaults>"
+
+
+# (section, key) -> (target, attribute, kind); kind: "pos" > 0, "nonneg" >= 0, "vec3pos", "str"
+_SCHEMA: dict[tuple[str, str], tuple[str, str, str]] = {
+    ("vehicle", "mass"): ("body", "m_q", "pos"),
+    ("vehicle", "inertia"): ("body", "J", "vec3pos"),
+    ("vehicle", "linear_drag"): ("body", "drag_q", "nonneg"),
+    ("load", "mass"): ("body", "m_p", "pos"),
+    ("load", "cable_length"): ("body", "L", "pos"),
+    ("load", "linear_drag"): ("body", "drag_p", "nonneg"),
+    ("environment", "gravity"): ("body", "g", "pos"),
+    ("rotors", "configuration"): ("rotors", "configuration", "str"),
+    ("rotors", "arm_length"): ("rotors", "arm_length", "pos"),
+    ("rotors", "arm_angle_deg"): ("rotors", "arm_angle_deg", "angle"),
+    ("rotors", "k_u"): ("rotors", "k_u", "pos"),
+    ("rotors", "k_tau"): ("rotors", "k_tau", "pos"),
+    ("rotors", "pwm_min"): ("rotors", "pwm_min", "nonneg"),
+    ("rotors", "pwm_max"): ("rotors", "pwm_max", "pos"),
+    ("rotors", "time_constant"): ("rotors", "time_constant", "nonneg"),
+}
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise AirframeError(f"{name}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise AirframeError(f"{name}: must be finite, got {value!r}")
+    return v
+
+
+def _check(name: str, kind: str, value: Any) -> Any:
+    if kind == "str":
+        if not isinstance(value, str):
+            raise AirframeError(f"{name}: expected a string, got {value!r}")
+        if name == "rotors.configuration" and value not in ("x", "+"):
+            raise AirframeError(f"{name}: must be \"x\" or \"+\", got {value!r}")
+        return value
+    if kind == "vec3pos":
+        if not isinstance(value, list) or len(value) != 3:
+            raise AirframeError(f"{name}: expected a list of 3 numbers, got {value!r}")
+        vals = tuple(_number(f"{name}[{i}]", v) for i, v in enumerate(value))
+        for i, v in enumerate(vals):
+            if v <= 0:
+                raise AirframeError(f"{name}[{i}]: must be > 0, got {v}")
+        return vals
+    v = _number(name, value)
+    if kind == "pos" and v <= 0:
+        raise AirframeError(f"{name}: must be > 0, got {v}")
+    if kind == "nonneg" and v < 0:
+        raise AirframeError(f"{name}: must be >= 0, got {v}")
+    if kind == "angle" and not 0 < v < 90:
+        raise AirframeError(f"{name}: must be in (0, 90) degrees, got {v}")
+    return v
+
+
+def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe:
+    """Build and validate an :class:`Airframe` from parsed TOML data (unknown keys are errors)."""
+    body: dict[str, Any] = {}
+    rotors: dict[str, Any] = {}
+    name = data.get("name", "unnamed")
+    if not isinstance(name, str):
+        raise AirframeError(f"name: expected a string, got {name!r}")
+    sections = {s for s, _ in _SCHEMA}
+    for section, content in data.items():
+        if section == "name":
+            continue
+        if section not in sections:
+            raise AirframeError(f"{section}: unknown section (known: {', '.join(sorted(sections))})")
+        if not isinstance(content, dict):
+            raise AirframeError(f"{section}: expected a table")
+        for key, value in content.items():
+            spec = _SCHEMA.get((section, key))
+            if spec is None:
+                known = sorted(k for s, k in _SCHEMA if s == section)
+                raise AirframeError(f"{section}.{key}: unknown key (known: {', '.join(known)})")
+            target, attr, kind = spec
+            (body if target == "body" else rotors)[attr] = _check(f"{section}.{key}", kind, value)
+    r = Rotors(**rotors)
+    if r.pwm_max <= r.pwm_min:
+        raise AirframeError(f"rotors.pwm_max: must exceed rotors.pwm_min ({r.pwm_min}), got {r.pwm_max}")
+    return Airframe(name=name, body=Body(**body), rotors=r, source=source)
+
+
+def load_airframe(path: str | Path | None = None) -> Airframe:
+    """Read and validate an airframe TOML file; ``None`` gives the packaged default (Table 3.1)."""
+    if path is None:
+        text = resources.files("mixer.airframes").joinpath(DEFAULT_AIRFRAME).read_text("utf-8")
+        source = f"<packaged {DEFAULT_AIRFRAME}>"
+    else:
+        p = Path(path)
+        try:
+            text = p.read_text("utf-8")
+        except OSError as exc:
+            raise AirframeError(f"{p}: cannot read airframe file ({exc.strerror})") from None
+        source = str(p)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise AirframeError(f"{source}: not valid TOML ({exc})") from None
+    return airframe_from_dict(data, source=source)

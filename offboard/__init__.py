@@ -1,0 +1,1 @@
+"""Controller side: slung-load model, DEA toolbox, code generation, controllers, MAVLink client."""

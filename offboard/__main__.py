@@ -1,0 +1,7 @@
+"""``python -m offboard`` is ``sls``."""
+
+import sys
+
+from offboard.cli import main
+
+sys.exit(main())

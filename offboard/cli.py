@@ -1,0 +1,64 @@
+"""The ``sls`` command: one entry point, one subcommand per job.
+
+Each subcommand lives in its own module with a ``main(argv) -> int``; they are imported only
+when used, so ``sls --help`` stays fast and the simulator (a separate package that never imports
+``offboard``) is reached only through its own entry point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "derive": ("offboard.derive_cli", "run the Dynamic Extension Algorithm and generate the law"),
+    "reproduce": ("offboard.reproduce", "reproduce a thesis Chapter 3 case in-process"),
+    "fly": ("offboard.fly", "fly a trajectory over MAVLink (embedded simulator by default)"),
+    "sim": ("sim_bridge.cli", "run the simulated vehicle with its emulated PX4 autopilot"),
+    "calibrate": ("mixer.calibrate_cli", "fit rotor constants from thrust-stand CSV files"),
+}
+
+
+def _available() -> dict[str, tuple[str, str]]:
+    return {
+        name: spec
+        for name, spec in SUBCOMMANDS.items()
+        if importlib.util.find_spec(spec[0]) is not None
+    }
+
+
+def run_subcommand(module: str, argv: list[str], prog: str) -> int:
+    """Run ``module.main(argv)``; bad input becomes one line on stderr and exit status 2."""
+    try:
+        mod = importlib.import_module(module)
+        return int(mod.main(argv) or 0)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch ``sls SUBCOMMAND ...`` to its module."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    available = _available()
+    parser = argparse.ArgumentParser(
+        prog="sls",
+        description="Quadrotor with a cable-suspended load: derive, simulate, calibrate, fly.",
+    )
+    parser.add_argument("command", choices=sorted(available), metavar="COMMAND",
+                        help="; ".join(f"{k}: {v[1]}" for k, v in available.items()))
+    parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments of the command")
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.print_help()
+        return 0 if argv else 2
+    ns = parser.parse_args(argv[:1])
+    return run_subcommand(available[ns.command][0], argv[1:], f"sls {ns.command}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The simulated vehicle: independent slung-load physics and an emulated PX4 autopilot link."""
