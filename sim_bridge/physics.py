@@ -1,0 +1,505 @@
+"""The simulated slung-load vehicle: a hybrid taut/slack cable plant with ground contact.
+
+:class:`SlungLoadPlant` integrates the Newton–Euler equations of :mod:`sim_bridge.rigid_body`
+with fixed-step RK4 at the physics rate (1 kHz by default). Between steps it handles the hybrid
+events: the cable releases when its tension would turn compressive and tightens, with an
+inelastic jerk, when the bodies separate to the cable length; the vehicle lands on its legs and
+takes off when its thrust wins; the load lands on and lifts off the ground. The equations and the
+event rules are written out in ``docs/physics.md``.
+
+The plant knows nothing of the controller: its state is reported in the thesis' coordinates by
+:meth:`SlungLoadPlant.thesis_state`, and :func:`thesis_xdot` maps its accelerations to them so
+that the controller's model can be checked against it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mixer.airframe import Airframe, Body, load_airframe
+from sim_bridge import frames
+from sim_bridge.rigid_body import STATE_SIZE, Constants, derivative, rk4_step
+
+_PB, _VB, _QUAT, _OMEGA, _P, _V = (
+    slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 19)
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """A snapshot of the plant (SI units, NED world, FRD body)."""
+
+    t: float  # simulated time, s
+    vehicle_position: np.ndarray  # (3,) m
+    vehicle_velocity: np.ndarray  # (3,) m/s
+    quaternion: np.ndarray  # (4,) (w, x, y, z), body -> NED
+    body_rates: np.ndarray  # (3,) rad/s, FRD
+    load_position: np.ndarray  # (3,) m
+    load_velocity: np.ndarray  # (3,) m/s
+    motors: np.ndarray  # (4,) lagged normalized motor commands in [0, 1]
+    cable_taut: bool
+    vehicle_landed: bool
+    load_grounded: bool
+    tension: float  # cable tension, N (0 when slack)
+
+
+def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, int]:
+    """Normalized motor commands (4,) made safe to apply, and how many entries had to change.
+
+    NaN becomes 0 (motor off); values outside [0, 1] (infinities included) are clipped.
+    """
+    safe = []
+    for v in np.asarray(W, dtype=float).reshape(4).tolist():
+        safe.append(0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v)
+    changed = sum(1 for a, b in zip(safe, np.asarray(W, dtype=float).reshape(4).tolist(),
+                                    strict=True) if a != b)  # fmt: skip
+    return np.array(safe), changed
+
+
+def _constants(body: Body, *, drag: bool, friction: float, slip_speed: float) -> Constants:
+    J1, J2, J3 = body.J
+    return Constants(
+        body.m_q, body.m_p, body.L, J1, J2, J3, body.g,
+        body.drag_q if drag else 0.0, body.drag_p if drag else 0.0, friction, slip_speed,
+    )  # fmt: skip
+
+
+def _finite(name: str, value: Sequence[float] | np.ndarray | None, n: int) -> tuple[float, ...]:
+    """``value`` as ``n`` finite floats (zeros for ``None``); a ValueError names it otherwise."""
+    if value is None:
+        return (0.0,) * n
+    vals = tuple(float(v) for v in np.ravel(value))
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
+    return vals
+
+
+def state_from_thesis(x: Sequence[float] | np.ndarray, L: float) -> list[float]:
+    """Plant state (19 floats, taut cable) of a thesis-coordinate state ``x`` (16,).
+
+    ``x = [p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]`` (thesis 2.17);
+    ``L`` is the cable length (m). The vehicle sits at ``p - L q`` and moves with ``v - L q_dot``.
+    """
+    x = np.asarray(x, dtype=float).reshape(16)
+    alpha, beta, phi, theta, psi = x[3:8]
+    q = frames.cable_direction(alpha, beta)
+    qd = frames.cable_direction_rate(alpha, beta, x[11], x[12])
+    s = np.empty(STATE_SIZE)
+    s[_PB] = x[0:3] - L * q
+    s[_VB] = x[8:11] - L * qd
+    s[_QUAT] = frames.quat_from_euler(phi, theta, psi)
+    s[_OMEGA] = x[13:16]
+    s[_P] = x[0:3]
+    s[_V] = x[8:11]
+    return s.tolist()
+
+
+def thesis_from_state(s: Sequence[float]) -> np.ndarray:
+    """Thesis-coordinate state (16,) of a plant state (19 floats), the cable as ``p - p_bar``."""
+    a = np.asarray(s, dtype=float)
+    r = a[_P] - a[_PB]
+    rn = float(np.linalg.norm(r))
+    q = r / rn
+    u = a[_V] - a[_VB]
+    qd = (u - q * float(q @ u)) / rn
+    alpha, beta = frames.cable_angles(q)
+    alpha_d, beta_d = frames.cable_angle_rates(q, qd)
+    R = frames.quat_to_rotation(a[_QUAT] / np.linalg.norm(a[_QUAT]))
+    return np.concatenate(
+        [a[_P], [alpha, beta], frames.euler_from_rotation(R), a[_V], [alpha_d, beta_d], a[_OMEGA]]
+    )
+
+
+def thesis_xdot(
+    x: Sequence[float] | np.ndarray,
+    u: Sequence[float] | np.ndarray,
+    d_q: Sequence[float] | np.ndarray | None = None,
+    body: Body | Airframe | None = None,
+) -> np.ndarray:
+    """The plant's time derivative (16,) in thesis coordinates, taut cable, no drag or ground.
+
+    ``x`` (16,) thesis state, ``u = [ubar (N), tau (N m)]`` (4,), ``d_q`` (3,) force on the vehicle
+    (N, NED), ``body`` the parameters (default: the packaged airframe). The state is mapped to the
+    plant's coordinates, the Newton–Euler accelerations are evaluated, and the result is mapped
+    back: cable-angle rates and accelerations from the cable direction's derivatives, Euler rates
+    from the quaternion's derivative.
+    """
+    if body is None:
+        body = load_airframe().body
+    elif isinstance(body, Airframe):
+        body = body.body
+    c = _constants(body, drag=False, friction=0.0, slip_speed=1.0)
+    uu = np.asarray(u, dtype=float).reshape(4)
+    w = (*uu.tolist(), *_finite("d_q", d_q, 3))
+    s = state_from_thesis(x, body.L)
+    ds = np.asarray(derivative(s, w, c, True, False, False)[0])
+    a = np.asarray(s)
+    q = (a[_P] - a[_PB]) / body.L
+    qd = (a[_V] - a[_VB]) / body.L
+    qdd = (ds[16:19] - ds[3:6]) / body.L
+    alpha_d, beta_d = frames.cable_angle_rates(q, qd)
+    alpha_dd, beta_dd = frames.cable_angle_accels(q, qd, qdd)
+    quat = a[_QUAT]
+    R = frames.quat_to_rotation(quat)
+    eta_d = frames.euler_rates(R, frames.quat_rotation_rate(quat, ds[6:10]))
+    return np.concatenate(
+        [ds[13:16], [alpha_d, beta_d], eta_d, ds[16:19], [alpha_dd, beta_dd], ds[10:13]]
+    )
+
+
+class SlungLoadPlant:
+    """A quadrotor with a cable-suspended point load, ground contact and motor lag.
+
+    ``airframe``: vehicle parameters (default: the packaged airframe). ``physics_rate_hz``: the
+    RK4 rate (>= 1000). ``ground_z``: NED height of the ground (m; ``None`` for no ground, as the
+    thesis' simulations). ``leg_height``: height of the vehicle's centre of mass above the ground
+    when landed (m). ``friction``: Coulomb coefficient between load and ground. The plant starts
+    landed at the origin (with ground) or hovering with the load at the origin (without).
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe | None = None,
+        *,
+        physics_rate_hz: float = 1000.0,
+        ground_z: float | None = 0.0,
+        leg_height: float = 0.1,
+        friction: float = 0.8,
+    ) -> None:
+        if not physics_rate_hz >= 1000.0:
+            raise ValueError(f"physics_rate_hz must be >= 1000, got {physics_rate_hz}")
+        self.airframe = airframe if airframe is not None else load_airframe()
+        body = self.airframe.body
+        if not 0.0 < leg_height < body.L:
+            raise ValueError(f"leg_height must be in (0, L={body.L}) m, got {leg_height}")
+        self.physics_rate_hz = float(physics_rate_hz)
+        self.ground_z = ground_z
+        self.leg_height = float(leg_height)
+        self._c = _constants(body, drag=True, friction=friction, slip_speed=0.01)
+        self._tau_motor = self.airframe.rotors.time_constant
+        self._forward = None  # the mixer's forward map, imported when motors are first used
+        self.motor_commands_clamped = 0  # entries changed by clamp_motor_commands, in total
+        if ground_z is None:
+            self.reset_hover((0.0, 0.0, 0.0))
+        else:
+            self.reset_landed()
+
+    # ------------------------------------------------------------------ resets
+    def _reset(self, s: Sequence[float], taut: bool, landed: bool, grounded: bool) -> None:
+        self._s = [float(v) for v in s]
+        self._taut, self._landed, self._grounded = taut, landed, grounded
+        self._t = 0.0
+        self._cmd = np.zeros(4)
+        self._motors = np.zeros(4)
+        self._w = (0.0,) * 7
+        self._tension = 0.0
+
+    def reset_hover(self, load_position: Sequence[float], yaw: float = 0.0) -> None:
+        """Hover trim: load at ``load_position`` (3,) (m, NED) on a taut vertical cable, at rest.
+
+        Vehicle level with heading ``yaw`` (rad), ``L`` above the load; the input is the trim
+        ``ubar = (m_q + m_p) g``, zero torque (and the motors, lag included, at its command).
+        """
+        p = np.asarray(load_position, dtype=float).reshape(3)
+        x = np.zeros(16)
+        x[0:3] = p
+        x[7] = yaw
+        self._check_above_ground(state_from_thesis(x, self._c.L))
+        self._reset(state_from_thesis(x, self._c.L), True, False, False)
+        b = self.airframe.body
+        trim = (b.m_q + b.m_p) * b.g
+        self._w = (trim, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        w_hover = math.sqrt(min(1.0, trim / (4.0 * self.airframe.rotors.k_u)))
+        self._cmd = np.full(4, w_hover)
+        self._motors = self._cmd.copy()
+        self._tension = self._constraint_forces()[0]
+
+    def reset_landed(
+        self,
+        position: Sequence[float] = (0.0, 0.0),
+        yaw: float = 0.0,
+        load_offset: Sequence[float] = (0.0, 0.0),
+    ) -> None:
+        """On the ground: vehicle level on its legs at NED ``position`` (x, y) (m), heading ``yaw``
+        (rad); load resting on the ground at horizontal ``load_offset`` (m) from it. Motors off.
+
+        The cable is slack, or just taut if the offset puts the load at the cable's length.
+        """
+        if self.ground_z is None:
+            raise ValueError("reset_landed needs a ground (ground_z is None)")
+        x0, y0 = (float(v) for v in position)
+        ox, oy = (float(v) for v in load_offset)
+        dist = math.sqrt(ox * ox + oy * oy + self.leg_height**2)
+        L = self._c.L
+        if dist > L * (1 + 1e-9):
+            raise ValueError(f"load_offset puts it {dist:.3f} m away, beyond the cable ({L} m)")
+        zg = self.ground_z
+        s = [x0, y0, zg - self.leg_height, 0.0, 0.0, 0.0, *frames.quat_from_euler(0.0, 0.0, yaw),
+             0.0, 0.0, 0.0, x0 + ox, y0 + oy, zg, 0.0, 0.0, 0.0]  # fmt: skip
+        self._reset(s, dist >= L * (1 - 1e-9), True, True)
+
+    def set_thesis_state(self, x: Sequence[float] | np.ndarray) -> None:
+        """Set the plant from a thesis-coordinate state (16,): taut cable, both bodies in the air.
+
+        The time and motor state are kept; the input is held until the next :meth:`step`.
+        """
+        s = state_from_thesis(x, self._c.L)
+        if not all(math.isfinite(v) for v in s):
+            raise ValueError("thesis state must be finite")
+        self._check_above_ground(s)
+        self._s = s
+        self._taut, self._landed, self._grounded = True, False, False
+        self._tension = self._constraint_forces()[0]
+
+    def set_state(self, state: PlantState) -> None:
+        """Set the whole plant from a snapshot (e.g. an edited :attr:`state`).
+
+        The cable must not be longer than ``L`` (it is taut when at ``L``, within 1e-9 relative,
+        and ``state.cable_taut``); the bodies must not be below the ground. Landed and grounded
+        flags are taken from the snapshot.
+        """
+        q = np.asarray(state.quaternion, dtype=float)
+        parts = (state.vehicle_position, state.vehicle_velocity, q / np.linalg.norm(q),
+                 state.body_rates, state.load_position, state.load_velocity)  # fmt: skip
+        s = np.concatenate([np.ravel(a) for a in parts]).tolist()
+        if len(s) != STATE_SIZE or not all(math.isfinite(v) for v in s):
+            raise ValueError("state must be finite and complete")
+        dist = math.dist(s[13:16], s[0:3])
+        if dist > self._c.L * (1 + 1e-9):
+            raise ValueError(f"bodies {dist:.6f} m apart, beyond the cable ({self._c.L} m)")
+        self._check_above_ground(s)
+        self._s = s
+        self._t = float(state.t)
+        self._motors = clamp_motor_commands(state.motors)[0]
+        self._taut = bool(state.cable_taut) and dist >= self._c.L * (1 - 1e-9)
+        self._landed = bool(state.vehicle_landed)
+        self._grounded = bool(state.load_grounded)
+        self._tension = self._constraint_forces()[0] if self._taut else 0.0
+
+    def _check_above_ground(self, s: Sequence[float]) -> None:
+        zg = self.ground_z
+        if zg is not None and (s[2] > zg - self.leg_height + 1e-9 or s[15] > zg + 1e-9):
+            raise ValueError(
+                f"state is below the ground (z = {zg} m, NED): vehicle z {s[2]:.3f}, load z "
+                f"{s[15]:.3f}; use ground_z=None for the thesis' ground-free simulations"
+            )
+
+    # ------------------------------------------------------------------ stepping
+    def step(
+        self,
+        dt: float,
+        *,
+        motors: Sequence[float] | np.ndarray | None = None,
+        wrench: Sequence[float] | np.ndarray | None = None,
+        d_q: Sequence[float] | np.ndarray | None = None,
+    ) -> None:
+        """Advance by ``dt`` (s) in equal RK4 substeps no longer than 1 / physics_rate_hz.
+
+        Input, held over ``dt``: either ``motors``, normalized commands W (4,) in PX4 quad-X order
+        (clamped to [0, 1], NaN to 0, then through the motor lag and the mixer's forward map), or
+        ``wrench = [ubar (N), tau1, tau2, tau3 (N m, FRD)]`` applied as is; with neither, the
+        previous input is held. ``d_q`` (3,): disturbance force on the vehicle (N, NED).
+        """
+        if motors is not None and wrench is not None:
+            raise ValueError("give motors or wrench, not both")
+        if not dt > 0.0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        d = _finite("d_q", d_q, 3)
+        lagging = False
+        if motors is not None:
+            self._cmd, changed = clamp_motor_commands(motors)
+            self.motor_commands_clamped += changed
+            lagging = self._tau_motor > 0.0
+            if not lagging:
+                self._motors = self._cmd.copy()
+            self._w = (*self._wrench_of(self._motors), *d)
+        elif wrench is not None:
+            self._w = (*_finite("wrench", wrench, 4), *d)
+        else:
+            self._w = (*self._w[:4], *d)
+        n = max(1, math.ceil(dt * self.physics_rate_hz - 1e-9))
+        h = dt / n
+        decay = 1.0 - math.exp(-h / self._tau_motor) if lagging else 0.0
+        for _ in range(n):
+            if lagging:
+                self._motors += decay * (self._cmd - self._motors)
+                self._w = (*self._wrench_of(self._motors), *d)
+            k1 = self._select_constraints()
+            self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
+                               self._grounded, k1)  # fmt: skip
+            self._resolve_events()
+        self._t += dt
+
+    def _wrench_of(self, W: np.ndarray) -> list[float]:
+        if self._forward is None:
+            from mixer.mixer import forward
+
+            self._forward = forward
+        return np.asarray(self._forward(W, self.airframe.rotors), dtype=float).tolist()
+
+    def _constraint_forces(self) -> tuple[float, float]:
+        _, T, N = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)
+        return T, N
+
+    def _select_constraints(self) -> list[float]:
+        """Choose the active constraints for the next substep; return the derivative there.
+
+        A constraint whose force would have to push (tension or normal force < 0) is released,
+        the most negative first; a landed vehicle takes off when the net vertical force on it
+        (thrust, weight, disturbance, cable pull) points up.
+        """
+        s, w, c = self._s, self._w, self._c
+        k1, T, N = derivative(s, w, c, self._taut, self._landed, self._grounded)
+        for _ in range(3):
+            release_T = self._taut and T < 0.0
+            release_N = self._grounded and N < 0.0
+            lift = False
+            if self._landed and not (release_T or release_N):
+                nz = (s[15] - s[2]) / math.dist(s[13:16], s[0:3]) if self._taut else 0.0
+                b3 = 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8])
+                lift = c.m_q * c.g - w[0] * b3 + w[6] + T * nz < 0.0
+            if not (release_T or release_N or lift):
+                break
+            if lift:
+                self._landed = False
+            elif release_T and (not release_N or T <= N):
+                self._taut = False
+            else:
+                self._grounded = False
+            k1, T, N = derivative(s, w, c, self._taut, self._landed, self._grounded)
+        self._tension = max(T, 0.0) if self._taut else 0.0
+        return k1
+
+    def _resolve_events(self) -> None:
+        """After a substep: renormalize, keep the cable constraint, apply jerk and contacts."""
+        s = self._s
+        qw, qx, qy, qz = s[6:10]
+        qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        s[6:10] = [qw * qn, qx * qn, qy * qn, qz * qn]
+        c = self._c
+        rx, ry, rz = s[13] - s[0], s[14] - s[1], s[15] - s[2]
+        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if self._taut or rn >= c.L:
+            nx, ny, nz = rx / rn, ry / rn, rz / rn
+            ip = 1.0 / c.m_p
+            iq = 0.0 if self._landed else 1.0 / c.m_q
+            ik = 1.0 / (ip + iq)
+            # positions back onto |r| = L, moving the bodies in inverse proportion to their masses
+            e = (rn - c.L) * ik
+            ep, eq = ip * e, iq * e
+            s[0:3] = [s[0] + eq * nx, s[1] + eq * ny, s[2] + eq * nz]
+            s[13:16] = [s[13] - ep * nx, s[14] - ep * ny, s[15] - ep * nz]
+            # radial relative velocity: removed when taut (drift), tightening jerk when separating
+            vr = nx * (s[16] - s[3]) + ny * (s[17] - s[4]) + nz * (s[18] - s[5])
+            if self._taut or vr > 0.0:
+                jp, jq = ip * vr * ik, iq * vr * ik
+                s[3:6] = [s[3] + jq * nx, s[4] + jq * ny, s[5] + jq * nz]
+                s[16:19] = [s[16] - jp * nx, s[17] - jp * ny, s[18] - jp * nz]
+                self._taut = True
+        if self.ground_z is not None:
+            self._ground_contact(s)
+
+    def _ground_contact(self, s: list[float]) -> None:
+        zg = self.ground_z
+        z_legs = zg - self.leg_height
+        if not self._landed and s[2] >= z_legs:
+            s[2] = z_legs
+            if s[5] >= 0.0:  # touch-down: the legs stop and level the vehicle, heading kept
+                self._landed = True
+                psi = frames.euler_from_rotation(frames.quat_to_rotation(s[6:10]))[2]
+                s[3:6] = [0.0, 0.0, 0.0]
+                s[6:10] = frames.quat_from_euler(0.0, 0.0, psi).tolist()
+                s[10:13] = [0.0, 0.0, 0.0]
+        if self._grounded and s[18] < 0.0:
+            self._grounded = False  # lifted (e.g. by the cable's jerk)
+        if s[15] >= zg and (self._grounded or s[18] >= 0.0):
+            self._grounded = True  # resting or touching down (inelastic)
+            s[15] = zg
+            s[18] = 0.0
+        elif s[15] > zg:
+            s[15] = zg
+
+    # ------------------------------------------------------------------ reading
+    @property
+    def t(self) -> float:
+        """Simulated time (s)."""
+        return self._t
+
+    @property
+    def state(self) -> PlantState:
+        """A snapshot of the whole plant."""
+        a = np.asarray(self._s)
+        return PlantState(
+            t=self._t,
+            vehicle_position=a[_PB].copy(),
+            vehicle_velocity=a[_VB].copy(),
+            quaternion=a[_QUAT].copy(),
+            body_rates=a[_OMEGA].copy(),
+            load_position=a[_P].copy(),
+            load_velocity=a[_V].copy(),
+            motors=self._motors.copy(),
+            cable_taut=self._taut,
+            vehicle_landed=self._landed,
+            load_grounded=self._grounded,
+            tension=self._tension,
+        )
+
+    def vehicle_position(self) -> np.ndarray:
+        """Vehicle centre of mass (3,), m, NED."""
+        return np.array(self._s[_PB])
+
+    def vehicle_velocity(self) -> np.ndarray:
+        """Vehicle velocity (3,), m/s, NED."""
+        return np.array(self._s[_VB])
+
+    def quaternion(self) -> np.ndarray:
+        """Attitude quaternion (4,) (w, x, y, z), body FRD to NED."""
+        return np.array(self._s[_QUAT])
+
+    def body_rates(self) -> np.ndarray:
+        """Body rates (3,), rad/s, FRD."""
+        return np.array(self._s[_OMEGA])
+
+    def load_position(self) -> np.ndarray:
+        """Load position (3,), m, NED."""
+        return np.array(self._s[_P])
+
+    def load_velocity(self) -> np.ndarray:
+        """Load velocity (3,), m/s, NED."""
+        return np.array(self._s[_V])
+
+    def cable_tension(self) -> float:
+        """Cable tension (N) at the start of the last substep; 0 when slack."""
+        return self._tension
+
+    def accelerations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vehicle acceleration (3,) (m/s^2, NED), load acceleration (3,), body angular acceleration
+        (3,) (rad/s^2, FRD), under the current input and constraints."""
+        ds = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)[0]
+        return np.array(ds[3:6]), np.array(ds[16:19]), np.array(ds[10:13])
+
+    def specific_force(self) -> np.ndarray:
+        """What an accelerometer at the vehicle's centre of mass reads (3,), m/s^2, FRD body:
+        ``R^T (a - g e3)`` (about ``[0, 0, -g]`` at rest)."""
+        a = self.accelerations()[0]
+        a[2] -= self._c.g
+        return frames.quat_to_rotation(self.quaternion()).T @ a
+
+    def thesis_state(self) -> np.ndarray:
+        """The state in thesis coordinates (16,): [p, alpha, beta, phi, theta, psi, v,
+        gamma_alpha, gamma_beta, omega] (m, rad, m/s, rad/s). With a slack cable the angles
+        describe the direction from vehicle to load."""
+        return thesis_from_state(self._s)
+
+    def thesis_xdot(
+        self,
+        x: Sequence[float] | np.ndarray,
+        u: Sequence[float] | np.ndarray,
+        d_q: Sequence[float] | np.ndarray | None = None,
+    ) -> np.ndarray:
+        """:func:`thesis_xdot` with this plant's airframe."""
+        return thesis_xdot(x, u, d_q, self.airframe.body)
