@@ -130,7 +130,8 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe
         if section == "name":
             continue
         if section not in sections:
-            raise AirframeError(f"{section}: unknown section (known: {', '.join(sorted(sections))})")
+            known = ", ".join(sorted(sections))
+            raise AirframeError(f"{section}: unknown section (known: {known})")
         if not isinstance(content, dict):
             raise AirframeError(f"{section}: expected a table")
         for key, value in content.items():
@@ -142,7 +143,8 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe
             (body if target == "body" else rotors)[attr] = _check(f"{section}.{key}", kind, value)
     r = Rotors(**rotors)
     if r.pwm_max <= r.pwm_min:
-        raise AirframeError(f"rotors.pwm_max: must exceed rotors.pwm_min ({r.pwm_min}), got {r.pwm_max}")
+        raise AirframeError(
+            f"rotors.pwm_max: must exceed rotors.pwm_min ({r.pwm_min}), got {r.pwm_max}")
     return Airframe(name=name, body=Body(**body), rotors=r, source=source)
 
 

@@ -1,0 +1,206 @@
+"""The quadrotor mixer (thesis eq. 2.4): W̃ ∈ [0,1]⁴ ↔ (ū, τ), with PX4's geometry and signs.
+
+Conventions (see ``docs/mixer.md``): FRD body frame; rotor thrust along −b3 with magnitude
+``K_u W̃ᵢ²``; ū is the total thrust magnitude (N, positive up); τ = (τ1, τ2, τ3) is the torque
+about b1, b2, b3 (N·m), τ = Σ rᵢ × fᵢ plus the rotors' reaction torques ``±K_τ W̃ᵢ²``. Motor order
+and spin are PX4's: quad X 1 front-right CCW, 2 rear-left CCW, 3 front-left CW, 4 rear-right CW;
+quad + 1 right CCW, 2 left CCW, 3 front CW, 4 rear CW (CCW seen from above). A CCW rotor's
+reaction torque on the body is clockwise seen from above, i.e. +τ3 (PX4: CA_ROTORn_KM > 0).
+
+The inverse works in y = W̃² space, where the map is linear (y = B⁻¹ u), desaturates in closed
+form with the priorities thrust > roll/pitch > yaw, then takes W̃ = √y.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from mixer.airframe import Rotors
+
+#: Spin of motors 1..4 seen from above: +1 counter-clockwise (PX4 KM > 0), −1 clockwise.
+ROTOR_SPIN: tuple[int, int, int, int] = (1, 1, -1, -1)
+_EPS = 1e-12  # tolerance on W̃² ∈ [0, 1] for a request to count as reachable
+
+
+def rotor_angles_deg(rotors: Rotors) -> tuple[float, float, float, float]:
+    """Azimuth of motors 1..4 in degrees from b1 (front) towards b2 (right), PX4 order.
+
+    Quad X uses the arm angle Θ (``arm_angle_deg``): 1 at Θ, 2 at 180°+Θ, 3 at −Θ, 4 at 180°−Θ.
+    Quad + puts the arms on the body axes (1 right, 2 left, 3 front, 4 rear) and ignores Θ.
+    """
+    if rotors.configuration == "+":
+        return (90.0, 270.0, 0.0, 180.0)
+    t = rotors.arm_angle_deg
+    return (t, 180.0 + t, -t, 180.0 - t)
+
+
+def rotor_positions(rotors: Rotors) -> np.ndarray:
+    """Rotor hub positions in the FRD body frame, m, shape (4, 3), PX4 motor order."""
+    ang = np.radians(rotor_angles_deg(rotors))
+    ell = rotors.arm_length
+    return np.column_stack([ell * np.cos(ang), ell * np.sin(ang), np.zeros(4)])
+
+
+def effectiveness_matrix(rotors: Rotors) -> np.ndarray:
+    """B, shape (4, 4): [ū (N), τ1, τ2, τ3 (N·m, FRD)] = B · [W̃1², …, W̃4²].
+
+    Column i is rotor i's contribution at W̃ᵢ = 1: thrust fᵢ = −K_u b3 at rᵢ gives ū = K_u and
+    τ = rᵢ × fᵢ = K_u (−yᵢ, xᵢ, 0); the reaction torque adds ``spin · K_τ`` about b3.
+    """
+    r = rotor_positions(rotors)
+    ku, kt = rotors.k_u, rotors.k_tau
+    return np.vstack([
+        np.full(4, ku),
+        -ku * r[:, 1],
+        ku * r[:, 0],
+        kt * np.asarray(ROTOR_SPIN, dtype=float),
+    ])
+
+
+@dataclass(frozen=True, slots=True)
+class MixResult:
+    """What the mixer sends and what it achieves.
+
+    W: normalized commands W̃ (4,), always finite and in [0, 1]. pwm_us: W_min + W̃ (W_max − W_min)
+    (4,). achieved: forward(W) = [ū, τ1, τ2, τ3] actually produced (4,). deficit: achieved −
+    requested per axis (4,), zero where the request was met (not finite where the request was
+    not). thrust_scale, roll_pitch_scale, yaw_scale: the factors in [0, 1] the desaturation kept
+    of the requested thrust, (τ1, τ2) and τ3. saturated: the request was not met exactly.
+    nonfinite_input: the request held NaN/inf; the output is then all motors at W̃ = 0.
+    """
+
+    W: np.ndarray
+    pwm_us: np.ndarray
+    achieved: np.ndarray
+    deficit: np.ndarray
+    saturated: bool
+    nonfinite_input: bool
+    thrust_scale: float
+    roll_pitch_scale: float
+    yaw_scale: float
+
+
+def _desaturate(base: list[float], d: list[float], e: list[float]) -> tuple[float, float]:
+    """Largest s ∈ [0, 1], then largest t ∈ [0, 1], with 0 ≤ base + s·d + t·e ≤ 1 (4 motors).
+
+    base is feasible. Each motor bounds t between lines in s; s is feasible while every upper
+    line stays above every lower line, which gives s in closed form (a 2-variable LP).
+    """
+    if all(-_EPS <= b + di + ei <= 1.0 + _EPS for b, di, ei in zip(base, d, e, strict=True)):
+        return 1.0, 1.0  # reachable as requested (rounding at the bounds is clipped later)
+    ups = [(1.0, 0.0)]  # t <= p + q s
+    los = [(0.0, 0.0)]  # t >= p + q s
+    s_max = 1.0
+    for b, di, ei in zip(base, d, e, strict=True):
+        lo, hi = -b, 1.0 - b
+        if ei > 0.0:
+            ups.append((hi / ei, -di / ei))
+            los.append((lo / ei, -di / ei))
+        elif ei < 0.0:
+            ups.append((lo / ei, -di / ei))
+            los.append((hi / ei, -di / ei))
+        elif di > 0.0:
+            s_max = min(s_max, hi / di)
+        elif di < 0.0:
+            s_max = min(s_max, lo / di)
+    for pu, qu in ups:
+        for pl, ql in los:
+            m = qu - ql
+            if m < 0.0:
+                s_max = min(s_max, (pu - pl) / -m)
+    s = max(s_max, 0.0)
+    t = min(p + q * s for p, q in ups)
+    return s, max(t, 0.0)
+
+
+class Mixer:
+    """Precomputed mixer for one rotor set; :func:`forward` and :func:`inverse` cache these."""
+
+    def __init__(self, rotors: Rotors) -> None:
+        self.rotors = rotors
+        self.B = effectiveness_matrix(rotors)
+        A = np.linalg.inv(self.B)
+        self._a_thrust = [float(v) for v in A[:, 0]]
+        self._a_roll = [float(v) for v in A[:, 1]]
+        self._a_pitch = [float(v) for v in A[:, 2]]
+        self._a_yaw = [float(v) for v in A[:, 3]]
+        self.thrust_max = float(self.B[0].sum())
+        # Caps larger than anything reachable: scaling a request down to them changes nothing
+        # (only its direction matters once it is out of reach) and keeps B⁻¹·u from overflowing.
+        self._rp_cap = 4.0 * rotors.k_u * rotors.arm_length
+        self._yaw_cap = 4.0 * rotors.k_tau
+        self.pwm_min = rotors.pwm_min
+        self.pwm_span = rotors.pwm_max - rotors.pwm_min
+
+    def forward(self, W: np.ndarray) -> np.ndarray:
+        """[ū, τ1, τ2, τ3] (4,) from commands W̃ (4,); commands are clipped to [0, 1] as an ESC
+        saturates."""
+        w = np.clip(W, 0.0, 1.0)
+        return self.B @ (w * w)
+
+    def pwm(self, W: np.ndarray) -> np.ndarray:
+        """PWM pulse widths, µs (4,), for normalized commands W̃ (4,)."""
+        return self.pwm_min + np.asarray(W, dtype=float) * self.pwm_span
+
+    def inverse(self, u: np.ndarray) -> MixResult:
+        """Commands W̃ for a requested [ū, τ1, τ2, τ3] (4,), desaturated as documented."""
+        u0, u1, u2, u3 = (float(v) for v in u)
+        if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
+                and math.isfinite(u3)):
+            W = np.zeros(4)
+            achieved = self.forward(W)
+            return MixResult(W, self.pwm(W), achieved, achieved - np.array([u0, u1, u2, u3]),
+                             True, True, 0.0, 0.0, 0.0)
+        # 1. Thrust: clipped to what four rotors can give, never traded for torque.
+        thrust = min(max(u0, 0.0), self.thrust_max)
+        y = [a * thrust for a in self._a_thrust]
+        # 2. Roll/pitch: the largest common scale s of (τ1, τ2) for which some yaw scale
+        #    t ∈ [0, 1] fits on top of the thrust; 3. yaw: the largest t given s.
+        n = math.hypot(u1, u2)
+        c = self._rp_cap / n if n > self._rp_cap else 1.0
+        d = [(ar * u1 + ap * u2) * c
+             for ar, ap in zip(self._a_roll, self._a_pitch, strict=True)]
+        t3 = min(max(u3, -self._yaw_cap), self._yaw_cap)
+        e = [a * t3 for a in self._a_yaw]
+        s, t = _desaturate(y, d, e)
+        y = np.clip([yi + s * di + t * ei for yi, di, ei in zip(y, d, e, strict=True)],
+                    0.0, 1.0)
+        W = np.sqrt(y)
+        achieved = self.B @ y
+        requested = np.array([u0, u1, u2, u3])
+        rp_scale = s * c
+        yaw_scale = t * t3 / u3 if u3 != 0.0 else 1.0
+        thrust_scale = thrust / u0 if u0 != 0.0 else 1.0
+        saturated = thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0
+        return MixResult(W, self.pwm(W), achieved, achieved - requested, saturated, False,
+                         thrust_scale, rp_scale if n > 0.0 else 1.0, yaw_scale)
+
+
+@lru_cache(maxsize=32)
+def mixer_for(rotors: Rotors) -> Mixer:
+    """The cached :class:`Mixer` of a rotor set (``Rotors`` is frozen, hence a cache key)."""
+    return Mixer(rotors)
+
+
+def forward(W: np.ndarray, rotors: Rotors) -> np.ndarray:
+    """[ū (N), τ1, τ2, τ3 (N·m)] (4,) produced by normalized commands W̃ (4,), clipped to [0, 1]."""
+    return mixer_for(rotors).forward(W)
+
+
+def inverse(u: np.ndarray, rotors: Rotors) -> MixResult:
+    """Normalized commands for a requested [ū, τ1, τ2, τ3] (4,); see :class:`MixResult`.
+
+    Desaturation priorities: (1) thrust ū, clipped to [0, 4 K_u]; (2) roll/pitch (τ1, τ2),
+    scaled by one common factor so their direction is kept; (3) yaw τ3 gets the room left.
+    NaN or inf anywhere in ``u`` gives all motors W̃ = 0 and ``nonfinite_input=True``.
+    """
+    return mixer_for(rotors).inverse(u)
+
+
+def pwm_us(W: np.ndarray, rotors: Rotors) -> np.ndarray:
+    """PWM pulse widths W = W_min + W̃ (W_max − W_min), µs (4,)."""
+    return mixer_for(rotors).pwm(W)
