@@ -1,0 +1,740 @@
+"""The emulated PX4 autopilot: modes, arming, commands, offboard rules, failsafe, parameters.
+
+:class:`Autopilot` is the vehicle's flight stack without any networking: :meth:`Autopilot.handle`
+takes one received MAVLink message and returns the replies; :meth:`Autopilot.tick` advances the
+simulation by one control period (flight controller or offboard motor command → motors →
+physics) and runs the state machine; :meth:`Autopilot.snapshot` is what telemetry reports.
+
+PX4 behaviour reproduced (see ``docs/sim.md``): custom modes packed as ``px4_custom_mode.h``,
+COMMAND_ACK for every command, pre-arm checks with TEMPORARILY_REJECTED, OFFBOARD only after a
+setpoint stream faster than 2 Hz for 1 s, offboard loss after ``COM_OF_LOSS_T`` → the
+``COM_OBL_RC_ACT`` action, automatic take-off, hold, land (with land detection and disarm after
+``COM_DISARM_LAND``), return, and the parameter protocol with PX4's byte-wise integer encoding.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from mixer.airframe import Airframe
+from mixer.mixer import effectiveness_matrix
+from mixer.mixer import inverse as mix_inverse
+from sim_bridge.link import LinkCounters, mavlink
+from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
+from sim_bridge.px4_control import DEFAULT_GAINS, CascadedController, Setpoint, VehicleState
+from sim_bridge.telemetry import (
+    AUTOPILOT_COMPID,
+    ENCODERS,
+    HOME_ALT_M,
+    PAYLOAD_COMPID,
+    Snapshot,
+    StreamTable,
+    stream_for,
+)
+
+# px4_custom_mode.h: main mode in bits 16-23, sub mode (AUTO only) in bits 24-31.
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
+    1, 2, 3, 4, 5, 6, 7)
+SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+HOLD = (MAIN_AUTO, SUB_LOITER)
+TAKEOFF = (MAIN_AUTO, SUB_TAKEOFF)
+LAND = (MAIN_AUTO, SUB_LAND)
+RTL = (MAIN_AUTO, SUB_RTL)
+POSCTL = (MAIN_POSCTL, 0)
+ALTCTL = (MAIN_ALTCTL, 0)
+OFFBOARD = (MAIN_OFFBOARD, 0)
+MODE_NAMES = {HOLD: "Hold", TAKEOFF: "Takeoff", LAND: "Land", RTL: "Return",
+              POSCTL: "Position", ALTCTL: "Altitude", OFFBOARD: "Offboard"}
+FORCE_MAGIC = 21196
+
+OFFBOARD_MIN_RATE_HZ = 2.0
+OFFBOARD_ENTRY_S = 1.0
+LAND_DETECT_S = 0.3
+TAKEOFF_REACHED_M = 0.15
+RTL_REACHED_M = 0.5
+BATTERY_ENDURANCE_S = 1200.0
+
+# COM_OBL_RC_ACT values
+OBL_ACTIONS = {0: POSCTL, 1: ALTCTL, 2: POSCTL, 3: RTL, 4: LAND, 5: HOLD}
+OBL_TERMINATE, OBL_DISARM = 6, 7
+
+# type_mask bits of SET_POSITION_TARGET_LOCAL_NED
+_IGN_POS, _IGN_VEL, _IGN_ACC, _IGN_YAW, _IGN_YAW_RATE = 0x007, 0x038, 0x1C0, 0x400, 0x800
+
+_R = mavlink.MAV_PARAM_TYPE_REAL32
+_I = mavlink.MAV_PARAM_TYPE_INT32
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED = mavlink.MAV_RESULT_FAILED
+
+
+def pack_custom_mode(main: int, sub: int) -> int:
+    """``custom_mode`` of a PX4 main and sub mode."""
+    return (main << 16) | (sub << 24)
+
+
+def unpack_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """PX4 (main, sub) mode of a heartbeat's ``custom_mode``."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def int_to_param_float(v: int) -> float:
+    """PX4's byte-wise encoding of an INT32 parameter in PARAM_VALUE's float field."""
+    return struct.unpack("<f", struct.pack("<i", int(v)))[0]
+
+
+def param_float_to_int(f: float) -> int:
+    """Inverse of :func:`int_to_param_float`."""
+    return struct.unpack("<i", struct.pack("<f", f))[0]
+
+
+@dataclass
+class Param:
+    """One parameter: value, MAVLink type, whether PARAM_SET may change it, allowed range."""
+
+    value: float
+    ptype: int = _R
+    writable: bool = True
+    lo: float = -math.inf
+    hi: float = math.inf
+
+
+@dataclass
+class StartOptions:
+    """Where and how the vehicle starts."""
+
+    start: str = "landed"  # "landed" or "airborne"
+    load_altitude: float = 1.5  # airborne start: load height above ground, m
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)  # steady force on the vehicle, N, NED
+    gust: float = 0.0  # gust force std dev, N (first-order Gauss-Markov)
+    gust_time: float = 2.0  # gust correlation time, s
+    seed: int = 0
+
+
+Reply = tuple[mavlink.MAVLink_message, int]  # (message, source component)
+
+
+class Autopilot:
+    """The emulated autopilot of one simulated vehicle (see the module docstring)."""
+
+    def __init__(self, airframe: Airframe, *, sysid: int = 1, tick: float = 1 / 250,
+                 physics_rate_hz: float = 1000.0, options: StartOptions | None = None) -> None:
+        self.airframe = airframe
+        self.sysid = sysid
+        self.tick_s = tick
+        self.opts = options or StartOptions()
+        self.plant = SlungLoadPlant(airframe, physics_rate_hz=physics_rate_hz)
+        self.link_counters: list[LinkCounters] = []
+        self.statustext: list[tuple[int, str]] = []  # pending (severity, text), for all links
+        self._rng = np.random.default_rng(self.opts.seed)
+        self._gust = np.zeros(3)
+        body, rotors = airframe.body, airframe.rotors
+        B = effectiveness_matrix(rotors)
+        thrust_max = float(B[0].sum())
+        hover = (body.m_q + body.m_p) * body.g / thrust_max
+        self.counters = {"wrong_target": 0, "act_clamped": 0, "act_ignored": 0}
+        self.params = self._make_params(hover)
+        gains = {k: self.params[k].value for k in DEFAULT_GAINS}
+        self._gains = gains
+        self.ctrl = CascadedController(gains, hover_thrust=hover, thrust_max_n=thrust_max,
+                                       torque_max_nm=np.clip(B[1:], 0, None).sum(axis=1),
+                                       gravity=body.g)
+        self.armed = False
+        self.mode = HOLD
+        self.failsafe = False
+        self._armed_time = 0.0
+        self._land_timer = 0.0
+        self._landed_since: float | None = None
+        self._hold_sp = Setpoint()
+        self._takeoff_z = 0.0
+        self._sp_last_t: float | None = None
+        self._sp_stream_start = 0.0
+        self._offboard_sp: Setpoint | None = None
+        self._offboard_motors: np.ndarray | None = None
+        self._motors = np.zeros(4)
+        self._accel = np.zeros(3)
+        self._ang_accel = np.zeros(3)
+        self._start()
+
+    # ------------------------------------------------------------------ set-up
+    def _start(self) -> None:
+        if self.opts.start == "airborne":
+            alt = self.opts.load_altitude
+            if not alt > 0:
+                raise ValueError(f"--altitude must be > 0 m, got {alt}")
+            self.plant.reset_hover((0.0, 0.0, -alt))
+            self.armed = True
+            self._motors = self.plant.state.motors.copy()
+            self._enter(HOLD)
+        self.home = np.array([0.0, 0.0, float(self.plant.vehicle_position()[2])])
+        if self.plant.ground_z is not None:
+            self.home[2] = self.plant.ground_z - self.plant.leg_height
+
+    def _make_params(self, hover: float) -> dict[str, Param]:
+        b, r = self.airframe.body, self.airframe.rotors
+        p: dict[str, Param] = {k: Param(v, lo=0.0) for k, v in DEFAULT_GAINS.items()}
+        p.update({
+            "MPC_THR_HOVER": Param(hover, lo=0.05, hi=0.95),
+            "MPC_TKO_SPEED": Param(1.5, lo=0.1, hi=5.0),
+            "MPC_LAND_SPEED": Param(0.7, lo=0.1, hi=3.0),
+            "MIS_TAKEOFF_ALT": Param(2.5, lo=0.0, hi=100.0),
+            "COM_OF_LOSS_T": Param(1.0, lo=0.0, hi=60.0),
+            "COM_OBL_RC_ACT": Param(4, _I, lo=0, hi=7),
+            "COM_DISARM_LAND": Param(2.0, lo=-1.0, hi=20.0),
+            "MAV_SYS_ID": Param(self.sysid, _I, writable=False),
+            "SLS_MASS_Q": Param(b.m_q, writable=False),
+            "SLS_MASS_P": Param(b.m_p, writable=False),
+            "SLS_CABLE_L": Param(b.L, writable=False),
+            "SLS_J1": Param(b.J[0], writable=False),
+            "SLS_J2": Param(b.J[1], writable=False),
+            "SLS_J3": Param(b.J[2], writable=False),
+            "SLS_GRAVITY": Param(b.g, writable=False),
+            "SLS_ARM_L": Param(r.arm_length, writable=False),
+            "SLS_ARM_ANG": Param(r.arm_angle_deg, writable=False),
+            "SLS_K_U": Param(r.k_u, writable=False),
+            "SLS_K_TAU": Param(r.k_tau, writable=False),
+            "SLS_PWM_MIN": Param(r.pwm_min, writable=False),
+            "SLS_PWM_MAX": Param(r.pwm_max, writable=False),
+            "SLS_MOT_TC": Param(r.time_constant, writable=False),
+            "SLS_TICK_US": Param(int(round(self.tick_s * 1e6)), _I, writable=False),
+        })
+        for name in self._counter_values():
+            p[name] = Param(0, _I, writable=False)
+        return p
+
+    def _counter_values(self) -> dict[str, int]:
+        lc, c = self.link_counters, self.counters
+        return {
+            "SLS_RX_BAD_CRC": sum(x.bad_crc for x in lc),
+            "SLS_RX_BAD_DATA": sum(x.bad_data for x in lc),
+            "SLS_RX_UNKNOWN": sum(x.unknown_id for x in lc),
+            "SLS_RX_BAD_SIG": sum(x.bad_signature for x in lc),
+            "SLS_RX_WRONG_TGT": c.get("wrong_target", 0),
+            "SLS_ACT_CLAMPED": c.get("act_clamped", 0),
+            "SLS_ACT_IGNORED": c.get("act_ignored", 0),
+        }
+
+    # ------------------------------------------------------------------ status
+    @property
+    def t(self) -> float:
+        """Simulated time since boot (s)."""
+        return self.plant.t
+
+    @property
+    def landed(self) -> bool:
+        """The vehicle stands on the ground."""
+        return self.plant.state.vehicle_landed
+
+    def custom_mode(self) -> int:
+        """HEARTBEAT ``custom_mode``."""
+        return pack_custom_mode(*self.mode)
+
+    def base_mode(self) -> int:
+        """HEARTBEAT ``base_mode`` as PX4 sets it."""
+        m = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            m |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode[0] in (MAIN_AUTO, MAIN_OFFBOARD):
+            m |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+                  | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
+        else:
+            m |= (mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                  | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
+        return m
+
+    def system_status(self) -> int:
+        """HEARTBEAT ``system_status``."""
+        if self.failsafe:
+            return mavlink.MAV_STATE_CRITICAL
+        return mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+
+    def landed_state(self) -> int:
+        """EXTENDED_SYS_STATE ``landed_state``."""
+        if self.landed and not (self.armed and self.mode == TAKEOFF):
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        if self.mode == TAKEOFF:
+            return mavlink.MAV_LANDED_STATE_TAKEOFF
+        if self.mode == LAND:
+            return mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def snapshot(self) -> Snapshot:
+        """The vehicle as telemetry reports it now."""
+        s = self.plant.state
+        return Snapshot(
+            t=s.t, position=s.vehicle_position, velocity=s.vehicle_velocity, quat=s.quaternion,
+            rates=s.body_rates, specific_force=self.plant.specific_force(),
+            load_position=s.load_position, load_velocity=s.load_velocity, armed=self.armed,
+            base_mode=self.base_mode(), custom_mode=self.custom_mode(),
+            system_status=self.system_status(), landed_state=self.landed_state(),
+            battery_remaining=max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S),
+            home=self.home)
+
+    def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """Queue a STATUSTEXT for every link."""
+        self.statustext.append((severity, text[:50]))
+
+    # ------------------------------------------------------------------ offboard stream
+    def offboard_available(self) -> bool:
+        """The setpoint stream has run faster than 2 Hz for at least 1 s (simulated time)."""
+        if self._sp_last_t is None:
+            return False
+        fresh = self.t - self._sp_last_t <= 1.0 / OFFBOARD_MIN_RATE_HZ
+        return fresh and self.t - self._sp_stream_start >= OFFBOARD_ENTRY_S - 1e-9
+
+    def _setpoint_received(self) -> None:
+        t = self.t
+        if self._sp_last_t is None or t - self._sp_last_t > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            self._sp_stream_start = t
+        self._sp_last_t = t
+
+    @property
+    def last_setpoint_time(self) -> float | None:
+        """Simulated time of the last offboard setpoint (s), or None."""
+        return self._sp_last_t
+
+    # ------------------------------------------------------------------ modes and arming
+    def _enter(self, mode: tuple[int, int]) -> None:
+        if mode == self.mode and mode != HOLD:
+            return
+        pos = self.plant.vehicle_position()
+        if mode in (HOLD, POSCTL, ALTCTL):
+            self._hold_sp = Setpoint(position=tuple(pos), yaw=self._yaw())
+        if mode == LAND:
+            self._landed_since = None
+        self.mode = mode
+        if mode != OFFBOARD:
+            self._offboard_sp = None
+            self._offboard_motors = None
+
+    def _yaw(self) -> float:
+        w, x, y, z = self.plant.quaternion()
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+    def prearm_failure(self, mode: tuple[int, int] | None = None) -> str | None:
+        """Why arming is refused now, or None (PX4's pre-arm checks as far as they apply here)."""
+        mode = self.mode if mode is None else mode
+        if mode in (POSCTL, ALTCTL):
+            return "Arming denied: no manual control input"
+        if mode in (LAND, RTL):
+            return f"Arming denied: not in {MODE_NAMES[mode]} mode"
+        if mode == OFFBOARD and not self.offboard_available():
+            return "Arming denied: offboard signal lost"
+        if not self.landed and self.opts.start != "airborne":
+            return "Arming denied: vehicle not landed"
+        R33 = 1.0 - 2.0 * float(np.sum(self.plant.quaternion()[1:3] ** 2))
+        if math.cos(math.radians(60.0)) > R33:
+            return "Arming denied: vehicle attitude"
+        if self._armed_time >= BATTERY_ENDURANCE_S:
+            return "Arming denied: battery empty"
+        return None
+
+    def arm(self, force: bool = False) -> int:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM param1 = 1); the MAV_RESULT."""
+        if self.armed:
+            return ACCEPTED
+        why = None if force else self.prearm_failure()
+        if why is not None:
+            self.say(why, mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        self.armed = True
+        self.failsafe = False
+        self.ctrl.reset()
+        if self.mode in (HOLD, POSCTL):
+            self._enter(HOLD)
+        self.say("Armed")
+        return ACCEPTED
+
+    def disarm(self, force: bool = False, reason: str = "") -> int:
+        """Disarm; refused in the air unless forced; the MAV_RESULT."""
+        if not self.armed:
+            return ACCEPTED
+        if not force and not self.landed:
+            self.say("Disarming denied: not landed", mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        self.armed = False
+        self._motors = np.zeros(4)
+        self.ctrl.reset()
+        self.say("Disarmed" + (f" ({reason})" if reason else ""))
+        return ACCEPTED
+
+    def set_mode(self, main: int, sub: int) -> int:
+        """DO_SET_MODE with a PX4 custom mode; the MAV_RESULT."""
+        if main == MAIN_AUTO:
+            target = (MAIN_AUTO, sub or SUB_LOITER)
+        elif main in (MAIN_POSCTL, MAIN_ALTCTL, MAIN_OFFBOARD):
+            target = (main, 0)
+        elif main in (MAIN_MANUAL, MAIN_ACRO, MAIN_STABILIZED):
+            self.say("Mode not supported by the emulator", mavlink.MAV_SEVERITY_WARNING)
+            return UNSUPPORTED
+        else:
+            return DENIED
+        if target == OFFBOARD and not self.offboard_available():
+            self.say("Switching to Offboard is currently not possible",
+                     mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        if target == TAKEOFF:
+            return self.takeoff(math.nan)
+        if target not in MODE_NAMES:
+            return DENIED
+        self._enter(target)
+        self.failsafe = False
+        return ACCEPTED
+
+    def takeoff(self, altitude_amsl: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF: climb to ``altitude_amsl`` (NaN: MIS_TAKEOFF_ALT above home)."""
+        if not self.armed:
+            self.say("Takeoff denied: disarmed", mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        if math.isfinite(altitude_amsl):
+            rel = altitude_amsl - (HOME_ALT_M - float(self.home[2]))
+        else:
+            rel = self.params["MIS_TAKEOFF_ALT"].value
+        if rel <= 0.0:
+            return DENIED
+        pos = self.plant.vehicle_position()
+        self._takeoff_z = float(self.home[2]) - rel
+        self._hold_sp = Setpoint(position=(float(pos[0]), float(pos[1]), self._takeoff_z),
+                                 yaw=self._yaw())
+        self.mode = TAKEOFF
+        self.failsafe = False
+        return ACCEPTED
+
+    # ------------------------------------------------------------------ messages
+    def handle(self, msg: mavlink.MAVLink_message, streams: StreamTable) -> list[Reply]:
+        """Act on one received message; the replies for the link it came on."""
+        kind = msg.get_type()
+        tgt = getattr(msg, "target_system", None)
+        if tgt is not None and tgt not in (0, self.sysid):
+            self.counters["wrong_target"] += 1
+            return []
+        handler = self._HANDLERS.get(kind)
+        return handler(self, msg, streams) if handler else []
+
+    def is_tick_message(self, msg: mavlink.MAVLink_message) -> bool:
+        """Lockstep: this message advances simulated time by one tick (see docs/sim.md)."""
+        kind = msg.get_type()
+        if getattr(msg, "target_system", self.sysid) not in (0, self.sysid):
+            return False
+        if kind == "SET_ACTUATOR_CONTROL_TARGET":
+            return msg.group_mlx == 0
+        return kind == "SET_POSITION_TARGET_LOCAL_NED"
+
+    def _on_command(self, msg: mavlink.MAVLink_message, streams: StreamTable) -> list[Reply]:
+        comp = msg.target_component
+        if comp not in (0, AUTOPILOT_COMPID, PAYLOAD_COMPID):
+            return []
+        src = AUTOPILOT_COMPID if comp in (0, AUTOPILOT_COMPID) else PAYLOAD_COMPID
+        if msg.get_type() == "COMMAND_INT":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        else:
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                      msg.param7]
+        extra: list[Reply] = []
+        if src == PAYLOAD_COMPID:
+            result = self._payload_command(msg.command, params, streams, extra)
+        else:
+            result = self._command(msg.command, params, streams, extra)
+        ack = mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0,
+                                                  msg.get_srcSystem(), msg.get_srcComponent())
+        return [(ack, src), *extra]
+
+    def _interval_command(self, cmd: int, p: list[float], compid: int, streams: StreamTable,
+                          extra: list[Reply]) -> int:
+        name = stream_for(int(p[0]), compid)
+        if name is None:
+            return DENIED
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            streams.set_interval(name, p[1], self.t)
+        extra.append((mavlink.MAVLink_message_interval_message(int(p[0]),
+                                                               streams.interval_us(name)), compid))
+        return ACCEPTED
+
+    def _payload_command(self, cmd: int, p: list[float], streams: StreamTable,
+                         extra: list[Reply]) -> int:
+        if cmd in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL):
+            return self._interval_command(cmd, p, PAYLOAD_COMPID, streams, extra)
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            _, comp, enc = ENCODERS["PAYLOAD_ODOMETRY"]
+            extra.append((enc(self.snapshot()), comp))
+            return ACCEPTED
+        return UNSUPPORTED
+
+    def _command(self, cmd: int, p: list[float], streams: StreamTable,
+                 extra: list[Reply]) -> int:
+        C = mavlink
+        if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(round(p[1])) == FORCE_MAGIC
+            return self.arm(force) if p[0] > 0.5 else self.disarm(force)
+        if cmd == C.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return DENIED
+            return self.set_mode(int(p[1]), int(p[2]))
+        if cmd == C.MAV_CMD_NAV_TAKEOFF:
+            return self.takeoff(p[6])
+        if cmd == C.MAV_CMD_NAV_LAND:
+            self._enter(LAND)
+            return ACCEPTED
+        if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._enter(RTL)
+            return ACCEPTED
+        if cmd == C.MAV_CMD_NAV_LOITER_UNLIM:
+            self._enter(HOLD)
+            return ACCEPTED
+        if cmd == C.MAV_CMD_DO_FLIGHTTERMINATION:
+            if p[0] > 0.5:
+                self._terminate()
+            return ACCEPTED
+        if cmd in (C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAV_CMD_GET_MESSAGE_INTERVAL):
+            return self._interval_command(cmd, p, AUTOPILOT_COMPID, streams, extra)
+        if cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            extra.append((self.autopilot_version(), AUTOPILOT_COMPID))
+            return ACCEPTED
+        if cmd == C.MAV_CMD_GET_HOME_POSITION:
+            extra.append((ENCODERS["HOME_POSITION"][2](self.snapshot()), AUTOPILOT_COMPID))
+            return ACCEPTED
+        if cmd == C.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int(p[0]), extra)
+        return UNSUPPORTED
+
+    def _request_message(self, msg_id: int, extra: list[Reply]) -> int:
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            extra.append((self.autopilot_version(), AUTOPILOT_COMPID))
+            return ACCEPTED
+        name = stream_for(msg_id, AUTOPILOT_COMPID)
+        if name is None:
+            return UNSUPPORTED
+        _, comp, enc = ENCODERS[name]
+        extra.append((enc(self.snapshot()), comp))
+        return ACCEPTED
+
+    def autopilot_version(self) -> mavlink.MAVLink_message:
+        """AUTOPILOT_VERSION: MAVLink 2, COMMAND_INT, local-NED offboard, byte-wise params."""
+        C = mavlink
+        caps = (C.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | C.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+                | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+        version = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF  # reports PX4 v1.14.0 behaviour
+        return C.MAVLink_autopilot_version_message(
+            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1000 + self.sysid)
+
+    def _on_param_request_list(self, msg, streams) -> list[Reply]:
+        names = list(self.params)
+        return [(self._param_value(n, i, len(names)), AUTOPILOT_COMPID)
+                for i, n in enumerate(names)]
+
+    def _on_param_request_read(self, msg, streams) -> list[Reply]:
+        names = list(self.params)
+        if msg.param_index >= 0:
+            if msg.param_index >= len(names):
+                return []
+            name = names[msg.param_index]
+        else:
+            name = _param_name(msg.param_id)
+            if name not in self.params:
+                return []
+        return [(self._param_value(name, names.index(name), len(names)), AUTOPILOT_COMPID)]
+
+    def _on_param_set(self, msg, streams) -> list[Reply]:
+        name = _param_name(msg.param_id)
+        par = self.params.get(name)
+        if par is None:
+            return []
+        if par.ptype == _I:
+            new = float(param_float_to_int(msg.param_value))
+        else:
+            new = float(msg.param_value)
+        if not par.writable:
+            self.say(f"{name} is read-only", mavlink.MAV_SEVERITY_WARNING)
+        elif not (math.isfinite(new) and par.lo <= new <= par.hi):
+            self.say(f"{name}: {new} out of range", mavlink.MAV_SEVERITY_WARNING)
+        else:
+            par.value = new
+            if name in self._gains:
+                self._gains[name] = new
+            if name == "MPC_THR_HOVER":
+                self.ctrl.hover_thrust = new
+        names = list(self.params)
+        return [(self._param_value(name, names.index(name), len(names)), AUTOPILOT_COMPID)]
+
+    def _param_value(self, name: str, index: int, count: int) -> mavlink.MAVLink_message:
+        par = self.params[name]
+        value = par.value
+        live = self._counter_values()
+        if name in live:
+            value = live[name]
+        wire = int_to_param_float(int(value)) if par.ptype == _I else float(value)
+        return mavlink.MAVLink_param_value_message(name.encode(), wire, par.ptype, count, index)
+
+    def _on_position_target(self, msg, streams) -> list[Reply]:
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            self.counters["act_ignored"] += 1
+            return []
+        m = msg.type_mask
+
+        def vec(bits: int, v: tuple[float, float, float]) -> tuple[float, float, float]:
+            return (math.nan,) * 3 if m & bits == bits else tuple(float(x) for x in v)
+
+        sp = Setpoint(
+            position=vec(_IGN_POS, (msg.x, msg.y, msg.z)),
+            velocity=vec(_IGN_VEL, (msg.vx, msg.vy, msg.vz)),
+            acceleration=vec(_IGN_ACC, (msg.afx, msg.afy, msg.afz)),
+            yaw=math.nan if m & _IGN_YAW else float(msg.yaw),
+            yaw_rate=math.nan if m & _IGN_YAW_RATE else float(msg.yaw_rate),
+        )
+        finite = [np.all(np.isfinite(v)) for v in (sp.position, sp.velocity, sp.acceleration)]
+        if not any(finite):
+            return []
+        self._setpoint_received()
+        self._offboard_sp = sp
+        self._offboard_motors = None
+        return []
+
+    def _on_actuator_target(self, msg, streams) -> list[Reply]:
+        if msg.group_mlx != 0:
+            return []
+        W, changed = clamp_motor_commands(list(msg.controls[:4]))
+        if changed:
+            if self.counters["act_clamped"] == 0:
+                self.say("Motor command out of [0, 1] or NaN: clamped",
+                         mavlink.MAV_SEVERITY_WARNING)
+            self.counters["act_clamped"] += changed
+        self._setpoint_received()
+        self._offboard_motors = W
+        self._offboard_sp = None
+        return []
+
+    def _on_timesync(self, msg, streams) -> list[Reply]:
+        if msg.tc1 != 0:
+            return []
+        reply = mavlink.MAVLink_timesync_message(int(self.t * 1e9), msg.ts1)
+        return [(reply, AUTOPILOT_COMPID)]
+
+    _HANDLERS: dict[str, Callable[..., list[Reply]]] = {
+        "COMMAND_LONG": _on_command,
+        "COMMAND_INT": _on_command,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
+        "SET_POSITION_TARGET_LOCAL_NED": _on_position_target,
+        "SET_ACTUATOR_CONTROL_TARGET": _on_actuator_target,
+        "TIMESYNC": _on_timesync,
+    }
+
+    # ------------------------------------------------------------------ simulation
+    def _terminate(self) -> None:
+        self.armed = False
+        self._motors = np.zeros(4)
+        self.failsafe = True
+        self.say("Flight termination", mavlink.MAV_SEVERITY_EMERGENCY)
+
+    def _offboard_lost(self) -> None:
+        action = int(self.params["COM_OBL_RC_ACT"].value)
+        self.say("Failsafe: offboard signal lost", mavlink.MAV_SEVERITY_CRITICAL)
+        self.failsafe = True
+        if action == OBL_TERMINATE:
+            self._terminate()
+        elif action == OBL_DISARM:
+            self.disarm(force=True, reason="offboard lost")
+            self._enter(HOLD)
+        else:
+            self._enter(OBL_ACTIONS[action])
+
+    def _state_machine(self) -> None:
+        t = self.t
+        if (self.mode == OFFBOARD and self._sp_last_t is not None
+                and t - self._sp_last_t >= self.params["COM_OF_LOSS_T"].value - 1e-9):
+            self._offboard_lost()
+        if not self.armed:
+            return
+        pos = self.plant.vehicle_position()
+        if self.mode == TAKEOFF and abs(pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M:
+            self.mode = HOLD  # keeps the take-off setpoint as the hold point
+            self.say("Takeoff complete")
+        home_dist = math.hypot(pos[0] - self.home[0], pos[1] - self.home[1])
+        if self.mode == RTL and home_dist < RTL_REACHED_M:
+            self._enter(LAND)
+        if self.mode == LAND:
+            if self.landed:
+                if self._landed_since is None:
+                    self._landed_since = t
+                    self.say("Landing detected")
+                delay = self.params["COM_DISARM_LAND"].value
+                if delay >= 0 and t - self._landed_since >= LAND_DETECT_S + delay - 1e-9:
+                    self.disarm(reason="landed")
+                    self._enter(HOLD)
+            else:
+                self._landed_since = None
+
+    def _setpoint(self) -> Setpoint | None:
+        """The cascaded controller's setpoint, or None when the motors idle."""
+        mode = self.mode
+        if mode == OFFBOARD:
+            return self._offboard_sp
+        if mode == TAKEOFF:
+            sp = self._hold_sp
+            return Setpoint(position=sp.position, yaw=sp.yaw,
+                            max_up=self.params["MPC_TKO_SPEED"].value)
+        if self.landed and mode in (HOLD, POSCTL, ALTCTL, LAND, RTL):
+            return None
+        if mode == LAND:
+            pos = self.plant.vehicle_position()
+            speed = self.params["MPC_LAND_SPEED"].value
+            return Setpoint(position=(float(pos[0]), float(pos[1]), math.nan),
+                            velocity=(0.0, 0.0, speed), yaw=self._hold_sp.yaw, max_down=speed)
+        if mode == RTL:
+            z = self._hold_sp.position[2]
+            return Setpoint(position=(float(self.home[0]), float(self.home[1]), z),
+                            yaw=self._hold_sp.yaw)
+        return self._hold_sp
+
+    def _measure(self) -> VehicleState:
+        s = self.plant.state
+        return VehicleState(position=s.vehicle_position, velocity=s.vehicle_velocity,
+                            acceleration=self._accel, quat=s.quaternion, rates=s.body_rates,
+                            angular_accel=self._ang_accel)
+
+    def _disturbance(self) -> np.ndarray:
+        o = self.opts
+        if o.gust > 0.0:
+            a = math.exp(-self.tick_s / o.gust_time)
+            noise = self._rng.standard_normal(3)
+            self._gust = a * self._gust + o.gust * math.sqrt(1 - a * a) * noise
+        return np.asarray(o.wind, float) + self._gust
+
+    def tick(self) -> None:
+        """Advance one control period: state machine, controller or offboard motors, physics."""
+        dt = self.tick_s
+        self._state_machine()
+        if not self.armed:
+            self._motors = np.zeros(4)
+        elif self.mode == OFFBOARD and self._offboard_motors is not None:
+            self._motors = self._offboard_motors
+        else:
+            sp = self._setpoint()
+            if sp is None:
+                self.ctrl.reset()
+                self._motors = np.zeros(4)
+            else:
+                thr, torque = self.ctrl.update(dt, self._measure(), sp)
+                self._motors = mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W
+        v0, w0 = self.plant.vehicle_velocity(), self.plant.body_rates()
+        self.plant.step(dt, motors=self._motors, d_q=self._disturbance())
+        self._accel = (self.plant.vehicle_velocity() - v0) / dt
+        self._ang_accel = (self.plant.body_rates() - w0) / dt
+        if self.armed:
+            self._armed_time += dt
+
+
+def _param_name(raw: bytes | str) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]

@@ -1,0 +1,183 @@
+"""MAVLink 2 endpoints over UDP, as a PX4 SITL instance opens them.
+
+PX4 SITL instance ``N`` opens, on the local host, an offboard-API link (binds UDP ``14580 + N``,
+sends to ``14540 + N``) and a ground-station link (binds ``18570 + N``, sends to ``14550``). Each
+:class:`Endpoint` binds its port, sends to the configured remote port until a peer speaks, and
+from then on answers the address of the latest sender (as PX4 does).
+
+Every datagram is parsed on its own (UDP keeps frame boundaries), so a torn or corrupt datagram
+cannot spoil the next one. What cannot be used is counted in :class:`LinkCounters` and dropped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import time
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+OFFBOARD_BIND_PORT = 14580
+OFFBOARD_REMOTE_PORT = 14540
+GCS_BIND_PORT = 18570
+GCS_REMOTE_PORT = 14550
+SIMULATOR_PORT = 4560
+LOCALHOST = "127.0.0.1"
+_MAX_DATAGRAM = 65535
+# MAVLink 2 signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+_SIGNING_EPOCH = 1420070400
+
+
+@dataclass
+class LinkCounters:
+    """What a link received and could not use; all monotonically increasing."""
+
+    datagrams: int = 0
+    messages: int = 0
+    bad_crc: int = 0
+    bad_data: int = 0
+    unknown_id: int = 0
+    bad_signature: int = 0
+
+    def dropped(self) -> int:
+        """Everything rejected at the framing level."""
+        return self.bad_crc + self.bad_data + self.unknown_id + self.bad_signature
+
+
+@dataclass(frozen=True)
+class PortPlan:
+    """The UDP ports of one emulated instance (see the module docstring)."""
+
+    offboard_bind: int
+    offboard_remote: int
+    gcs_bind: int
+    gcs_remote: int
+
+    @classmethod
+    def for_instance(cls, instance: int) -> PortPlan:
+        """PX4 SITL's port offsets for instance ``instance`` (the GCS remote port is shared)."""
+        return cls(
+            OFFBOARD_BIND_PORT + instance,
+            OFFBOARD_REMOTE_PORT + instance,
+            GCS_BIND_PORT + instance,
+            GCS_REMOTE_PORT,
+        )
+
+
+def _new_parser(sysid: int, compid: int, key: bytes | None) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.robust_parsing = True
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = 0
+        mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+    return mav
+
+
+class Endpoint:
+    """One UDP MAVLink 2 link of the emulated autopilot: receive, classify, send.
+
+    Messages are encoded with one pymavlink encoder per source component (each component keeps
+    its own sequence number), so the autopilot and the payload tracker can share the link.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        bind_port: int,
+        remote_port: int,
+        sysid: int,
+        *,
+        signing_key: bytes | None = None,
+        host: str = LOCALHOST,
+    ) -> None:
+        self.name = name
+        self.sysid = sysid
+        self.counters = LinkCounters()
+        self._key = signing_key
+        self._parser = _new_parser(sysid, 1, signing_key)
+        self._encoders: dict[int, mavlink.MAVLink] = {}
+        self._remote: tuple[str, int] = (host, remote_port)
+        self.peer_seen = False
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        try:
+            self.sock.bind((host, bind_port))
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(
+                f"{name} link: cannot bind UDP {host}:{bind_port} ({exc.strerror})") from None
+        self.sock.setblocking(False)
+
+    def fileno(self) -> int:
+        """The socket's descriptor, for ``select``."""
+        return self.sock.fileno()
+
+    def encoder(self, compid: int) -> mavlink.MAVLink:
+        """The encoder that stamps messages as coming from component ``compid``."""
+        enc = self._encoders.get(compid)
+        if enc is None:
+            enc = _new_parser(self.sysid, compid, self._key)
+            self._encoders[compid] = enc
+        return enc
+
+    def receive(self) -> list[mavlink.MAVLink_message]:
+        """All complete, valid messages waiting on the socket (never blocks)."""
+        out: list[mavlink.MAVLink_message] = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:  # e.g. ICMP port unreachable reported on a later call
+                continue
+            self.counters.datagrams += 1
+            msgs = self._parse(data)
+            if msgs:
+                self._remote = addr
+                self.peer_seen = True
+                out.extend(msgs)
+
+    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        p = self._parser
+        p.buf, p.buf_index = bytearray(), 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        sig_before = p.signing.badsig_count + p.signing.reject_count
+        try:
+            parsed = p.parse_buffer(data) or []
+        except mavlink.MAVError:
+            self.counters.bad_data += 1
+            return []
+        self.counters.bad_signature += p.signing.badsig_count + p.signing.reject_count - sig_before
+        good = []
+        for m in parsed:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                if "crc" in str(getattr(m, "reason", "")).lower():
+                    self.counters.bad_crc += 1
+                else:
+                    self.counters.bad_data += 1
+            elif kind == "UNKNOWN" or isinstance(m, mavlink.MAVLink_unknown):
+                self.counters.unknown_id += 1
+            else:
+                self.counters.messages += 1
+                good.append(m)
+        return good
+
+    def send(self, msg: mavlink.MAVLink_message, compid: int = 1) -> None:
+        """Encode ``msg`` as component ``compid`` and send it to the current peer."""
+        buf = msg.pack(self.encoder(compid))
+        enc = self._encoders[compid]
+        enc.seq = (enc.seq + 1) % 256
+        # nobody listening yet (port unreachable) or a full buffer: UDP drops it
+        with contextlib.suppress(OSError):
+            self.sock.sendto(buf, self._remote)
+
+    def close(self) -> None:
+        """Release the socket."""
+        self.sock.close()

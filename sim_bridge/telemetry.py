@@ -1,0 +1,297 @@
+"""Telemetry: what the emulated autopilot reports, how it is encoded, and when it is due.
+
+A :class:`Snapshot` is the vehicle as the autopilot reports it after a simulation tick (SI units,
+NED world, FRD body, simulated time since boot). :data:`ENCODERS` turns a snapshot into each
+supported MAVLink message; a :class:`StreamTable` per link decides which messages are due at a
+given simulated time (PX4-like default rates, changed with MAV_CMD_SET_MESSAGE_INTERVAL).
+
+The load's position and velocity come from a separate component, the *payload tracker*
+(:data:`PAYLOAD_COMPID`), as ODOMETRY in the local NED frame — as a motion-capture system or a
+load-angle sensor on a real rig would report them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim_bridge.link import mavlink
+
+AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
+PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
+PAYLOAD_STREAM = "PAYLOAD_ODOMETRY"
+
+# PX4 SITL's default home (Zurich), used for the geodetic messages.
+HOME_LAT_DEG = 47.397742
+HOME_LON_DEG = 8.545594
+HOME_ALT_M = 488.0
+_EARTH_RADIUS = 6371000.0
+_MAG_NED_GAUSS = np.array([0.21, 0.01, 0.42])  # Earth field near the default home
+_CELLS = 4
+_CELL_FULL_V = 4.2
+
+
+@dataclass
+class Snapshot:
+    """The vehicle after a tick, as reported on the wire."""
+
+    t: float
+    position: np.ndarray
+    velocity: np.ndarray
+    quat: np.ndarray
+    rates: np.ndarray
+    specific_force: np.ndarray  # accelerometer, body FRD, m/s²
+    load_position: np.ndarray
+    load_velocity: np.ndarray
+    armed: bool
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    landed_state: int
+    battery_remaining: float = 1.0  # fraction
+    home: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def time_boot_ms(self) -> int:
+        """Simulated milliseconds since boot."""
+        return int(round(self.t * 1e3)) & 0xFFFFFFFF
+
+    @property
+    def time_usec(self) -> int:
+        """Simulated microseconds since boot."""
+        return int(round(self.t * 1e6))
+
+    def euler(self) -> tuple[float, float, float]:
+        """ZYX roll, pitch, yaw (rad)."""
+        w, x, y, z = (float(c) for c in self.quat)
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return roll, pitch, yaw
+
+    def body_velocity(self) -> np.ndarray:
+        """Velocity in the body FRD frame (m/s)."""
+        return _rotation(self.quat).T @ self.velocity
+
+    def geodetic(self, ned: np.ndarray) -> tuple[int, int, float]:
+        """Latitude, longitude (degE7) and altitude AMSL (m) of a local NED position."""
+        lat = HOME_LAT_DEG + math.degrees(ned[0] / _EARTH_RADIUS)
+        lon = HOME_LON_DEG + math.degrees(
+            ned[1] / (_EARTH_RADIUS * math.cos(math.radians(HOME_LAT_DEG))))
+        return int(round(lat * 1e7)), int(round(lon * 1e7)), HOME_ALT_M - float(ned[2])
+
+    def battery_voltage(self) -> float:
+        """Pack voltage (V) of a linear 4S discharge curve."""
+        return _CELLS * (3.5 + (_CELL_FULL_V - 3.5) * self.battery_remaining)
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = (float(c) for c in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _f(v: float) -> float:
+    return float(v)
+
+
+def heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
+    """HEARTBEAT: PX4 autopilot, quadrotor, custom mode, armed bit, system status."""
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode,
+        s.system_status, 3)
+
+
+def attitude(s: Snapshot) -> mavlink.MAVLink_message:
+    """ATTITUDE: ZYX Euler angles and body rates."""
+    r, p, y = s.euler()
+    return mavlink.MAVLink_attitude_message(s.time_boot_ms, r, p, y, *map(_f, s.rates))
+
+
+def attitude_quaternion(s: Snapshot) -> mavlink.MAVLink_message:
+    """ATTITUDE_QUATERNION: body FRD → NED quaternion (w, x, y, z) and body rates."""
+    return mavlink.MAVLink_attitude_quaternion_message(
+        s.time_boot_ms, *map(_f, s.quat), *map(_f, s.rates), [0.0, 0.0, 0.0, 0.0])
+
+
+def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
+    """LOCAL_POSITION_NED: vehicle position and NED velocity."""
+    return mavlink.MAVLink_local_position_ned_message(
+        s.time_boot_ms, *map(_f, s.position), *map(_f, s.velocity))
+
+
+def odometry(s: Snapshot) -> mavlink.MAVLink_message:
+    """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
+    nan21 = [math.nan] + [0.0] * 20
+    return mavlink.MAVLink_odometry_message(
+        s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+        *map(_f, s.position), list(map(_f, s.quat)), *map(_f, s.body_velocity()),
+        *map(_f, s.rates), nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+
+def payload_odometry(s: Snapshot) -> mavlink.MAVLink_message:
+    """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
+    nan21 = [math.nan] + [0.0] * 20
+    nan4 = [math.nan, 0.0, 0.0, 0.0]
+    return mavlink.MAVLink_odometry_message(
+        s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
+        *map(_f, s.load_position), nan4, *map(_f, s.load_velocity),
+        math.nan, math.nan, math.nan, nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+
+
+def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
+    """HIGHRES_IMU: accelerometer (specific force), gyro, magnetometer, barometer (ideal)."""
+    mag = _rotation(s.quat).T @ _MAG_NED_GAUSS
+    alt = HOME_ALT_M - float(s.position[2])
+    pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    return mavlink.MAVLink_highres_imu_message(
+        s.time_usec, *map(_f, s.specific_force), *map(_f, s.rates), *map(_f, mag),
+        pressure, 0.0, alt, 25.0, 0x1FFF, 0)
+
+
+_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mavlink.MAV_SYS_STATUS_AHRS
+)
+
+
+def sys_status(s: Snapshot) -> mavlink.MAVLink_message:
+    """SYS_STATUS: all sensors present, enabled and healthy; battery."""
+    return mavlink.MAVLink_sys_status_message(
+        _SENSORS, _SENSORS, _SENSORS, 100, int(s.battery_voltage() * 1000), -1,
+        int(round(s.battery_remaining * 100)), 0, 0, 0, 0, 0, 0)
+
+
+def extended_sys_state(s: Snapshot) -> mavlink.MAVLink_message:
+    """EXTENDED_SYS_STATE: multicopter, landed state."""
+    return mavlink.MAVLink_extended_sys_state_message(
+        mavlink.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+
+
+def home_position(s: Snapshot) -> mavlink.MAVLink_message:
+    """HOME_POSITION: the geodetic home and its local position."""
+    lat, lon, alt = s.geodetic(s.home)
+    return mavlink.MAVLink_home_position_message(
+        lat, lon, int(alt * 1000), *map(_f, s.home), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+        s.time_usec)
+
+
+def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
+    """GLOBAL_POSITION_INT: geodetic position, altitude above home, NED velocity, heading."""
+    lat, lon, alt = s.geodetic(s.position)
+    rel = float(s.home[2] - s.position[2])
+    hdg = int(round(math.degrees(s.euler()[2]) % 360.0 * 100)) % 36000
+    vx, vy, vz = (int(round(v * 100)) for v in s.velocity)
+    return mavlink.MAVLink_global_position_int_message(
+        s.time_boot_ms, lat, lon, int(alt * 1000), int(rel * 1000), vx, vy, vz, hdg)
+
+
+def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
+    """BATTERY_STATUS: one 4S pack."""
+    cell = int(s.battery_voltage() / _CELLS * 1000)
+    return mavlink.MAVLink_battery_status_message(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
+        [cell] * _CELLS + [65535] * 6, -1, -1, -1, int(round(s.battery_remaining * 100)))
+
+
+Encoder = Callable[[Snapshot], mavlink.MAVLink_message]
+
+# stream name -> (message id, source component, encoder)
+ENCODERS: dict[str, tuple[int, int, Encoder]] = {
+    "HEARTBEAT": (mavlink.MAVLINK_MSG_ID_HEARTBEAT, AUTOPILOT_COMPID, heartbeat),
+    "SYS_STATUS": (mavlink.MAVLINK_MSG_ID_SYS_STATUS, AUTOPILOT_COMPID, sys_status),
+    "EXTENDED_SYS_STATE": (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, AUTOPILOT_COMPID,
+                           extended_sys_state),
+    "HOME_POSITION": (mavlink.MAVLINK_MSG_ID_HOME_POSITION, AUTOPILOT_COMPID, home_position),
+    "BATTERY_STATUS": (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, AUTOPILOT_COMPID, battery_status),
+    "GLOBAL_POSITION_INT": (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, AUTOPILOT_COMPID,
+                            global_position_int),
+    "LOCAL_POSITION_NED": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, AUTOPILOT_COMPID,
+                           local_position_ned),
+    "ATTITUDE": (mavlink.MAVLINK_MSG_ID_ATTITUDE, AUTOPILOT_COMPID, attitude),
+    "ATTITUDE_QUATERNION": (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, AUTOPILOT_COMPID,
+                            attitude_quaternion),
+    "HIGHRES_IMU": (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, AUTOPILOT_COMPID, highres_imu),
+    "ODOMETRY": (mavlink.MAVLINK_MSG_ID_ODOMETRY, AUTOPILOT_COMPID, odometry),
+    # last on purpose: in lockstep the payload ODOMETRY closes every tick's batch
+    PAYLOAD_STREAM: (mavlink.MAVLINK_MSG_ID_ODOMETRY, PAYLOAD_COMPID, payload_odometry),
+}
+
+# Default rates (Hz) per link kind; 0 = off. ``None`` for the payload tracker means "every tick".
+DEFAULT_RATES: dict[str, dict[str, float | None]] = {
+    "offboard": {
+        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
+        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "LOCAL_POSITION_NED": 30.0,
+        "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0,
+        PAYLOAD_STREAM: None,
+    },
+    "gcs": {
+        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
+        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 5.0, "LOCAL_POSITION_NED": 5.0,
+        "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0,
+        PAYLOAD_STREAM: 10.0,
+    },
+}
+
+
+def stream_for(msg_id: int, compid: int) -> str | None:
+    """The stream a SET_MESSAGE_INTERVAL addressed to ``compid`` for ``msg_id`` changes."""
+    for name, (mid, comp, _) in ENCODERS.items():
+        if mid == msg_id and (comp == compid or (compid in (0, AUTOPILOT_COMPID)
+                                                 and comp == AUTOPILOT_COMPID)):
+            return name
+    return None
+
+
+class StreamTable:
+    """Per-link message intervals in simulated time, never shorter than one tick."""
+
+    def __init__(self, kind: str, tick: float) -> None:
+        self.tick = tick
+        self._defaults = {k: self._interval(v) for k, v in DEFAULT_RATES[kind].items()}
+        self.intervals: dict[str, float] = dict(self._defaults)
+        self._next: dict[str, float] = dict.fromkeys(self.intervals, 0.0)
+
+    def _interval(self, hz: float | None) -> float:
+        if hz is None:
+            return self.tick
+        return 0.0 if hz <= 0 else max(1.0 / hz, self.tick)
+
+    def set_interval(self, name: str, interval_us: float, now: float) -> float:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (-1 off, 0 default); returns the interval set (s)."""
+        if interval_us < 0:
+            self.intervals[name] = 0.0
+        elif interval_us == 0:
+            self.intervals[name] = self._defaults[name]
+        else:
+            self.intervals[name] = max(interval_us * 1e-6, self.tick)
+        self._next[name] = now
+        return self.intervals[name]
+
+    def interval_us(self, name: str) -> int:
+        """The current interval (µs) of a stream; -1 when off."""
+        iv = self.intervals[name]
+        return -1 if iv <= 0 else int(round(iv * 1e6))
+
+    def due(self, now: float) -> list[str]:
+        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next."""
+        eps = 1e-9
+        out = []
+        for name, iv in self.intervals.items():
+            if iv > 0 and now + eps >= self._next[name]:
+                out.append(name)
+                nxt = self._next[name] + iv
+                self._next[name] = nxt if nxt > now + eps else now + iv
+        return out
