@@ -72,7 +72,7 @@ def _finite(name: str, value: Sequence[float] | np.ndarray | None, n: int) -> tu
     """``value`` as ``n`` finite floats (zeros for ``None``); a ValueError names it otherwise."""
     if value is None:
         return (0.0,) * n
-    vals = tuple(float(v) for v in np.ravel(value))
+    vals = tuple(np.asarray(value, dtype=float).ravel().tolist())
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
     return vals

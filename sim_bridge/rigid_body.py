@@ -156,11 +156,11 @@ def rk4_step(
     """
     h2 = 0.5 * h
     mode = (c, taut, landed, grounded)
-    k2 = derivative([a + h2 * b for a, b in zip(s, k1, strict=True)], w, *mode)[0]
-    k3 = derivative([a + h2 * b for a, b in zip(s, k2, strict=True)], w, *mode)[0]
-    k4 = derivative([a + h * b for a, b in zip(s, k3, strict=True)], w, *mode)[0]
-    h6 = h / 6.0
+    k2 = derivative([a + h2 * b for a, b in zip(s, k1, strict=False)], w, *mode)[0]
+    k3 = derivative([a + h2 * b for a, b in zip(s, k2, strict=False)], w, *mode)[0]
+    k4 = derivative([a + h * b for a, b in zip(s, k3, strict=False)], w, *mode)[0]
+    h6, h3 = h / 6.0, h / 3.0
     return [
-        a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
-        for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+        a + h6 * (b1 + b4) + h3 * (b2 + b3)
+        for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=False)
     ]

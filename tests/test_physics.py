@@ -58,7 +58,7 @@ def test_unforced_motion_keeps_length_energy_and_momentum(g: float) -> None:
         worst_len = max(worst_len, abs(cable_length(plant) - L))
     t = plant.t
     assert worst_len < 1e-12
-    assert abs(energy(plant, g) - e0) < 1e-6 * max(1.0, abs(e0))
+    assert abs(energy(plant, g) - e0) < 1e-9 * max(1.0, abs(e0))
     np.testing.assert_allclose(momentum(plant), m0 + (M_Q + M_P) * g * t * np.array([0, 0, 1]),
                                atol=1e-9)  # fmt: skip
 
