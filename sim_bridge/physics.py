@@ -195,6 +195,7 @@ class SlungLoadPlant:
         self._t = 0.0
         self._cmd = np.zeros(4)
         self._motors = np.zeros(4)
+        self._motor_input = False  # the held input is motor commands (else a wrench)
         self._w = (0.0,) * 7
         self._tension = 0.0
 
@@ -302,24 +303,26 @@ class SlungLoadPlant:
         Input, held over ``dt``: either ``motors``, normalized commands W (4,) in PX4 quad-X order
         (clamped to [0, 1], NaN to 0, then through the motor lag and the mixer's forward map), or
         ``wrench = [ubar (N), tau1, tau2, tau3 (N m, FRD)]`` applied as is; with neither, the
-        previous input is held. ``d_q`` (3,): disturbance force on the vehicle (N, NED).
+        previous input is held (motor commands keep going through the lag).
+        ``d_q`` (3,): disturbance force on the vehicle (N, NED).
         """
         if motors is not None and wrench is not None:
             raise ValueError("give motors or wrench, not both")
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
         d = _finite("d_q", d_q, 3)
-        lagging = False
         if motors is not None:
             self._cmd, changed = clamp_motor_commands(motors)
             self.motor_commands_clamped += changed
-            lagging = self._tau_motor > 0.0
-            if not lagging:
-                self._motors = self._cmd.copy()
-            self._w = (*self._wrench_of(self._motors), *d)
+            self._motor_input = True
         elif wrench is not None:
             self._w = (*_finite("wrench", wrench, 4), *d)
-        else:
+            self._motor_input = False
+        lagging = self._motor_input and self._tau_motor > 0.0
+        if self._motor_input and not lagging:
+            self._motors = self._cmd.copy()
+            self._w = (*self._wrench_of(self._motors), *d)
+        elif not self._motor_input:
             self._w = (*self._w[:4], *d)
         n = max(1, math.ceil(dt * self.physics_rate_hz - 1e-9))
         h = dt / n

@@ -187,8 +187,9 @@ def test_motor_lag_is_first_order() -> None:
     tau = 0.05
     af = dataclasses.replace(AF, rotors=dataclasses.replace(AF.rotors, time_constant=tau))
     plant = SlungLoadPlant(af)
-    for _ in range(int(round(tau / 0.001))):
-        plant.step(0.001, motors=[0.2, 0.4, 0.6, 0.8])
+    plant.step(0.001, motors=[0.2, 0.4, 0.6, 0.8])
+    for _ in range(int(round(tau / 0.001)) - 1):
+        plant.step(0.001)  # the command is held and keeps going through the lag
     expected = np.array([0.2, 0.4, 0.6, 0.8]) * (1 - math.exp(-1))
     np.testing.assert_allclose(plant.state.motors, expected, rtol=1e-9)
 
