@@ -1,0 +1,273 @@
+"""Code generation for a DEA result: one compiled call returns every quantity the law needs.
+
+Given the extended state xbar (N,) and a desired v_r (m,), :class:`GeneratedLaw` computes in one
+call: the Lie derivatives L_f^k h_i (k = 0..r_i - 1, stacked output by output as in z-tilde
+(3.12)), b = [L_f^{r_i} h_i] and A (3.13), det A, vbar = A^-1 (v_r - b) (solved inside the
+generated code by the adjugate), the original inputs u, and xi_dot (the compensator
+derivatives). The compiled backend is symengine's LLVM ``Lambdify`` with common-subexpression
+elimination; a pure-Python backend (generated source, ``math`` module) is the fallback. Artefacts
+are cached on disk keyed by a hash of the system, so the second start skips derivation and
+compilation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import symengine as se
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from offboard.cache import cache_dir, load_pickle, store_pickle
+from offboard.dea import DEAResult, dynamic_extension, lie_derivative
+
+FORMAT_VERSION = "1"
+BACKENDS = ("auto", "llvm", "python")
+
+
+def _have_llvm() -> bool:
+    from symengine.lib import symengine_wrapper
+
+    return bool(getattr(symengine_wrapper, "have_llvm", False))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each quantity sits in the flat output of a generated law."""
+
+    relative_degree: tuple[int, ...]
+    n_state: int
+    m: int
+    n_xi: int
+
+    @property
+    def n_lie(self) -> int:
+        """Number of Lie derivatives (the z-tilde entries without integral states)."""
+        return sum(self.relative_degree)
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        """Name -> slice of the flat output: lie, b, A, det, vbar, u, xi_dot."""
+        sizes = [("lie", self.n_lie), ("b", self.m), ("A", self.m * self.m), ("det", 1),
+                 ("vbar", self.m), ("u", self.m), ("xi_dot", self.n_xi)]
+        out, start = {}, 0
+        for name, size in sizes:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def size(self) -> int:
+        """Length of the flat output."""
+        return self.n_lie + 3 * self.m + self.m * self.m + 1 + self.n_xi
+
+
+@dataclass
+class LawOutput:
+    """One evaluation of the generated law, split by quantity."""
+
+    lie: np.ndarray  # (sum r,)
+    b: np.ndarray  # (m,)
+    A: np.ndarray  # (m, m)
+    det: float
+    vbar: np.ndarray  # (m,)
+    u: np.ndarray  # (m,)
+    xi_dot: np.ndarray  # (n_xi,)
+
+
+@dataclass
+class GeneratedLaw:
+    """A compiled DEA law. Call :meth:`evaluate` (split output) or :meth:`into` (fast path)."""
+
+    layout: Layout
+    state_names: tuple[str, ...]
+    backend: str
+    key: str
+    pivots: tuple[tuple[int, int], ...]
+    relative_degrees: tuple[tuple[int, ...], ...]
+    _fn: Any = field(repr=False)
+    _source: str | None = field(default=None, repr=False)
+    path: str | None = None
+
+    def __post_init__(self) -> None:
+        self._in = np.zeros(self.layout.n_state + self.layout.m)
+        if self.backend == "python" and self._source is not None:
+            scope: dict[str, Any] = {"math": math}
+            exec(compile(self._source, f"<generated law {self.key}>", "exec"), scope)
+            self._fn = scope["law"]
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("_in", None)
+        if self.backend == "python":
+            state["_fn"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.__post_init__()
+
+    def into(self, xbar: np.ndarray, v_r: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Evaluate into a preallocated flat float64 array ``out`` of length ``layout.size``."""
+        n = self.layout.n_state
+        self._in[:n] = xbar
+        self._in[n:] = v_r
+        if self.backend == "llvm":
+            self._fn.unsafe_real(self._in, out)
+        else:
+            out[:] = self._fn(*self._in)
+        return out
+
+    def evaluate(self, xbar: Sequence[float], v_r: Sequence[float] | None = None) -> LawOutput:
+        """Every quantity at the extended state xbar (N,) for the desired v_r (m,), default 0."""
+        xbar = np.asarray(xbar, dtype=float)
+        if xbar.shape != (self.layout.n_state,):
+            raise ValueError(f"xbar must have shape ({self.layout.n_state},), got {xbar.shape}")
+        v = np.zeros(self.layout.m) if v_r is None else np.asarray(v_r, dtype=float)
+        if v.shape != (self.layout.m,):
+            raise ValueError(f"v_r must have shape ({self.layout.m},), got {v.shape}")
+        flat = self.into(xbar, v, np.empty(self.layout.size))
+        s = self.layout.slices
+        m = self.layout.m
+        return LawOutput(lie=flat[s["lie"]], b=flat[s["b"]], A=flat[s["A"]].reshape(m, m),
+                         det=float(flat[s["det"]][0]), vbar=flat[s["vbar"]], u=flat[s["u"]],
+                         xi_dot=flat[s["xi_dot"]])
+
+
+def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
+    """Symbolic inputs [xbar, v_r] and flat outputs (symengine) of the law for ``result``."""
+    if not result.converged:
+        raise ValueError("the DEA did not converge: there is no linearizing law to generate")
+    m = result.m
+    X = [se.sympify(s) for s in result.x]
+    v_r = [se.Symbol(f"v_r{i + 1}") for i in range(m)]
+    r = result.relative_degree
+    lie = [result.lie_se[i][k] for i in range(m) for k in range(r[i])]
+    b = [result.lie_se[i][r[i]] for i in range(m)]
+    A = [[result.A_se[i][j] for j in range(m)] for i in range(m)]
+    # Solve A vbar = v_r - b by the adjugate of a placeholder matrix with A's structural zeros.
+    ph = sp.Matrix(m, m, lambda i, j: 0 if A[i][j] == 0 else sp.Symbol(f"a_{i}_{j}"))
+    det_ph = ph.det(method="berkowitz")
+    adj_ph = ph.adjugate(method="berkowitz")
+    subs = {se.Symbol(f"a_{i}_{j}"): A[i][j] for i in range(m) for j in range(m) if A[i][j] != 0}
+    det = se.sympify(det_ph).xreplace(subs)
+    adj = [[se.sympify(adj_ph[i, j]).xreplace(subs) for j in range(m)] for i in range(m)]
+    rhs = [v_r[i] - b[i] for i in range(m)]
+    vbar = [sum((adj[i][j] * rhs[j] for j in range(m)), se.Integer(0)) / det for i in range(m)]
+    # Original inputs: undo the extensions from the last step back to the first (3.5).
+    v = list(vbar)
+    for j0, coef, a, a_row, _xi in reversed(result.input_map):
+        others = sum((a_row[j] * v[j] for j in range(m) if j != j0), se.Integer(0))
+        v[j0] = coef - others / a
+    n = result.n
+    xbar_dot = [result.f_se[q] + sum((result.g_se[q][j] * vbar[j] for j in range(m)),
+                                     se.Integer(0)) for q in range(n, len(X))]
+    outputs = lie + b + [e for row in A for e in row] + [det] + vbar + v + xbar_dot
+    layout = Layout(relative_degree=tuple(r), n_state=len(X), m=m, n_xi=len(X) - n)
+    return X + v_r, outputs, layout
+
+
+def system_key(result: DEAResult, backend: str) -> str:
+    """Hash of the extended system (fields, outputs, x0), the backend and the format version."""
+    h = hashlib.sha256()
+    for part in (FORMAT_VERSION, backend, se.__version__, [str(s) for s in result.x],
+                 [str(e) for e in result.f_se], [[str(e) for e in row] for row in result.g_se],
+                 [str(e) for e in result.h_se], result.x0.tolist()):
+        h.update(repr(part).encode())
+    return h.hexdigest()[:20]
+
+
+def _python_source(inputs: list[Any], outputs: list[Any]) -> str:
+    replacements, reduced = se.cse(outputs)
+    names = {s: f"_x{i}" for i, s in enumerate(inputs)}
+    printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
+    lines = ["def law(" + ", ".join(names.values()) + "):"]
+    rename = {sp.sympify(k): sp.Symbol(v) for k, v in names.items()}
+    for sym, expr in replacements:
+        lines.append(f"    {sym} = {printer.doprint(sp.sympify(expr).xreplace(rename))}")
+    body = ", ".join(printer.doprint(sp.sympify(e).xreplace(rename)) for e in reduced)
+    lines.append(f"    return [{body}]")
+    return "\n".join(lines) + "\n"
+
+
+def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -> GeneratedLaw:
+    """Compile the law of a converged DEA result (cached on disk unless ``cache`` is False)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "auto":
+        backend = "llvm" if _have_llvm() else "python"
+    if backend == "llvm" and not _have_llvm():
+        raise ValueError("this symengine build has no LLVM backend; use backend='python'")
+    key = system_key(result, backend)
+    path = cache_dir() / f"law-{key}.pkl"
+    if cache:
+        law = load_pickle(path)
+        if isinstance(law, GeneratedLaw):
+            return law
+    inputs, outputs, layout = law_expressions(result)
+    source = None
+    if backend == "llvm":
+        fn = se.Lambdify(inputs, outputs, backend="llvm", cse=True, opt_level=2)
+    else:
+        source = _python_source(inputs, outputs)
+        fn = None
+    law = GeneratedLaw(layout=layout, state_names=tuple(str(s) for s in result.x),
+                       backend=backend, key=key, pivots=tuple(result.pivots),
+                       relative_degrees=tuple(tuple(r) for r in result.relative_degrees),
+                       _fn=fn, _source=source)
+    if cache:
+        law.path = str(path)
+        store_pickle(path, law)
+    return law
+
+
+def input_key(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
+              k: Any, s: Any, max_steps: int, backend: str) -> str | None:
+    """Hash of a system as given to the DEA, or None when k/s hold callables (not hashable)."""
+    def plain(spec: Any) -> Any:
+        if spec is None:
+            return None
+        items = spec.items() if isinstance(spec, dict) else enumerate(spec)
+        if any(callable(v) for _, v in items):
+            raise TypeError
+        return sorted((str(i), sp.srepr(sp.sympify(v))) for i, v in items)
+
+    try:
+        ks = (plain(k), plain(s))
+    except TypeError:
+        return None
+    point = x0.items() if isinstance(x0, dict) else enumerate(x0)
+    h_ = hashlib.sha256()
+    for part in (FORMAT_VERSION, "input", backend, se.__version__, sp.srepr(sp.Matrix(f)),
+                 sp.srepr(sp.Matrix(g)), sp.srepr(sp.Matrix(h)), [str(v) for v in x],
+                 sorted((str(a), float(b)) for a, b in point), ks, max_steps):
+        h_.update(repr(part).encode())
+    return h_.hexdigest()[:20]
+
+
+def compile_system(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
+                   k: Any = None, s: Any = None, max_steps: int = 10, backend: str = "auto",
+                   cache: bool = True) -> GeneratedLaw:
+    """DEA + code generation in one call; a cache hit skips both (the fast start)."""
+    if backend == "auto":
+        backend = "llvm" if _have_llvm() else "python"
+    key = input_key(f, g, h, x, x0, k, s, max_steps, backend) if cache else None
+    path = cache_dir() / f"sys-{key}.pkl" if key else None
+    if path is not None:
+        law = load_pickle(path)
+        if isinstance(law, GeneratedLaw):
+            return law
+    result = dynamic_extension(f, g, h, x, x0, k=k, s=s, max_steps=max_steps)
+    law = generate_law(result, backend=backend, cache=cache)
+    if path is not None:
+        store_pickle(path, law)
+    return law
+
+
+__all__ = ["GeneratedLaw", "LawOutput", "Layout", "compile_system", "generate_law",
+           "law_expressions", "lie_derivative", "system_key"]
