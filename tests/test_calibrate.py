@@ -205,16 +205,20 @@ def test_bad_input_one_line_error(tmp_path, capsys, case):
     assert not (tmp_path / "out").exists()
 
 
-def test_missing_and_binary_files_via_subprocess(tmp_path):
+def test_missing_file_via_subprocess(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "mixer", str(tmp_path / "nope.csv")],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and "no such file" in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_binary_file(tmp_path, capsys):
     binary = tmp_path / "stand.csv"
     binary.write_bytes(b"\xff\xfe\x00\x81garbage")
-    for path, expected in ((tmp_path / "nope.csv", "no such file"),
-                           (binary, "not UTF-8 text")):
-        proc = subprocess.run([sys.executable, "-m", "mixer", str(path)], capture_output=True,
-                              text=True, cwd=tmp_path, timeout=60)
-        assert proc.returncode == 2
-        lines = proc.stderr.splitlines()
-        assert len(lines) == 1 and expected in lines[0] and "Traceback" not in proc.stderr
+    assert main([str(binary), "--out", str(tmp_path / "out")]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and "not UTF-8 text" in lines[0]
 
 
 def test_bad_options(tmp_path, capsys):
