@@ -1,0 +1,102 @@
+"""DEA toolbox benchmark on the slung-load system: cold derivation, warm start, per-call cost.
+
+Run:  .venv/bin/python benchmarks/bench_dea.py [--calls N] [--skip-sympy]
+
+Prints cold DEA + code generation time (empty cache), warm load time (cache hit, in-process and
+as a fresh process), and the median time per call of the whole generated law (state + v_r ->
+vbar, plus every other output) beside sympy.lambdify(cse=True) on the same expressions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+
+def _median_call_us(fn, calls: int, batch: int = 100) -> float:
+    samples = []
+    for _ in range(max(1, calls // batch)):
+        t = time.perf_counter()
+        for _ in range(batch):
+            fn()
+        samples.append((time.perf_counter() - t) / batch)
+    return statistics.median(samples) * 1e6
+
+
+WARM = """
+import time
+t = time.perf_counter()
+from offboard.codegen import compile_system
+from offboard.systems import slung_load_system
+s = slung_load_system()
+law = compile_system(s.f, s.g, s.h, s.x, s.x0)
+print(time.perf_counter() - t)
+"""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--calls", type=int, default=20000)
+    parser.add_argument("--skip-sympy", action="store_true", help="skip the sympy comparison")
+    args = parser.parse_args()
+    cache = tempfile.mkdtemp(prefix="sls-bench-")
+    os.environ["SLS_CACHE_DIR"] = cache
+
+    t = time.perf_counter()
+    from offboard.systems import slung_load_system
+    system = slung_load_system()
+    t_model = time.perf_counter() - t
+    print(f"model derivation from the Lagrangian (empty cache, once per machine): {t_model:.2f} s")
+
+    from offboard.codegen import compile_system, generate_law, law_expressions
+    from offboard.dea import dynamic_extension
+
+    t = time.perf_counter()
+    result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
+    t_dea = time.perf_counter() - t
+    t = time.perf_counter()
+    law = generate_law(result, cache=False)
+    t_gen = time.perf_counter() - t
+    print(f"cold DEA: {t_dea:.2f} s, code generation ({law.backend}): {t_gen:.2f} s, "
+          f"total {t_dea + t_gen:.2f} s  [target <= 5 s]")
+
+    compile_system(system.f, system.g, system.h, system.x, system.x0)  # populate the cache
+    t = time.perf_counter()
+    compile_system(system.f, system.g, system.h, system.x, system.x0)
+    t_warm = time.perf_counter() - t
+    proc = subprocess.run([sys.executable, "-c", WARM], capture_output=True, text=True,
+                          env=os.environ, check=True)
+    print(f"warm load (cache hit): {t_warm * 1e3:.0f} ms in-process; fresh process, imports "
+          f"and model included: {float(proc.stdout.strip()):.2f} s  [target <= 0.5 s]")
+
+    rng = np.random.default_rng(0)
+    x = result.x0 + rng.uniform(-0.2, 0.2, len(result.x))
+    v_r = rng.normal(size=4)
+    out = np.empty(law.layout.size)
+    us = _median_call_us(lambda: law.into(x, v_r, out), args.calls)
+    print(f"generated law, {args.calls} calls: median {us:.2f} us per call "
+          "(extended state + v_r -> Lie derivatives, b, A, det, vbar, u, xi_dot)  "
+          "[target <= 10 us]")
+
+    if not args.skip_sympy:
+        import sympy as sp
+        inputs, outputs, _ = law_expressions(result)
+        t = time.perf_counter()
+        ref = sp.lambdify([sp.sympify(v) for v in inputs], [sp.sympify(e) for e in outputs],
+                          modules="numpy", cse=True)
+        t_ref = time.perf_counter() - t
+        args_ = [*x, *v_r]
+        ref_us = _median_call_us(lambda: ref(*args_), min(args.calls, 2000), batch=20)
+        print(f"sympy.lambdify(cse=True), same expressions: build {t_ref:.1f} s, "
+              f"median {ref_us:.1f} us per call ({ref_us / us:.0f}x slower)")
+
+
+if __name__ == "__main__":
+    main()
