@@ -438,10 +438,13 @@ class Autopilot:
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                       msg.param7]
         extra: list[Reply] = []
-        if src == PAYLOAD_COMPID:
-            result = self._payload_command(msg.command, params, streams, extra)
-        else:
-            result = self._command(msg.command, params, streams, extra)
+        try:
+            if src == PAYLOAD_COMPID:
+                result = self._payload_command(msg.command, params, streams, extra)
+            else:
+                result = self._command(msg.command, params, streams, extra)
+        except (ValueError, OverflowError):  # NaN or inf where an integer is meant
+            result, extra = DENIED, []
         ack = mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0,
                                                   msg.get_srcSystem(), msg.get_srcComponent())
         return [(ack, src), *extra]
@@ -520,7 +523,7 @@ class Autopilot:
         C = mavlink
         caps = (C.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | C.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+                | C.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
                 | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
         version = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF  # reports PX4 v1.14.0 behaviour
         return C.MAVLink_autopilot_version_message(

@@ -11,8 +11,8 @@ Structure as PX4's ``mc_pos_control`` → ``mc_att_control`` → ``mc_rate_contr
 PX4's torque and thrust setpoints are normalized: thrust 1 is all motors at full command and a
 torque of ±1 on an axis is full differential authority on that axis.
 :meth:`CascadedController.wrench` turns them into newtons and newton-metres for the airframe,
-and the mixer turns those into motor commands. Simplification: the attitude loop uses one quaternion error for all axes (no separate
-yaw weighting).
+and the mixer turns those into motor commands. Simplification: the attitude loop uses one
+quaternion error for all axes (no separate yaw weighting).
 """
 
 from __future__ import annotations
@@ -103,15 +103,21 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ])
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (``np.cross`` is slow on tiny arrays)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _quat_from_body_z_yaw(body_z: np.ndarray, yaw: float) -> np.ndarray:
     """Attitude with body z axis ``body_z`` (unit, NED) and heading ``yaw`` (as PX4's)."""
     y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    body_x = np.cross(y_c, body_z)
+    body_x = _cross(y_c, body_z)
     if body_z[2] < 0.0:
         body_x = -body_x
     n = np.linalg.norm(body_x)
     body_x = np.array([1.0, 0.0, 0.0]) if n < 1e-9 else body_x / n
-    body_y = np.cross(body_z, body_x)
+    body_y = _cross(body_z, body_x)
     R = np.column_stack([body_x, body_y, body_z])
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     if tr > 0.0:
@@ -236,13 +242,13 @@ class CascadedController:
         angle = math.acos(min(1.0, max(-1.0, float(body_z @ up))))
         if angle <= max_tilt:
             return body_z
-        axis = np.cross(up, body_z)
+        axis = _cross(up, body_z)
         n = np.linalg.norm(axis)
         if n < 1e-9:
             return up
         axis /= n
         # rotate the vertical by max_tilt about ``axis`` (Rodrigues, up ⟂ axis)
-        return up * math.cos(max_tilt) + np.cross(axis, up) * math.sin(max_tilt)
+        return up * math.cos(max_tilt) + _cross(axis, up) * math.sin(max_tilt)
 
     def wrench(self, thrust_norm: float, torque_norm: np.ndarray) -> np.ndarray:
         """Physical input ``u = [ū (N), τ (N·m)]`` of normalized thrust and torque."""
