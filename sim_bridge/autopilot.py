@@ -474,7 +474,7 @@ class Autopilot:
                  extra: list[Reply]) -> int:
         C = mavlink
         if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == FORCE_MAGIC
+            force = p[1] == FORCE_MAGIC
             return self.arm(force) if p[0] > 0.5 else self.disarm(force)
         if cmd == C.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

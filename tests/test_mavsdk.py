@@ -1,0 +1,95 @@
+"""A real MAVSDK-Python client (mavsdk 3.x with its bundled mavsdk_server) flies ``sls sim``.
+
+It connects as to PX4 SITL (``udpin://`` on the port the emulator sends to), reads position,
+attitude, armed state and flight mode, arms, starts offboard with ``set_actuator_control``
+(which MAVSDK sends as SET_ACTUATOR_CONTROL_TARGET, group 0, at 20 Hz) and stops it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+import subprocess
+import sys
+
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk")
+from mavsdk import System  # noqa: E402
+from mavsdk.offboard import ActuatorControl, ActuatorControlGroup  # noqa: E402
+from mavsdk.telemetry import FlightMode  # noqa: E402
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def _first(aiter, pred=lambda _: True, timeout: float = 10.0):
+    async def run():
+        async for item in aiter:
+            if pred(item):
+                return item
+        return None
+
+    return await asyncio.wait_for(run(), timeout)
+
+
+async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
+    drone = System(port=grpc_port)
+    await drone.connect(system_address=f"udpin://127.0.0.1:{client_port}")
+    out: dict[str, object] = {}
+    try:
+        await _first(drone.core.connection_state(), lambda s: s.is_connected, 15.0)
+        out["position"] = await _first(drone.telemetry.position())
+        out["attitude"] = await _first(drone.telemetry.attitude_euler())
+        out["armed_before"] = await _first(drone.telemetry.armed())
+        out["mode_before"] = await _first(drone.telemetry.flight_mode())
+        await drone.action.arm()
+        out["armed"] = await _first(drone.telemetry.armed(), bool)
+        idle = ActuatorControl([ActuatorControlGroup([0.2, 0.2, 0.2, 0.2] + [0.0] * 4),
+                                ActuatorControlGroup([math.nan] * 8)])
+        await drone.offboard.set_actuator_control(idle)
+        await asyncio.sleep(1.3)  # PX4's rule: > 2 Hz for about 1 s before OFFBOARD
+        await drone.offboard.start()
+        out["mode_offboard"] = await _first(drone.telemetry.flight_mode(),
+                                            lambda m: m == FlightMode.OFFBOARD)
+        await drone.offboard.stop()
+        out["mode_after"] = await _first(drone.telemetry.flight_mode(),
+                                         lambda m: m == FlightMode.HOLD)
+        await drone.action.disarm()
+        out["disarmed"] = await _first(drone.telemetry.armed(), lambda a: not a)
+    finally:
+        drone._stop_mavsdk_server()
+    return out
+
+
+def test_mavsdk_client_reads_arms_and_runs_actuator_offboard() -> None:
+    client_port, sim_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
+    grpc_port = _free_port(socket.SOCK_STREAM)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge", "--no-gcs", "--quiet", "--offboard-port",
+         str(sim_port), "--offboard-remote", str(client_port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        out = asyncio.run(asyncio.wait_for(_fly(client_port, grpc_port), 60))
+        assert proc.poll() is None, "emulator exited"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    pos = out["position"]
+    assert pos.latitude_deg == pytest.approx(47.397742, abs=1e-5)
+    assert pos.relative_altitude_m == pytest.approx(0.0, abs=0.05)
+    att = out["attitude"]
+    assert abs(att.roll_deg) < 1 and abs(att.pitch_deg) < 1
+    assert out["armed_before"] is False and out["mode_before"] == FlightMode.HOLD
+    assert out["armed"] is True
+    assert out["mode_offboard"] == FlightMode.OFFBOARD
+    assert out["mode_after"] == FlightMode.HOLD
+    assert out["disarmed"] is False
