@@ -204,6 +204,11 @@ def _run_sitl(ns: argparse.Namespace, airframe) -> int:
                         physics_rate_hz=ns.physics_rate,
                         options=StartOptions(start=ns.start, load_altitude=ns.altitude,
                                              wind=ns.wind, gust=ns.gust, seed=ns.seed))
+    def _stop(signum: int, frame: object) -> None:
+        sim.stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
     if not ns.quiet:
         print(f"sls sim: PX4 simulator API on tcp {LOCALHOST}:{sim.port}, waiting for PX4",
               file=sys.stderr, flush=True)
