@@ -1,0 +1,586 @@
+"""The offboard MAVLink client (pymavlink): link, telemetry, commands, output stages, flight plan.
+
+The client is a companion computer (HEARTBEAT as ``MAV_TYPE_ONBOARD_CONTROLLER``, component
+``MAV_COMP_ID_ONBOARD_COMPUTER``) on one UDP link to a PX4 autopilot or the emulated one. It
+needs per control step: the vehicle's ODOMETRY (position, attitude, FRD velocity and body rates)
+from the autopilot and the load's ODOMETRY (position, NED velocity) from the payload tracker
+(component :data:`PAYLOAD_COMPID`); it asks for both at the control rate and turns the other
+high-rate streams of its link off.
+
+The loop is driven by the load samples: each new sample (its ``time_usec`` is the clock) gives
+one control step and one command. Against a lockstep simulator each command advances simulated
+time by one tick, so the same loop runs as fast as both sides compute; against a real-time
+autopilot it runs at the telemetry rate.
+
+:meth:`MavlinkClient.fly` is the flight plan: arm, take off (the load lifts off the ground),
+stream the guidance's commands for :data:`PRESTREAM_S`, OFFBOARD, the guidance for its duration,
+LAND, wait for the landed state, disarm. The link watchdog aborts to the autopilot's LAND when
+its heartbeat is lost (:data:`HEARTBEAT_TIMEOUT_S`), the state goes stale
+(:data:`STALE_S`), or the autopilot leaves OFFBOARD.
+
+Output stages (how a command reaches the vehicle) are small swappable classes with a
+``send(command)``: :class:`ActuatorOutput` (motor commands W̃ as SET_ACTUATOR_CONTROL_TARGET
+group 0, the emulator's and PX4 ≤ 1.13's motor-level path; PX4 ≥ 1.14 needs uXRCE-DDS
+ActuatorMotors instead) and :class:`PositionTargetOutput` (SET_POSITION_TARGET_LOCAL_NED).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import select
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from offboard.estimation import Estimate, estimate, quat_to_rotation  # noqa: E402
+from offboard.flight_log import FlightLog  # noqa: E402
+
+AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
+PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # the payload tracker (197)
+CLIENT_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+
+# PX4 custom modes (px4_custom_mode.h): main mode bits 16-23, sub mode bits 24-31.
+MAIN_AUTO, MAIN_OFFBOARD = 4, 6
+SUB_TAKEOFF, SUB_LOITER, SUB_LAND = 2, 3, 6
+MODE_NAMES = {(1, 0): "Manual", (2, 0): "Altitude", (3, 0): "Position", (5, 0): "Acro",
+              (6, 0): "Offboard", (7, 0): "Stabilized", (4, 1): "Ready", (4, 2): "Takeoff",
+              (4, 3): "Hold", (4, 4): "Mission", (4, 5): "Return", (4, 6): "Land"}
+
+HEARTBEAT_TIMEOUT_S = 3.0  # s without an autopilot heartbeat (autopilot clock), or without
+#                            any autopilot message (wall clock): link lost
+STALE_S = 0.5  # wall clock without a new load sample: state stale
+RESEND_S = 0.05  # wall clock: repeat the last command when no sample came (lost datagram)
+COMMAND_TIMEOUT_S = 0.5  # wall clock per COMMAND_LONG attempt
+COMMAND_TRIES = 3
+MODE_LAG_S = 0.3  # simulated s after the OFFBOARD ACK before a heartbeat must show it
+PRESTREAM_S = 1.2  # simulated s of setpoints before OFFBOARD (PX4 needs > 2 Hz for 1 s)
+TAKEOFF_TIMEOUT_S = 30.0  # simulated s
+LAND_TIMEOUT_S = 40.0  # simulated s
+SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this speed
+SETTLE_S = 1.0  # ... for this long (simulated s)
+
+_POS_ONLY = 0b0000_1111_1111_1000  # SET_POSITION_TARGET type_mask: position (+yaw) only
+_PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
+
+
+class FlightError(RuntimeError):
+    """The flight could not go on (link lost, stale state, command refused, unsafe command)."""
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """(mode, host, port) of ``udpin:HOST:PORT`` / ``udpin://HOST:PORT`` / ``udp://HOST:PORT``
+    (listen, as MAVSDK's ``udp://``) or ``udpout:HOST:PORT`` / ``udpout://`` (send first)."""
+    scheme, sep, rest = url.partition(":")
+    rest = rest[2:] if rest.startswith("//") else rest
+    host, _, port_s = rest.rpartition(":")
+    modes = {"udpin": "in", "udp": "in", "udpout": "out"}
+    if not sep or scheme not in modes or not port_s.isdigit() or not 0 < int(port_s) < 65536:
+        raise ValueError(f"bad --connect URL {url!r}: expected udpin://HOST:PORT or "
+                         "udpout://HOST:PORT")
+    return modes[scheme], host or "0.0.0.0", int(port_s)
+
+
+class UdpLink:
+    """One UDP MAVLink 2 link: binds ``bind`` and sends to ``remote`` (or, listening, to the
+    latest sender). Each datagram is parsed on its own."""
+
+    def __init__(self, bind: tuple[str, int], remote: tuple[str, int] | None,
+                 sysid: int = 1) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        try:
+            self.sock.bind(bind)
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(f"cannot bind UDP {bind[0]}:{bind[1]} ({exc.strerror})") from None
+        self.sock.setblocking(False)
+        self.remote = remote
+        self._follow = remote is None
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=CLIENT_COMPID)
+        self.mav.robust_parsing = True
+        self._rx = mavlink.MAVLink(None)
+        self._rx.robust_parsing = True
+
+    @classmethod
+    def from_url(cls, url: str) -> UdpLink:
+        """A link for a ``--connect`` URL (see :func:`parse_url`)."""
+        mode, host, port = parse_url(url)
+        if mode == "in":
+            return cls((host, port), None)
+        return cls(("0.0.0.0", 0), (host, port))
+
+    @property
+    def port(self) -> int:
+        """The local UDP port."""
+        return int(self.sock.getsockname()[1])
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Encode and send (dropped while no peer is known)."""
+        if self.remote is None:
+            return
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        with contextlib.suppress(OSError):  # peer gone or buffer full: UDP drops it
+            self.sock.sendto(buf, self.remote)
+
+    def receive(self, timeout: float) -> list[mavlink.MAVLink_message]:
+        """Messages that arrive within ``timeout`` s (wall); returns as soon as some did."""
+        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
+        out: list[mavlink.MAVLink_message] = []
+        if not ready:
+            return out
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:
+                continue
+            p = self._rx
+            p.buf, p.buf_index = bytearray(), 0
+            p.expected_length = mavlink.HEADER_LEN_V1 + 2
+            try:
+                msgs = p.parse_buffer(data) or []
+            except mavlink.MAVError:
+                continue
+            good = [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")]
+            if good and self._follow:
+                self.remote = addr
+            out.extend(good)
+
+    def close(self) -> None:
+        """Release the socket."""
+        self.sock.close()
+
+
+@dataclass
+class Telemetry:
+    """The latest of everything the client listens to (SI units, NED/FRD)."""
+
+    t: float = math.nan  # time of the latest load sample, s (autopilot clock)
+    load_samples: int = 0
+    p_load: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    v_load: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    t_vehicle: float = math.nan
+    p_vehicle: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    v_vehicle: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0, 0, 0]))
+    rates: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sysid: int = 0
+    autopilot_wall: float = -math.inf  # wall clock of the latest autopilot message, s
+    heartbeat_t: float = math.nan  # autopilot clock (latest load sample) at the heartbeat, s
+    custom_mode: int = 0
+    armed: bool = False
+    landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
+    home: np.ndarray | None = None
+    home_amsl: float = math.nan
+    acks: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def mode(self) -> tuple[int, int]:
+        """PX4 (main, sub) mode of the latest heartbeat."""
+        main = (self.custom_mode >> 16) & 0xFF
+        sub = (self.custom_mode >> 24) & 0xFF if main == MAIN_AUTO else 0
+        return main, sub
+
+    @property
+    def mode_name(self) -> str:
+        """Readable flight mode."""
+        return MODE_NAMES.get(self.mode, f"mode{self.mode}")
+
+    def has_state(self) -> bool:
+        """A load sample and a vehicle sample have both arrived."""
+        return self.load_samples > 0 and math.isfinite(self.t_vehicle)
+
+
+class OutputStage(Protocol):
+    """How a command reaches the vehicle."""
+
+    def send(self, command: np.ndarray) -> None: ...
+
+
+class ActuatorOutput:
+    """Motor commands W̃ (4,) in [0, 1], PX4 motor order → SET_ACTUATOR_CONTROL_TARGET group 0.
+
+    Non-finite commands are refused (:class:`FlightError`); rounding just outside [0, 1] is
+    clipped. This is the one piece to swap for PX4 ≥ 1.14 (uXRCE-DDS ActuatorMotors).
+    """
+
+    name = "SET_ACTUATOR_CONTROL_TARGET"
+
+    def __init__(self, client: MavlinkClient) -> None:
+        self.client = client
+
+    def send(self, command: np.ndarray) -> None:
+        """Send W̃ (4,)."""
+        W = np.asarray(command, dtype=float).reshape(4)
+        if not np.all(np.isfinite(W)) or np.any(W < -1e-6) or np.any(W > 1 + 1e-6):
+            raise FlightError(f"refusing to send motor commands {W}")
+        W = np.clip(W, 0.0, 1.0)
+        c = self.client
+        controls = [float(w) for w in W] + [0.0] * 4
+        c.send(mavlink.MAVLink_set_actuator_control_target_message(
+            c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, controls),
+            W=W)
+
+
+class PositionTargetOutput:
+    """Vehicle setpoint (10,) = [position (3) m, velocity (3) m/s, acceleration (3) m/s², yaw
+    rad], NED → SET_POSITION_TARGET_LOCAL_NED (PX4's own cascaded controller flies it)."""
+
+    name = "SET_POSITION_TARGET_LOCAL_NED"
+
+    def __init__(self, client: MavlinkClient) -> None:
+        self.client = client
+
+    def send(self, command: np.ndarray) -> None:
+        """Send the setpoint (10,)."""
+        s = np.asarray(command, dtype=float).reshape(10)
+        if not np.all(np.isfinite(s)):
+            raise FlightError(f"refusing to send a non-finite setpoint {s}")
+        self.client.position_target(s, _PVA_YAW)
+
+
+class Guidance(Protocol):
+    """What the flight plan flies: a reference of ``duration`` s after OFFBOARD entry."""
+
+    duration: float
+    output: OutputStage
+
+    def start(self, est: Estimate) -> None:
+        """Fix the reference from the state when the pre-stream begins."""
+
+    def step(self, tau: float, est: Estimate) -> dict:
+        """One control step at reference time ``tau`` (s since OFFBOARD; 0 while
+        pre-streaming): what to send (``command``, for ``output``) and to log (``err`` (m),
+        ``ref`` (4,) at least)."""
+
+
+Progress = Callable[[float, str, dict], None]
+
+
+class MavlinkClient:
+    """The companion computer on one link (see the module docstring)."""
+
+    def __init__(self, link: UdpLink, log: FlightLog, cable_length: float,
+                 rate_hz: float = 250.0) -> None:
+        self.link = link
+        self.log = log
+        self.L = float(cable_length)
+        self.rate_hz = float(rate_hz)
+        self.tel = Telemetry()
+        self.target_system = 1
+        self._last_hb_sent = -math.inf
+        self._resend: Callable[[], None] | None = None
+        self.statustext: list[str] = []
+        self.phase = "connect"
+
+    # ------------------------------------------------------------------ wire
+    def time_usec(self) -> int:
+        """The autopilot clock of the latest sample, µs (0 before any)."""
+        t = self.tel.t
+        return int(round(t * 1e6)) if math.isfinite(t) else 0
+
+    def send(self, msg: mavlink.MAVLink_message, **logged: object) -> None:
+        """Send ``msg`` and log it (``logged`` replaces the decoded fields when given)."""
+        self.link.send(msg)
+        fields = logged or {k: getattr(msg, k) for k in msg.get_fieldnames()}
+        self.log.write("cmd", self.tel.t, msg=msg.get_type(), **fields)
+
+    def heartbeat(self) -> None:
+        """Our HEARTBEAT (1 Hz wall clock, as a companion computer)."""
+        now = time.monotonic()
+        if now - self._last_hb_sent >= 1.0:
+            self._last_hb_sent = now
+            self.link.send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE, 3))
+
+    def position_target(self, s: np.ndarray, type_mask: int) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED from [p (3), v (3), a (3), yaw] (10,)."""
+        self.send(mavlink.MAVLink_set_position_target_local_ned_message(
+            int(self.time_usec() // 1000) & 0xFFFFFFFF, self.target_system, AUTOPILOT_COMPID,
+            mavlink.MAV_FRAME_LOCAL_NED, type_mask, *(float(v) for v in s[:9]), float(s[9]),
+            0.0), p=s[:3], v=s[3:6], a=s[6:9], yaw=s[9])
+
+    def keepalive(self) -> None:
+        """A position target at the vehicle's position: keeps a lockstep clock moving while the
+        autopilot flies (take-off, land); ignored outside OFFBOARD."""
+        p = self.tel.p_vehicle
+        s = np.zeros(10)
+        s[:3] = p if np.all(np.isfinite(p)) else 0.0
+        self.position_target(s, _POS_ONLY)
+
+    def _handle(self, msg: mavlink.MAVLink_message) -> bool:
+        """Update the telemetry from one message and log it; True for a new load sample."""
+        kind = msg.get_type()
+        src = msg.get_srcComponent()
+        tel, t = self.tel, self.tel.t
+        if kind == "ODOMETRY":
+            pos = np.array([msg.x, msg.y, msg.z])
+            vel = np.array([msg.vx, msg.vy, msg.vz])
+            ts = msg.time_usec * 1e-6
+            if src == PAYLOAD_COMPID:
+                if math.isfinite(tel.t) and ts <= tel.t:
+                    return False
+                tel.t, tel.p_load, tel.v_load = ts, pos, vel
+                tel.load_samples += 1
+                self.log.write("tel", ts, msg="LOAD_ODOMETRY", src=src, p=pos, v=vel)
+                return True
+            if src == AUTOPILOT_COMPID:
+                tel.autopilot_wall = time.monotonic()
+                q = np.array(msg.q, dtype=float)
+                if msg.child_frame_id in (mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_BODY_NED):
+                    vel = quat_to_rotation(q) @ vel
+                tel.t_vehicle, tel.p_vehicle, tel.v_vehicle, tel.quat = ts, pos, vel, q
+                tel.rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed])
+                self.log.write("tel", ts, msg="ODOMETRY", src=src, p=pos, v=vel, q=q,
+                               w=tel.rates)
+            return False
+        if src != AUTOPILOT_COMPID and kind != "STATUSTEXT":
+            return False
+        tel.autopilot_wall = time.monotonic()
+        if kind == "HEARTBEAT":
+            if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+                return False
+            tel.sysid = msg.get_srcSystem()
+            tel.heartbeat_t = t
+            tel.custom_mode = msg.custom_mode
+            tel.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.log.write("tel", t, msg=kind, mode=tel.mode_name, armed=tel.armed,
+                           custom_mode=msg.custom_mode, system_status=msg.system_status)
+        elif kind == "EXTENDED_SYS_STATE":
+            tel.landed_state = msg.landed_state
+            self.log.write("tel", t, msg=kind, landed_state=msg.landed_state)
+        elif kind == "HOME_POSITION":
+            tel.home = np.array([msg.x, msg.y, msg.z])
+            tel.home_amsl = msg.altitude * 1e-3
+            self.log.write("tel", t, msg=kind, p=tel.home, altitude=tel.home_amsl)
+        elif kind == "COMMAND_ACK":
+            tel.acks[msg.command] = msg.result
+            self.log.write("tel", t, msg=kind, command=msg.command, result=msg.result)
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            text = text.split("\x00", 1)[0]
+            self.statustext.append(text)
+            self.log.write("tel", t, msg=kind, severity=msg.severity, text=text)
+        return False
+
+    def poll(self, timeout: float) -> bool:
+        """Receive for up to ``timeout`` s (wall); True as soon as a new load sample came."""
+        self.heartbeat()
+        fresh = False
+        deadline = time.monotonic() + timeout
+        while True:
+            for m in self.link.receive(deadline - time.monotonic()):
+                fresh = self._handle(m) or fresh
+            if fresh or time.monotonic() >= deadline:
+                return fresh
+
+    def check_link(self) -> None:
+        """Raise :class:`FlightError` when the autopilot's heartbeat is lost."""
+        tel = self.tel
+        if (time.monotonic() - tel.autopilot_wall > HEARTBEAT_TIMEOUT_S
+                or tel.t - tel.heartbeat_t > HEARTBEAT_TIMEOUT_S):
+            raise FlightError("autopilot heartbeat lost")
+
+    def next_sample(self) -> None:
+        """Wait for the next load sample, repeating the last command every :data:`RESEND_S`;
+        raise :class:`FlightError` when none comes for :data:`STALE_S` or the link is lost."""
+        start = time.monotonic()
+        while not self.poll(RESEND_S):
+            self.check_link()
+            if time.monotonic() - start > STALE_S:
+                raise FlightError(f"state stale: no load sample for {STALE_S} s")
+            if self._resend is not None:
+                self._resend()
+
+    def command(self, cmd: int, *params: float, accept_rejected: bool = False) -> int:
+        """COMMAND_LONG to the autopilot, resent up to :data:`COMMAND_TRIES` times; the
+        MAV_RESULT. Raises :class:`FlightError` when no COMMAND_ACK comes."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for confirmation in range(COMMAND_TRIES):
+            self.tel.acks.pop(cmd, None)
+            self.send(mavlink.MAVLink_command_long_message(
+                self.target_system, AUTOPILOT_COMPID, cmd, confirmation, *p),
+                command=cmd, params=p)
+            deadline = time.monotonic() + COMMAND_TIMEOUT_S
+            while time.monotonic() < deadline:
+                self.poll(deadline - time.monotonic())
+                if cmd in self.tel.acks:
+                    return self.tel.acks[cmd]
+        raise FlightError(f"no COMMAND_ACK for command {cmd}")
+
+    def require(self, what: str, cmd: int, *params: float) -> None:
+        """:meth:`command`, raising :class:`FlightError` unless it is ACCEPTED."""
+        result = self.command(cmd, *params)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            why = f" ({self.statustext[-1]})" if self.statustext else ""
+            raise FlightError(f"{what} refused: MAV_RESULT {result}{why}")
+
+    # ------------------------------------------------------------------ set-up
+    def connect(self, timeout: float = 15.0) -> None:
+        """Wait for the autopilot's heartbeat, set the message intervals, get the home
+        position and a first state (kicking a lockstep clock with keep-alives)."""
+        deadline = time.monotonic() + timeout
+        while self.tel.sysid == 0:
+            if time.monotonic() > deadline:
+                raise FlightError(f"no autopilot heartbeat within {timeout:.0f} s")
+            # ask for one at once (a simulator paused in lockstep would send it only later)
+            self.link.send(mavlink.MAVLink_command_long_message(
+                0, AUTOPILOT_COMPID, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
+            self.poll(0.2)
+        self.target_system = self.tel.sysid
+        self.link.mav.srcSystem = self.tel.sysid
+        self.log.write("event", self.tel.t, text=f"autopilot system {self.tel.sysid} found")
+        period_us = 1e6 / self.rate_hz
+        C = mavlink
+        intervals = [(C.MAVLINK_MSG_ID_ODOMETRY, period_us), (C.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                     1e5)] + [(m, -1) for m in (
+                         C.MAVLINK_MSG_ID_ATTITUDE, C.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                         C.MAVLINK_MSG_ID_LOCAL_POSITION_NED, C.MAVLINK_MSG_ID_HIGHRES_IMU,
+                         C.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)]
+        for msg_id, us in intervals:
+            self.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, us)
+        self._payload_interval(period_us)
+        self.command(C.MAV_CMD_REQUEST_MESSAGE, C.MAVLINK_MSG_ID_HOME_POSITION)
+        self._resend = self.keepalive
+        self.keepalive()
+        while not self.tel.has_state() or self.tel.home is None:
+            self.next_sample()
+            self.keepalive()
+
+    def _payload_interval(self, period_us: float) -> None:
+        self.send(mavlink.MAVLink_command_long_message(
+            self.target_system, PAYLOAD_COMPID, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, 0, 0, 0, 0, 0),
+            command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, target=PAYLOAD_COMPID)
+
+    def estimate(self) -> Estimate:
+        """The thesis state from the latest samples."""
+        t = self.tel
+        return estimate(t.quat, t.rates, t.p_vehicle, t.v_vehicle, t.p_load, t.v_load, self.L)
+
+    # ------------------------------------------------------------------ flight plan
+    def _phase(self, name: str) -> None:
+        self.phase = name
+        self.log.write("event", self.tel.t, text=f"phase {name}")
+
+    def _fly_autopilot(self, done: Callable[[], bool], timeout: float, what: str) -> None:
+        """Keep the clock moving with keep-alives until ``done()`` (simulated ``timeout`` s)."""
+        t0 = self.tel.t
+        self._resend = self.keepalive
+        while not done():
+            if self.tel.t - t0 > timeout:
+                raise FlightError(f"{what} not reached within {timeout:.0f} s")
+            self.keepalive()
+            self.next_sample()
+            self.check_link()
+
+    def fly(self, guidance: Guidance, takeoff_rel_alt: float,
+            progress: Progress | None = None) -> None:
+        """The flight plan (see the module docstring); raises :class:`FlightError` on abort
+        after handing the vehicle to the autopilot's LAND (see :meth:`abort`)."""
+        C = mavlink
+        self._phase("arm")
+        for _ in range(10):
+            if self.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1) == C.MAV_RESULT_ACCEPTED:
+                break
+            self.keepalive()
+            self.next_sample()
+        else:
+            raise FlightError("arming refused" + (f": {self.statustext[-1]}"
+                                                  if self.statustext else ""))
+        self._phase("takeoff")
+        alt = self.tel.home_amsl + takeoff_rel_alt
+        self.require("take-off", C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                     alt)
+        settled = [math.inf]
+
+        def airborne() -> bool:
+            tel = self.tel
+            lifted = (tel.mode != (MAIN_AUTO, SUB_TAKEOFF)
+                      and tel.landed_state == C.MAV_LANDED_STATE_IN_AIR
+                      and not self.estimate().slack
+                      and float(np.linalg.norm(tel.v_load)) < SETTLE_SPEED)
+            if not lifted:
+                settled[0] = math.inf
+                return False
+            settled[0] = min(settled[0], tel.t)
+            return tel.t - settled[0] >= SETTLE_S
+
+        self._fly_autopilot(airborne, TAKEOFF_TIMEOUT_S, "take-off (load lifted, settled)")
+        self._phase("prestream")
+        guidance.start(self.estimate())
+        t_stream = self.tel.t
+        self._resend = None
+        while self.tel.t - t_stream < PRESTREAM_S:
+            self._step(guidance, 0.0, progress)
+        self.require("OFFBOARD", C.MAV_CMD_DO_SET_MODE, C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                     MAIN_OFFBOARD)
+        self._phase("offboard")
+        t_off = self.tel.t
+        dt = 1.0 / self.rate_hz
+        next_t = t_off
+        while self.tel.t - t_off < guidance.duration - 1e-9:
+            if self.tel.t >= next_t - 1e-9:
+                self._step(guidance, self.tel.t - t_off, progress)
+                next_t += dt
+            else:  # the autopilot ticks faster than we control: hold the last command
+                self._resend()
+                self.next_sample()
+            if self.tel.heartbeat_t > t_off + MODE_LAG_S and self.tel.mode != (MAIN_OFFBOARD, 0):
+                raise FlightError(f"autopilot left OFFBOARD ({self.tel.mode_name})")
+        self.land()
+
+    def _step(self, guidance: Guidance, tau: float, progress: Progress | None) -> None:
+        est = self.estimate()
+        rec = guidance.step(tau, est)
+        cmd = rec.pop("command")
+        guidance.output.send(cmd)
+        self._resend = lambda: guidance.output.send(cmd)
+        self.log.write("step", self.tel.t, phase=self.phase, tau=tau, x=est.x,
+                       cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
+                       mode=self.tel.mode_name, **rec)
+        if progress is not None:
+            progress(self.tel.t, self.tel.mode_name, rec)
+        self.next_sample()
+        self.check_link()
+
+    def land(self) -> None:
+        """LAND, wait for the landed state (EXTENDED_SYS_STATE), disarm."""
+        C = mavlink
+        self._phase("land")
+        self.require("LAND", C.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan,
+                     math.nan)
+        self._fly_autopilot(lambda: self.tel.landed_state == C.MAV_LANDED_STATE_ON_GROUND,
+                            LAND_TIMEOUT_S, "landed state")
+        self._phase("disarm")
+        if self.tel.armed:
+            result = self.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            if result != C.MAV_RESULT_ACCEPTED and self.tel.armed:
+                raise FlightError(f"disarm refused: MAV_RESULT {result}")
+        self._fly_autopilot(lambda: not self.tel.armed, 5.0, "disarmed heartbeat")
+        self._phase("done")
+
+    def abort(self, reason: str) -> bool:
+        """Hand the vehicle to the autopilot's LAND and see it down; True if it landed and
+        disarmed. Never raises."""
+        self.log.write("event", self.tel.t, text=f"abort: {reason}")
+        try:
+            self.land()
+            return True
+        except FlightError as exc:
+            self.log.write("event", self.tel.t, text=f"abort: landing not confirmed: {exc}")
+            return False
