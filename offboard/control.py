@@ -1,0 +1,149 @@
+"""What every controller shares: its output type, its interface, and a closed-loop simulation.
+
+A controller is built with the vehicle's :class:`~mixer.airframe.Body`, a trajectory (see
+:mod:`offboard.trajectory`) and a rate; ``reset(t, x)`` starts it at a thesis state ``x`` (16,),
+and ``ctrl(t, x)`` returns a :class:`ControlOutput`. :func:`simulate` closes the loop around any
+plant with the thesis-state interface (``set_thesis_state``, ``thesis_state``,
+``step(dt, wrench=u)``), e.g. :class:`ModelPlant` here or the independent simulator's plant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from mixer.airframe import Body
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One control decision.
+
+    ``u`` (4,): [ubar (N, thrust along -body z), tau1, tau2, tau3 (N m, FRD)], always finite.
+    ``degraded``: the law had to fall back (near a singular point, saturation, invalid input).
+    ``status``: "" or a short reason.
+    """
+
+    u: np.ndarray
+    degraded: bool = False
+    status: str = ""
+
+    def __post_init__(self) -> None:
+        u = np.array(self.u, dtype=float).reshape(4)
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"control output must be finite, got {u}")
+        object.__setattr__(self, "u", u)
+
+
+def hover_output(body: Body, status: str) -> ControlOutput:
+    """The trim input (ubar = (m_q + m_p) g, tau = 0), flagged degraded with ``status``."""
+    return ControlOutput(np.array([(body.m_q + body.m_p) * body.g, 0.0, 0.0, 0.0]), True, status)
+
+
+class Controller(Protocol):
+    """The interface shared by the DEA and the geometric controllers."""
+
+    rate_hz: float
+
+    def reset(self, t: float, x: np.ndarray) -> None: ...
+
+    def __call__(self, t: float, x: np.ndarray) -> ControlOutput: ...
+
+
+class Plant(Protocol):
+    """A simulated vehicle in thesis coordinates."""
+
+    def set_thesis_state(self, x: np.ndarray) -> None: ...
+
+    def thesis_state(self) -> np.ndarray: ...
+
+    def step(self, dt: float, *, wrench: np.ndarray) -> None: ...
+
+
+class ModelPlant:
+    """``offboard.model``'s SLS (2.17) integrated with fixed-step RK4 (``substep`` s).
+
+    The controller's own model as a plant: for fast gain studies; the independent simulator
+    (``sim_bridge``) is the plant to trust for results.
+    """
+
+    def __init__(self, body: Body | None = None, substep: float = 0.002) -> None:
+        from offboard.model import slung_load
+
+        self._model = slung_load(body)
+        self._h = float(substep)
+        self._x = np.zeros(16)
+
+    def set_thesis_state(self, x: np.ndarray) -> None:
+        self._x = np.array(x, dtype=float).reshape(16)
+
+    def thesis_state(self) -> np.ndarray:
+        return self._x.copy()
+
+    def step(self, dt: float, *, wrench: np.ndarray) -> None:
+        f = self._model.xdot
+        n = max(1, int(np.ceil(dt / self._h - 1e-9)))
+        h = dt / n
+        x = self._x
+        for _ in range(n):
+            k1 = f(x, wrench)
+            k2 = f(x + h / 2 * k1, wrench)
+            k3 = f(x + h / 2 * k2, wrench)
+            k4 = f(x + h * k3, wrench)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self._x = x
+
+
+@dataclass(frozen=True)
+class Run:
+    """A closed-loop run sampled at the control rate: ``t`` (N,) s, ``x`` (N, 16) thesis states,
+    ``u`` (N, 4) inputs applied from t[i] on, ``degraded`` (N,) flags."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    degraded: np.ndarray
+
+
+def simulate(controller: Controller, plant: Plant, x0: np.ndarray, duration: float) -> Run:
+    """Run ``controller`` on ``plant`` from thesis state ``x0`` (16,) for ``duration`` s.
+
+    The controller is called every 1 / rate_hz s and its input held in between (zero-order
+    hold). Raises ValueError if the plant state stops being finite.
+    """
+    dt = 1.0 / controller.rate_hz
+    n = int(round(duration / dt))
+    plant.set_thesis_state(np.asarray(x0, dtype=float))
+    ts, xs, us, flags = [], [], [], []
+    controller.reset(0.0, plant.thesis_state())
+    for i in range(n + 1):
+        t = i * dt
+        x = plant.thesis_state()
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"plant state is not finite at t = {t:.3f} s")
+        out = controller(t, x)
+        ts.append(t)
+        xs.append(x)
+        us.append(out.u)
+        flags.append(out.degraded)
+        if i < n:
+            plant.step(dt, wrench=out.u)
+    return Run(np.array(ts), np.array(xs), np.array(us), np.array(flags))
+
+
+def step_metrics(t: np.ndarray, e: np.ndarray, band: float = 0.1) -> tuple[float, float]:
+    """(settling time s, overshoot fraction) of an error signal ``e`` (N,) decaying to 0.
+
+    Settling: the last time |e| is outside ``band`` |e(0)|; overshoot: the largest excursion to
+    the other side of 0, relative to |e(0)|.
+    """
+    e0 = float(e[0])
+    if e0 == 0.0:
+        return 0.0, 0.0
+    outside = np.nonzero(np.abs(e) > band * abs(e0))[0]
+    settle = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else (
+        float(t[-1]) if outside.size else 0.0)
+    overshoot = max(0.0, float(np.max(-e * np.sign(e0)))) / abs(e0)
+    return settle, overshoot

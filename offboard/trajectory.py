@@ -1,0 +1,291 @@
+"""Reference trajectories for the outputs y = [p1, p2, p3, psi] with analytic derivatives.
+
+A trajectory is a callable ``traj(t) -> (4, 7)`` array: row i is output i (load position, m, NED;
+yaw, rad), column k its k-th time derivative (k = 0..6; the DEA law needs y_d^(6)). It has an
+attribute ``duration`` (s; ``math.inf`` for an endless one): when a run may stop, or the next
+segment of a :func:`chain` starts. Outside [0, duration] the formula goes on: blends stay at
+their end values, sinusoids keep running.
+
+Everything here is closed-form: constants, sinusoids (d^k/dt^k sin(wt) = w^k sin(wt + k pi/2)),
+a degree-13 polynomial blend whose derivatives 1..6 vanish at both ends, and products of the two
+(Leibniz' rule) for a figure-8 that fades in from rest. :func:`chain` and :func:`shifted` compose
+trajectories in time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from math import comb
+from typing import Protocol
+
+import numpy as np
+from numpy.polynomial import polynomial as poly
+
+ORDER = 6  # highest derivative provided
+N_OUT = 4  # outputs: p1, p2, p3, psi
+
+
+class Trajectory(Protocol):
+    """What controllers take: ``traj(t)`` (4, 7) and ``traj.duration`` (s)."""
+
+    duration: float
+
+    def __call__(self, t: float) -> np.ndarray: ...
+
+
+def _vector(name: str, value: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
+    a = np.asarray(value, dtype=float).ravel()
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
+    return a
+
+
+def _scalar(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and v <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and v < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def _time(t: float) -> float:
+    t = float(t)
+    if not math.isfinite(t):
+        raise ValueError(f"trajectory time must be finite, got {t!r}")
+    return t
+
+
+# --------------------------------------------------------------------------- building blocks
+def _blend_coefficients() -> list[np.ndarray]:
+    """Power-series coefficients of sigma^(k)(s), k = 0..6, on s in [0, 1].
+
+    sigma(s) = s^7 sum_{j=0}^{6} C(6 + j, j) (1 - s)^j: sigma(0) = 0, sigma(1) = 1 and
+    sigma^(k)(0) = sigma^(k)(1) = 0 for k = 1..6 (the order-6 "smoothstep", degree 13).
+    """
+    c = np.zeros(1)
+    for j in range(ORDER + 1):
+        c = poly.polyadd(c, comb(ORDER + j, j) * poly.polypow([1.0, -1.0], j))
+    sigma = poly.polymul(poly.polypow([0.0, 1.0], ORDER + 1), c)
+    out = [sigma]
+    for _ in range(ORDER):
+        out.append(poly.polyder(out[-1]))
+    return out
+
+
+_BLEND = _blend_coefficients()
+
+
+def blend(t: float, duration: float) -> np.ndarray:
+    """sigma(t / T) and its time derivatives (7,): 0 before 0, 1 after T, C^6 everywhere."""
+    s = t / duration
+    out = np.zeros(ORDER + 1)
+    if s >= 1.0:
+        out[0] = 1.0
+    elif s > 0.0:
+        for k in range(ORDER + 1):
+            out[k] = poly.polyval(s, _BLEND[k]) / duration**k
+    return out
+
+
+def _sine(t: float, omega: float, phase: float = 0.0) -> np.ndarray:
+    """sin(omega t + phase) and its time derivatives (7,)."""
+    return np.array([omega**k * math.sin(omega * t + phase + k * math.pi / 2)
+                     for k in range(ORDER + 1)])  # fmt: skip
+
+
+def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Derivatives (7,) of a product from those of its factors (Leibniz' rule)."""
+    return np.array([sum(comb(k, j) * a[j] * b[k - j] for j in range(k + 1))
+                     for k in range(ORDER + 1)])  # fmt: skip
+
+
+# --------------------------------------------------------------------------- trajectories
+@dataclass(frozen=True)
+class Hold:
+    """A constant output: load at ``position`` (3,) m NED, yaw ``yaw`` rad; all derivatives 0."""
+
+    position: tuple[float, float, float]
+    yaw: float = 0.0
+    duration: float = math.inf
+
+    def __call__(self, t: float) -> np.ndarray:
+        _time(t)
+        out = np.zeros((N_OUT, ORDER + 1))
+        out[:3, 0] = self.position
+        out[3, 0] = self.yaw
+        return out
+
+
+def _hold(position: Sequence[float] | np.ndarray, yaw: float, duration: float) -> Hold:
+    p = _vector("position", position, 3)
+    y = _scalar("yaw", yaw)
+    d = duration if duration == math.inf else _scalar("duration", duration, positive=True)
+    return Hold((float(p[0]), float(p[1]), float(p[2])), y, d)
+
+
+def hold(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
+         duration: float = math.inf) -> Hold:  # fmt: skip
+    """Hold the load at ``position`` (3,) (m, NED) with heading ``yaw`` (rad)."""
+    return _hold(position, yaw, duration)
+
+
+def setpoint(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
+             duration: float = math.inf) -> Hold:  # fmt: skip
+    """A step command to ``position`` (3,) (m, NED) and ``yaw`` (rad).
+
+    The same value as :func:`hold`; the name says that the target is meant to differ from where
+    the load is, so the controller sees a step (the thesis' stabilization cases, y_d = 0 from an
+    offset). Use :func:`point_to_point` for a smooth transfer instead.
+    """
+    return _hold(position, yaw, duration)
+
+
+@dataclass(frozen=True)
+class PointToPoint:
+    """Smooth transfer from ``start`` to ``end`` (m, NED) and ``yaw0`` to ``yaw1`` (rad) in
+    ``duration`` s along the degree-13 blend: derivatives 1..6 vanish at both ends."""
+
+    start: np.ndarray
+    end: np.ndarray
+    duration: float
+
+    def __call__(self, t: float) -> np.ndarray:
+        s = blend(_time(t), self.duration)
+        return self.start[:, None] * np.eye(1, ORDER + 1)[0] + np.outer(self.end - self.start, s)
+
+
+def point_to_point(start: Sequence[float] | np.ndarray, end: Sequence[float] | np.ndarray,
+                   duration: float, yaw0: float = 0.0, yaw1: float = 0.0) -> PointToPoint:
+    """A rest-to-rest transfer between two load positions (3,) (m, NED) in ``duration`` s."""
+    a = np.append(_vector("start", start, 3), _scalar("yaw0", yaw0))
+    b = np.append(_vector("end", end, 3), _scalar("yaw1", yaw1))
+    return PointToPoint(a, b, _scalar("duration", duration, positive=True))
+
+
+@dataclass(frozen=True)
+class Figure8:
+    """Load on p_i = c_i + a_i r(t) sin(k_i 2 pi t / T), k = (1, 2, 1); yaw = psi0 + rate t.
+
+    ``center`` (3,) m NED, ``amplitude`` a (3,) m, ``period`` T s. ``ramp`` (s): when > 0 the
+    amplitude fades in along the blend r(t) over that time, so the curve starts at rest at the
+    centre with all derivatives zero (chainable after a rest-to-rest transfer); r = 1 otherwise.
+    """
+
+    center: np.ndarray
+    amplitude: np.ndarray
+    period: float
+    yaw: float
+    yaw_rate: float
+    ramp: float
+    duration: float
+
+    def __call__(self, t: float) -> np.ndarray:
+        t = _time(t)
+        w = 2.0 * math.pi / self.period
+        r = blend(t, self.ramp) if self.ramp > 0.0 else np.eye(1, ORDER + 1)[0]
+        out = np.zeros((N_OUT, ORDER + 1))
+        for i, k in enumerate((1, 2, 1)):
+            out[i] = self.amplitude[i] * _product(r, _sine(t, k * w))
+            out[i, 0] += self.center[i]
+        out[3, 0] = self.yaw + self.yaw_rate * t
+        out[3, 1] = self.yaw_rate
+        return out
+
+
+THESIS_CENTER = (1.0, 0.0, -3.0)
+THESIS_AMPLITUDE = (-1.5, 0.75, 2.0)
+THESIS_PERIOD = 8.0
+
+
+def figure8(center: Sequence[float] | np.ndarray = THESIS_CENTER,
+            amplitude: Sequence[float] | np.ndarray = THESIS_AMPLITUDE,
+            period: float = THESIS_PERIOD, yaw: float = 0.0, *, yaw_rate: float = 0.0,
+            ramp: float = 0.0, duration: float = math.inf) -> Figure8:  # fmt: skip
+    """The thesis' (3.19) curve shape around ``center`` (3,) (m, NED).
+
+    ``amplitude`` (3,) m: half-widths along n1, n2 (which runs at twice the frequency, making the
+    figure 8) and n3; ``period`` (s) of the slow axes; ``yaw`` (rad) constant unless ``yaw_rate``
+    (rad/s); ``ramp`` (s) fades the motion in from rest (see :class:`Figure8`). The defaults are
+    the curve of (3.19) with constant yaw.
+    """
+    return Figure8(
+        _vector("center", center, 3), _vector("amplitude", amplitude, 3),
+        _scalar("period", period, positive=True), _scalar("yaw", yaw),
+        _scalar("yaw_rate", yaw_rate), _scalar("ramp", ramp, nonneg=True),
+        duration if duration == math.inf else _scalar("duration", duration, positive=True),
+    )  # fmt: skip
+
+
+def thesis_tracking() -> Figure8:
+    """The thesis' tracking reference (3.19):
+    [-1.5 sin(pi t/4) + 1, 0.75 sin(pi t/2), 2 sin(pi t/4) - 3, 0.01 t]."""
+    return figure8(yaw_rate=0.01)
+
+
+# --------------------------------------------------------------------------- composition
+@dataclass(frozen=True)
+class Shifted:
+    """``traj`` started at time ``t0``: value traj(t - t0); duration t0 + traj.duration."""
+
+    traj: Trajectory
+    t0: float
+    duration: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "duration", self.t0 + self.traj.duration)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.traj(_time(t) - self.t0)
+
+
+def shifted(traj: Trajectory, t0: float) -> Shifted:
+    """``traj`` delayed by ``t0`` s (negative to advance it)."""
+    return Shifted(traj, _scalar("t0", t0))
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Segments run one after the other, each in its own time from 0 (see :func:`chain`)."""
+
+    segments: tuple[Trajectory, ...]
+    starts: tuple[float, ...]
+    duration: float
+
+    def __call__(self, t: float) -> np.ndarray:
+        t = _time(t)
+        i = max(0, int(np.searchsorted(self.starts, t, side="right")) - 1)
+        return self.segments[i](t - self.starts[i])
+
+
+JOINT_TOLERANCE = 1e-6
+
+
+def chain(segments: Sequence[Trajectory], *, continuous: bool = True) -> Chain:
+    """Run ``segments`` in sequence; every one but the last needs a finite duration > 0.
+
+    With ``continuous`` (default), each joint must match in all 7 columns (to 1e-6 relative to
+    the larger magnitude, at least 1e-6 absolute), otherwise a ValueError names the joint; pass
+    ``continuous=False`` to allow deliberate steps.
+    """
+    segs = tuple(segments)
+    if not segs:
+        raise ValueError("chain needs at least one segment")
+    starts = [0.0]
+    for i, s in enumerate(segs[:-1]):
+        d = float(s.duration)
+        if not (math.isfinite(d) and d > 0.0):
+            raise ValueError(f"segment {i} must have a finite duration > 0 to be followed, got {d}")
+        if continuous:
+            a, b = s(d), segs[i + 1](0.0)
+            tol = JOINT_TOLERANCE * np.maximum(1.0, np.maximum(abs(a), abs(b)))
+            if np.any(abs(a - b) > tol):
+                r, k = np.unravel_index(int(np.argmax(abs(a - b) - tol)), a.shape)
+                raise ValueError(f"segments {i} and {i + 1} do not join: output {r}, derivative "
+                                 f"{k}: {a[r, k]:.6g} vs {b[r, k]:.6g}")  # fmt: skip
+        starts.append(starts[-1] + d)
+    return Chain(segs, tuple(starts), starts[-1] + float(segs[-1].duration))
