@@ -1,0 +1,139 @@
+"""Gains for the linear error dynamics (3.15): pole placement from a time-domain spec, or LQR.
+
+Each position channel is the integral-augmented chain z = [int e, e, e', ..., e^(r-1)] with
+e^(r) = v - y_d^(r) = K z; yaw is the plain chain [e, e'] (thesis 3.12). The spec (10 %
+settling time and overshoot) is about the response of e from an offset at rest (z(0) =
+[0, e0, 0, ...]), as in the thesis' stabilization cases, so poles are placed numerically until
+that response meets it, rather than by second-order dominant-pair formulas.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import linalg, optimize
+
+from offboard.cache import cache_dir, load_pickle, store_pickle
+
+MAX_POLE = 12.0  # rad/s, the fastest pole the spec search may place
+
+
+def chain_matrices(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the integrator chain of ``order`` states (Brunovsky form)."""
+    A = np.eye(order, k=1)
+    B = np.zeros((order, 1))
+    B[-1, 0] = 1.0
+    return A, B
+
+
+def gains_from_poles(poles: np.ndarray) -> np.ndarray:
+    """Row K (order,) such that eig(A + B K) = poles for the integrator chain."""
+    coeffs = np.real(np.poly(poles))  # s^n + c1 s^(n-1) + ... + cn
+    return -coeffs[1:][::-1]
+
+
+def offset_response(K: np.ndarray, t: np.ndarray, integral: bool = True) -> np.ndarray:
+    """e(t)/e0 of the closed chain from an offset at rest (integral state, if any, at 0)."""
+    order = K.size
+    A, B = chain_matrices(order)
+    z0 = np.zeros(order)
+    z0[1 if integral else 0] = 1.0
+    Acl = A + B @ K[None, :]
+    w, V = np.linalg.eig(Acl)
+    c = np.linalg.solve(V, z0)
+    idx = 1 if integral else 0
+    return np.real((V[idx] * c) @ np.exp(np.outer(w, t)))
+
+
+def response_metrics(e: np.ndarray, t: np.ndarray, band: float = 0.1) -> tuple[float, float]:
+    """(settling time into +-band of the offset, overshoot past zero) of a response e/e0."""
+    outside = np.nonzero(np.abs(e) > band)[0]
+    settling = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else (
+        float(t[-1]) if outside.size else 0.0)
+    return settling, float(max(0.0, -np.min(e)))
+
+
+@dataclass(frozen=True)
+class ChannelDesign:
+    """A placed channel: gains K, closed-loop poles, and the achieved offset-response spec."""
+
+    K: np.ndarray
+    poles: np.ndarray
+    settling: float
+    overshoot: float
+
+
+def _poles(params: np.ndarray, order: int) -> np.ndarray:
+    wn, zeta, spread, slow = params
+    pair = wn * np.array([-zeta + 1j * np.sqrt(1 - zeta ** 2), -zeta - 1j * np.sqrt(1 - zeta ** 2)])
+    n_real = order - 2
+    reals = -wn * (1.0 + spread * np.arange(n_real))
+    if n_real:
+        reals[0] = -wn * slow  # the slowest real mode (the integral mode for position channels)
+    return np.concatenate([pair, reals])
+
+
+def design_channel(order: int, settling: float = 3.0, overshoot: float = 0.15,
+                   integral: bool = True, slow_integral: float | None = None) -> ChannelDesign:
+    """Place the poles of one chain so its offset response meets (settling, overshoot).
+
+    ``slow_integral`` fixes the slowest real pole as a fraction of the pair's natural
+    frequency (a slow integral mode lowers overshoot); None lets the search choose it.
+    The search takes seconds, so designs are cached on disk.
+    """
+    args = (order, float(settling), float(overshoot), bool(integral), slow_integral)
+    key = hashlib.sha256((Path(__file__).read_text() + repr(args)).encode()).hexdigest()[:16]
+    path = cache_dir() / f"gains-{key}.pkl"
+    design = load_pickle(path)
+    if not isinstance(design, ChannelDesign):
+        design = _search(*args)
+        store_pickle(path, design)
+    return design
+
+
+def _search(order: int, settling: float, overshoot: float, integral: bool,
+            slow_integral: float | None) -> ChannelDesign:
+    t = np.linspace(0.0, 6.0 * settling, 3000)
+
+    def cost(p: np.ndarray) -> float:
+        wn, zeta, spread, slow = p
+        # bounded search: fast poles would make the load out-accelerate gravity (thrust -> 0)
+        if not (0.05 < zeta < 0.99 and 0.1 < wn < 10.0 and 0.05 <= spread <= 1.0
+                and 0.02 < slow < 3 and wn * (1 + spread * (order - 3)) <= MAX_POLE):
+            return 1e6
+        K = gains_from_poles(_poles(p, order))
+        ts, os_ = response_metrics(offset_response(K, t, integral), t)
+        return ((ts - settling) / settling) ** 2 + ((os_ - overshoot) / max(overshoot, 0.01)) ** 2
+
+    best = None
+    fixed = slow_integral is not None
+    for wn0 in (1.0, 2.0):
+        for zeta0 in (0.7,):
+            x0 = np.array([wn0 * 3.0 / settling, zeta0, 0.3, slow_integral if fixed else 0.5])
+            fun = (lambda q: cost(np.append(q, slow_integral))) if fixed else cost
+            res = optimize.minimize(fun, x0[:3] if fixed else x0, method="Nelder-Mead",
+                                    options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 4000})
+            params = np.append(res.x, slow_integral) if fixed else res.x
+            if best is None or res.fun < best[0]:
+                best = (res.fun, params)
+    K = gains_from_poles(_poles(best[1], order))
+    ts, os_ = response_metrics(offset_response(K, t, integral), t)
+    A, B = chain_matrices(order)
+    return ChannelDesign(K=K, poles=np.linalg.eigvals(A + B @ K[None, :]), settling=ts,
+                         overshoot=os_)
+
+
+def lqr_channel(order: int, q: float | np.ndarray = 1.0, r: float = 1.0,
+                integral: bool = True) -> ChannelDesign:
+    """LQR gains for one chain: Q = q I (or diag(q)), R = r."""
+    A, B = chain_matrices(order)
+    Q = np.diag(np.broadcast_to(np.asarray(q, dtype=float), (order,)))
+    P = linalg.solve_continuous_are(A, B, Q, np.array([[r]]))
+    K = -(B.T @ P / r).ravel()
+    t = np.linspace(0.0, 60.0, 6000)
+    ts, os_ = response_metrics(offset_response(K, t, integral), t)
+    return ChannelDesign(K=K, poles=np.linalg.eigvals(A + B @ K[None, :]), settling=ts,
+                         overshoot=os_)

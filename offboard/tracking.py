@@ -1,0 +1,188 @@
+"""The DEA output-tracking controller (thesis 3.12-3.14) for the slung-load system.
+
+Each call takes the measured state x (16,) in thesis coordinates and returns (ubar, tau). The
+controller integrates its own states: the dynamic compensator xi_1..xi_4 of the DEA and the
+integrals of the load-position errors. With z-tilde from the generated Lie derivatives,
+
+    v_r = y_d^(r) + K z-tilde,   vbar = Abar^-1 (v_r - b),
+
+and (ubar, tau) follow from vbar through the extension (3.9). Near a singular point of the law
+(3.18: det Abar -> 0, thrust -> 0, cos theta / cos beta / cos phi -> 0, thrust perpendicular to
+the cable) it says so and degrades to a level, gravity-compensating hover command instead of
+returning anything non-finite.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mixer.airframe import Airframe, Body
+from offboard.codegen import GeneratedLaw, compile_system
+from offboard.control import ControlOutput
+from offboard.gains import ChannelDesign, design_channel, lqr_channel
+from offboard.systems import slung_load_system
+
+Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
+
+
+@dataclass(frozen=True)
+class DEAGains:
+    """Per-channel gains: three position chains (order 7 with integral) and yaw (order 2)."""
+
+    position: tuple[ChannelDesign, ChannelDesign, ChannelDesign]
+    yaw: ChannelDesign
+
+    def describe(self) -> str:
+        """The gains and closed-loop poles, as printed at start-up."""
+        lines = []
+        for name, d in (("x", self.position[0]), ("y", self.position[1]),
+                        ("z", self.position[2]), ("yaw", self.yaw)):
+            poles = ", ".join(f"{p.real:.3f}{p.imag:+.3f}j" if abs(p.imag) > 1e-9
+                              else f"{p.real:.3f}" for p in sorted(d.poles, key=lambda p: p.real))
+            lines.append(f"  {name:>3}: settling {d.settling:.2f} s, overshoot "
+                         f"{100 * d.overshoot:.1f} %, poles [{poles}]")
+            lines.append(f"       K = [{', '.join(f'{k:.6g}' for k in d.K)}]")
+        return "\n".join(lines)
+
+
+def spec_gains(settling: float = 3.0, overshoot: float = 0.15,
+               slow_integral: float | None = None) -> DEAGains:
+    """Poles placed so each offset response meets the spec (thesis 3.5: 3 s, 15 %)."""
+    pos = design_channel(7, settling, overshoot, integral=True, slow_integral=slow_integral)
+    yaw = design_channel(2, settling, overshoot, integral=False)
+    return DEAGains(position=(pos, pos, pos), yaw=yaw)
+
+
+def lqr_gains(q: float = 1.0, r: float = 1.0) -> DEAGains:
+    """LQR gains (Q = q I, R = r) for every channel."""
+    pos = lqr_channel(7, q, r, integral=True)
+    return DEAGains(position=(pos, pos, pos), yaw=lqr_channel(2, q, r, integral=False))
+
+
+@dataclass
+class Margins:
+    """Distances to the singular points (3.18) at the last step (1 = far, 0 = singular)."""
+
+    det: float = math.inf
+    thrust: float = math.inf  # N
+    cos_theta: float = 1.0
+    cos_beta: float = 1.0
+    cos_phi: float = 1.0
+    cable_thrust: float = 1.0  # q . R e3, the scaled a31 of (3.4)
+    xi1_minus_g: float = math.inf  # m/s^2 below free fall of the load (3.18d)
+
+
+@dataclass
+class DEAController:
+    """Discrete-time DEA tracking controller with integral action.
+
+    ``body``: vehicle parameters (the nominal model the law is generated for); ``trajectory``:
+    y_d(t) as a (4, 7) array; ``rate_hz``: the rate at which it is called (its own states are
+    integrated with the measured time step); ``gains``: default :func:`spec_gains` ().
+    """
+
+    body: Body | Airframe
+    trajectory: Trajectory
+    rate_hz: float = 250.0
+    gains: DEAGains | None = None
+    min_thrust: float = 0.5  # N, below this the law is considered singular (3.18c)
+    law: GeneratedLaw = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.body, Airframe):
+            self.body = self.body.body
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+        system = slung_load_system(self.body)
+        self.law = compile_system(system.f, system.g, system.h, system.x, system.x0)
+        if self.law.relative_degrees[-1] != (6, 6, 6, 2):
+            raise ValueError(f"unexpected relative degree {self.law.relative_degrees[-1]}")
+        self.gains = self.gains or spec_gains()
+        self._K = [np.asarray(d.K, dtype=float) for d in (*self.gains.position, self.gains.yaw)]
+        self._out = np.empty(self.law.layout.size)
+        self._slices = self.law.layout.slices
+        self._xbar = np.zeros(self.law.layout.n_state)
+        self.margins = Margins()
+        self.reset(0.0, np.zeros(16))
+
+    @property
+    def hover_thrust(self) -> float:
+        """Thrust that holds the whole system still, (m_q + m_p) g, N."""
+        return (self.body.m_q + self.body.m_p) * self.body.g
+
+    def reset(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> None:
+        """Start at time t from state x; xi defaults to the load at rest (xi = 0: no jerk)."""
+        self._t = float(t)
+        self.xi = np.zeros(4) if xi is None else np.asarray(xi, dtype=float).copy()
+        self.integral = np.zeros(3)
+        self._started = False
+
+    def _evaluate(self, v_r: np.ndarray) -> np.ndarray:
+        return self.law.into(self._xbar, v_r, self._out)
+
+    def __call__(self, t: float, x: np.ndarray) -> ControlOutput:
+        """(ubar, tau) for the measured state x (16,) at time t (s)."""
+        x = np.asarray(x, dtype=float)
+        dt = t - self._t if self._started else 0.0
+        self._t = float(t)
+        self._started = True
+        if x.shape != (16,) or not np.all(np.isfinite(x)):
+            return self._fallback(x, "invalid state (non-finite or wrong shape)")
+        yd = np.asarray(self.trajectory(t), dtype=float)
+        self._xbar[:16] = x
+        self._xbar[16:] = self.xi
+        flat = self._evaluate(np.zeros(4))
+        lie = flat[self._slices["lie"]]
+        e = lie - np.concatenate([yd[0, :6], yd[1, :6], yd[2, :6], yd[3, :2]])
+        # integral of the position errors (thesis 3.12), held while degraded
+        if dt > 0:
+            self.integral += dt * e[[0, 6, 12]]
+        v_r = np.empty(4)
+        for i in range(3):
+            z = np.concatenate([[self.integral[i]], e[6 * i:6 * i + 6]])
+            v_r[i] = yd[i, 6] + self._K[i] @ z
+        v_r[3] = yd[3, 2] + self._K[3] @ e[18:20]
+        flat = self._evaluate(v_r)
+        reason = self._check(x, flat)
+        if reason:
+            return self._fallback(x, reason)
+        u = flat[self._slices["u"]].copy()
+        if dt > 0:
+            self.xi += dt * flat[self._slices["xi_dot"]]
+        return ControlOutput(u=u)
+
+    def _check(self, x: np.ndarray, flat: np.ndarray) -> str:
+        """Why the law cannot be used at x (empty when it can); updates :attr:`margins`."""
+        alpha, beta, phi, theta, psi = x[3:8]
+        u = flat[self._slices["u"]]
+        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+        cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+        cy, sy = math.cos(psi), math.sin(psi)
+        re3 = (cp * st * cy + sp_ * sy, cp * st * sy - sp_ * cy, cp * ct)
+        m = self.margins
+        m.det = float(flat[self._slices["det"]][0])
+        m.thrust = float(u[0])
+        m.cos_theta, m.cos_beta, m.cos_phi = ct, cb, cp
+        m.cable_thrust = sb * re3[0] - sa * cb * re3[1] + ca * cb * re3[2]
+        m.xi1_minus_g = self.body.g - float(self.xi[0])
+        if not np.all(np.isfinite(flat)):
+            return "law not finite (singular point)"
+        if abs(ct) < 0.1 or abs(cb) < 0.1 or abs(cp) < 0.1:
+            return "attitude or cable angle near 90 deg (3.18a, Euler/pendulum singularity)"
+        if m.cable_thrust < 0.1:
+            return "thrust nearly perpendicular to the cable (3.18b)"
+        if m.thrust < self.min_thrust or m.xi1_minus_g < 0.05 * self.body.g:
+            return "thrust near zero: load near free fall (3.18c/d)"
+        return ""
+
+    def _fallback(self, x: np.ndarray, reason: str) -> ControlOutput:
+        """Level, gravity-compensating command (finite for any x) while the law is unusable."""
+        u = np.array([self.hover_thrust, 0.0, 0.0, 0.0])
+        if x.shape == (16,) and np.all(np.isfinite(x)):
+            J = np.asarray(self.body.J)
+            u[1:] = -J * (16.0 * np.array([x[5], x[6], 0.0]) + 8.0 * x[13:16])
+        return ControlOutput(u=u, degraded=True, status=reason)
