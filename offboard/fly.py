@@ -45,6 +45,7 @@ from offboard.mavlink_client import (
     OutputStage,
     PositionTargetOutput,
     UdpLink,
+    parse_url,
 )
 
 TRANSIENT_S = 3.0  # s after the transfer (or step) excluded from the tracking figures
@@ -268,6 +269,11 @@ def _parse(argv: Sequence[str]) -> tuple[object, str, list[float] | None]:
         p.error(f"--duration must be in (0, 3600] s, got {ns.duration}")
     if not 10.0 <= ns.rate <= 1000.0:
         p.error(f"--rate must be in [10, 1000] Hz, got {ns.rate}")
+    if ns.connect:
+        try:
+            parse_url(ns.connect)
+        except ValueError as exc:
+            p.error(str(exc))
     return ns, kind, target
 
 
