@@ -69,7 +69,7 @@ LAND_TIMEOUT_S = 40.0  # simulated s
 SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this speed
 SETTLE_S = 1.0  # ... for this long (simulated s)
 
-_POS_ONLY = 0b0000_1111_1111_1000  # SET_POSITION_TARGET type_mask: position (+yaw) only
+_IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
 
@@ -314,12 +314,9 @@ class MavlinkClient:
             0.0), p=s[:3], v=s[3:6], a=s[6:9], yaw=s[9])
 
     def keepalive(self) -> None:
-        """A position target at the vehicle's position: keeps a lockstep clock moving while the
-        autopilot flies (take-off, land); ignored outside OFFBOARD."""
-        p = self.tel.p_vehicle
-        s = np.zeros(10)
-        s[:3] = p if np.all(np.isfinite(p)) else 0.0
-        self.position_target(s, _POS_ONLY)
+        """A SET_POSITION_TARGET_LOCAL_NED with everything ignored: no setpoint, but it keeps a
+        lockstep simulator's clock moving while the autopilot flies (take-off, land)."""
+        self.position_target(np.zeros(10), _IGNORE_ALL)
 
     def _handle(self, msg: mavlink.MAVLink_message) -> bool:
         """Update the telemetry from one message and log it; True for a new load sample."""
