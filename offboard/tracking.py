@@ -151,9 +151,16 @@ class DEAController:
         if reason:
             return self._fallback(x, reason)
         u = flat[self._slices["u"]].copy()
-        if dt > 0:
-            self.xi += dt * flat[self._slices["xi_dot"]]
+        self._advance_xi(flat[self._slices["xi_dot"]].copy(), v_r)
         return ControlOutput(u=u)
+
+    def _advance_xi(self, xi_dot: np.ndarray, v_r: np.ndarray) -> None:
+        """xi over one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
+        dt = 1.0 / self.rate_hz
+        guess = self.xi + dt * xi_dot
+        self._xbar[16:] = guess
+        slope = self._evaluate(v_r)[self._slices["xi_dot"]]
+        self.xi += 0.5 * dt * (xi_dot + slope)
 
     def _check(self, x: np.ndarray, flat: np.ndarray) -> str:
         """Why the law cannot be used at x (empty when it can); updates :attr:`margins`."""

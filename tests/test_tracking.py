@@ -1,0 +1,114 @@
+"""The DEA tracking controller on the independent plant: thesis Chapter 3, short versions."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mixer.airframe import load_airframe
+from offboard.gains import design_channel, offset_response, response_metrics
+from offboard.reproduce import CASES, case_gains, lti_deviation, simulate, step_metrics
+from offboard.tracking import DEAController
+from offboard.trajectory import hold
+
+AIRFRAME = load_airframe()
+
+
+def test_hover_is_the_trim():
+    ctrl = DEAController(AIRFRAME.body, hold((0.0, 0.0, 0.0)))
+    out = ctrl(0.0, np.zeros(16))
+    assert not out.degraded
+    np.testing.assert_allclose(out.u, [ctrl.hover_thrust, 0, 0, 0], atol=1e-9)
+
+
+def test_spec_design_meets_spec_on_the_lti_chain():
+    d = design_channel(7, 3.0, 0.15)
+    t = np.linspace(0, 18, 3000)
+    ts, os_ = response_metrics(offset_response(d.K, t), t)
+    assert ts == pytest.approx(3.0, abs=0.15) and os_ == pytest.approx(0.15, abs=0.01)
+    assert np.all(d.poles.real < 0)
+
+
+@pytest.fixture(scope="module")
+def far():
+    return simulate("dea", CASES["stabilize-far"], AIRFRAME, rate_hz=500.0, duration=8.0)
+
+
+def test_stabilize_far_meets_the_spec(far):
+    log, margins = far
+    for settle, overshoot in step_metrics(log, CASES["stabilize-far"].p0):
+        assert settle <= 3.3
+        assert 0.10 <= overshoot <= 0.20
+    assert log[:, -1].sum() == 0  # never degraded
+    assert margins["min_thrust"] > 1.0 and margins["min_g_minus_xi1"] > 1.0
+
+
+def test_error_follows_the_designed_lti_loop(far):
+    log, _ = far
+    # within 0.5 % of the 4 m offset: the only difference is the discrete-time implementation
+    assert lti_deviation(log, case_gains(CASES["stabilize-far"]), (3.0, 3.0, 4.0)) < 0.02
+
+
+def test_stabilize_near_has_the_smaller_transient(far):
+    near, _ = simulate("dea", CASES["stabilize-near"], AIRFRAME, rate_hz=500.0, duration=8.0)
+    far_log, _ = far
+    assert np.max(np.abs(near[:, 13:16])) < np.max(np.abs(far_log[:, 13:16]))
+    # exponential stability: the same error shape scaled by the initial offset
+    np.testing.assert_allclose(near[:, 13] / 1.0, far_log[:, 13] / 3.0, atol=0.01)
+
+
+def test_disturbance_is_rejected_with_tilted_vehicle():
+    log, _ = simulate("dea", CASES["disturbance"], AIRFRAME, rate_hz=500.0, duration=25.0)
+    tail = log[:, 0] > 20.0
+    assert np.max(np.abs(log[tail, 13:16])) < 2e-3
+    assert np.max(np.abs(log[-1, 4:6])) < 1e-4  # alpha, beta -> 0
+    assert abs(log[-1, 6]) > 0.05 and abs(log[-1, 7]) > 0.03  # phi, theta hold the wind
+
+
+def test_tracking_converges():
+    log, margins = simulate("dea", CASES["track"], AIRFRAME, rate_hz=500.0, duration=25.0)
+    tail = log[:, 0] > 20.0
+    assert np.max(np.abs(log[tail, 13:16])) < 0.01
+    assert log[:, -1].sum() == 0 and margins["min_thrust"] > 5.0
+
+
+@pytest.mark.parametrize("bad", [
+    np.full(16, np.nan),
+    np.r_[np.zeros(6), np.pi / 2 - 1e-3, np.zeros(9)],  # theta near 90 deg
+    np.r_[np.zeros(4), 1.55, np.zeros(11)],  # beta near 90 deg
+])
+def test_near_singular_states_degrade_safely(bad):
+    ctrl = DEAController(AIRFRAME.body, hold((0.0, 0.0, 0.0)))
+    out = ctrl(0.0, bad)
+    assert out.degraded and out.status
+    assert np.all(np.isfinite(out.u))
+
+
+def test_free_fall_compensator_degrades():
+    ctrl = DEAController(AIRFRAME.body, hold((0.0, 0.0, 0.0)))
+    ctrl.reset(0.0, np.zeros(16), xi=np.array([AIRFRAME.body.g, 0, 0, 0]))
+    out = ctrl(0.0, np.zeros(16))
+    assert out.degraded and "free fall" in out.status
+    assert np.all(np.isfinite(out.u))
+
+
+@pytest.mark.parametrize("toml, field", [
+    ("[vehicle]\nmass = -1.0\n", "vehicle.mass"),
+    ("[vehicle]\nmass = 0\n", "vehicle.mass"),
+    ("[load]\ncable_length = 0.0\n", "load.cable_length"),
+    ("[vehicle]\ninertia = [0.03, -0.03, 0.05]\n", "vehicle.inertia[1]"),
+    ("[load]\nmass = nan\n", "load.mass"),
+    ("[load]\ncolour = 1\n", "load.colour"),
+])
+def test_bad_airframe_is_one_line_naming_the_field(tmp_path, toml, field):
+    path = tmp_path / "bad.toml"
+    path.write_text(toml)
+    proc = subprocess.run([sys.executable, "-m", "offboard", "reproduce", "track",
+                           "--airframe", str(path), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0], proc.stderr
