@@ -20,7 +20,7 @@ from scipy.linalg import expm
 from mixer.airframe import Airframe, load_airframe
 from offboard.cli_args import ArgumentParser
 from offboard.gains import chain_matrices
-from offboard.tracking import DEAController, DEAGains, spec_gains
+from offboard.tracking import DEAController, DEAGains, lqr_gains, spec_gains
 from offboard.trajectory import hold, thesis_tracking
 
 
@@ -46,16 +46,20 @@ COLUMNS = ["t", "p1", "p2", "p3", "alpha", "beta", "phi", "theta", "psi",
            "ubar", "tau1", "tau2", "tau3", "e1", "e2", "e3", "e4", "degraded"]
 
 
-def case_gains(case: Case) -> DEAGains:
-    """The DEA gains a case uses: the 3 s / 15 % spec, or the tracking design."""
+def case_gains(case: Case, design: str = "spec") -> DEAGains:
+    """The DEA gains a case uses: the 3 s / 15 % spec or the tracking design, or LQR."""
+    if design == "lqr":
+        return lqr_gains()
     return spec_gains(slow_integral=0.3) if case.tracking_design else spec_gains()
 
 
-def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float):
+def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float,
+                    design: str = "spec"):
     """The controller ``kind`` (dea | geometric) for ``case``."""
     traj = thesis_tracking() if case.tracking else hold((0.0, 0.0, 0.0))
     if kind == "dea":
-        return DEAController(airframe.body, traj, rate_hz=rate_hz, gains=case_gains(case)), traj
+        gains = case_gains(case, design)
+        return DEAController(airframe.body, traj, rate_hz=rate_hz, gains=gains), traj
     if kind == "geometric":
         from offboard.geometric import GeometricController
         return GeometricController(airframe.body, traj, rate_hz=rate_hz), traj
@@ -63,11 +67,12 @@ def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float):
 
 
 def simulate(kind: str, case: Case, airframe: Airframe, rate_hz: float = 500.0,
-             duration: float | None = None) -> tuple[np.ndarray, dict[str, float]]:
+             duration: float | None = None, design: str = "spec"
+             ) -> tuple[np.ndarray, dict[str, float]]:
     """Run one case; returns the log (rows of COLUMNS) and the margins seen."""
     from sim_bridge.physics import SlungLoadPlant  # in-process composition point
 
-    controller, traj = make_controller(kind, airframe, case, rate_hz)
+    controller, traj = make_controller(kind, airframe, case, rate_hz, design)
     plant = SlungLoadPlant(airframe, ground_z=None)
     x = np.zeros(16)
     x[:3] = case.p0
@@ -197,6 +202,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--airframe", help="airframe TOML (default: thesis Table 3.1)")
     parser.add_argument("--rate", type=float, default=500.0, help="controller rate, Hz")
     parser.add_argument("--duration", type=float, help="override the case's duration, s")
+    parser.add_argument("--gains", choices=["spec", "lqr"], default="spec",
+                        help="DEA gains: placed from the time-domain spec (default) or LQR")
     args = parser.parse_args(argv)
     if not args.rate > 0 or (args.duration is not None and not args.duration > 0):
         parser.error("--rate and --duration must be > 0")
@@ -211,13 +218,13 @@ def main(argv: list[str]) -> int:
         logs = {}
         for kind in kinds:
             t0 = time.perf_counter()
-            log, margins = simulate(kind, case, airframe, args.rate, args.duration)
+            log, margins = simulate(kind, case, airframe, args.rate, args.duration, args.gains)
             logs[kind] = log
             suffix = "" if kind == "dea" else f"-{kind}"
             write_csv(out / f"{name}{suffix}.csv", log)
             print(summarize(kind, case, log, margins))
             if kind == "dea":
-                gains = case_gains(case)
+                gains = case_gains(case, args.gains)
                 if not case.tracking and case.d_q is None:
                     print(f"  max deviation from the designed LTI closed loop (3.15): "
                           f"{lti_deviation(log, gains, case.p0) * 1e3:.3f} mm")
