@@ -2,6 +2,7 @@
 over UDP loopback, one control step per simulator tick.
 
 Run:  .venv/bin/python benchmarks/bench_flight.py [--controller dea] [--rate 250] [--duration 10]
+      [--no-pin]
 
 Flies the whole plan (take-off, transfer, figure-8, land) and prints, for the OFFBOARD phase:
 simulated seconds per wall-clock second (the speed-up over real time) and the mean wall time per
@@ -13,6 +14,7 @@ line) and the rest (estimation, logging, bookkeeping).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -49,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", choices=("dea", "geometric", "cascaded"), default="dea")
     ap.add_argument("--rate", type=float, default=250.0)
     ap.add_argument("--duration", type=float, default=10.0, help="figure-8 seconds")
+    ap.add_argument("--no-pin", dest="pin", action="store_false",
+                    help="leave both processes to the scheduler (no core pinning)")
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
     timer = Timer()
@@ -57,9 +61,14 @@ def main(argv: list[str] | None = None) -> int:
     link = UdpLink(("127.0.0.1", 0), None)
     proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
     link.remote = ("127.0.0.1", port)
+    if ns.pin and len(os.sched_getaffinity(0)) >= 2:  # one core each: the split shows who waits
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[0]})
+        os.sched_setaffinity(proc.pid, {cpus[1]})
     log = FlightLog(out / "flight.jsonl")
     client = MavlinkClient(link, log, airframe.body.L, ns.rate)
     client.poll = timer.wrap("telemetry", client.poll)
+    client._handle = timer.wrap("parse", client._handle)
     plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
     if ns.controller == "cascaded":
         guidance = fly.CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
@@ -102,11 +111,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep, "
           f"{t1 - t0:.2f} s simulated in {wall:.2f} s wall: {(t1 - t0) / wall:.1f}x real time")
     parts = dict(timer.total)
+    parts["telemetry"] -= parts["parse"]  # waiting: the simulator's tick and the UDP hops
     parts["other"] = wall - sum(parts.values())
+    names = {"telemetry": "telemetry wait (simulator tick, UDP)",
+             "parse": "telemetry parse + log", "law": "law (incl. trajectory)", "mixer": "mixer",
+             "send": "send (encode, UDP, log)", "other": "other (estimate, step log)"}
     print(f"per cycle ({n} cycles), mean wall time:")
     for name, tot in parts.items():
-        print(f"  {name:<10} {1e6 * tot / n:8.1f} us  ({100 * tot / wall:4.1f} %)")
-    print(f"  {'total':<10} {1e6 * wall / n:8.1f} us  (real-time budget {1e6 / ns.rate:.0f} us)")
+        print(f"  {names[name]:<38} {1e6 * tot / n:8.1f} us  ({100 * tot / wall:4.1f} %)")
+    print(f"  {'total':<38} {1e6 * wall / n:8.1f} us  (real time: {1e6 / ns.rate:.0f} us; "
+          f"20x: {1e6 / ns.rate / 20:.0f} us)")
     return 0
 
 

@@ -94,6 +94,23 @@ def start_point(kind: str, target: Sequence[float] | None) -> np.ndarray | None:
 
 
 # --------------------------------------------------------------------------- guidance
+class LastValue:
+    """A trajectory that remembers its latest evaluation: the controller and the logging
+    evaluate the same time once per step, and a figure-8 costs a fraction of a millisecond."""
+
+    def __init__(self, traj: tr.Trajectory) -> None:
+        self.traj = traj
+        self.duration = traj.duration
+        self._t: float | None = None
+        self._value = np.zeros((tr.N_OUT, tr.ORDER + 1))
+
+    def __call__(self, t: float) -> np.ndarray:
+        if t != self._t:
+            self._value = self.traj(t)
+            self._t = t
+        return self._value
+
+
 class MotorGuidance:
     """A thesis-state controller → mixer → motor commands W̃ (see :class:`Guidance`)."""
 
@@ -106,14 +123,15 @@ class MotorGuidance:
     def start(self, est: Estimate) -> None:
         self.plan = self._plan(est.x[:3].copy(), float(est.x[7]))
         self.duration = float(self.plan.traj.duration)
-        self.ctrl = self._make(self.plan.traj)
+        self.traj = LastValue(self.plan.traj)
+        self.ctrl = self._make(self.traj)
 
     def step(self, tau: float, est: Estimate) -> dict:
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
         out = self.ctrl(tau, est.x)
         mix = mix_inverse(out.u, self.airframe.rotors)
-        ref = self.plan.traj(tau)[:, 0]
+        ref = self.traj(tau)[:, 0]
         return {"command": mix.W, "ref": ref, "err": float(np.linalg.norm(est.x[:3] - ref[:3])),
                 "u": out.u, "W": mix.W, "sat": bool(mix.saturated),
                 "degraded": bool(out.degraded or est.singular), "status": out.status}
@@ -331,11 +349,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         home = client.tel.home
         load_z = float(start[2]) if start is not None else float(home[2]) - 1.5
         client.fly(guidance, takeoff_rel_alt=float(home[2]) - load_z + L, progress=progress)
-    except FlightError as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever fails in flight, hand over to LAND
         status = 1
+        if not isinstance(exc, FlightError):
+            exc = FlightError(f"{type(exc).__name__}: {exc}")
         if progress.shown:
             sys.stderr.write("\n")
         print(f"sls fly: aborted: {exc}", file=sys.stderr)
+        if proc is not None and proc.poll() is not None:
+            lines = (out / "sim.log").read_text(errors="replace").strip().splitlines()
+            print(f"sls fly: the simulator exited ({proc.returncode})"
+                  + (f": {lines[-1]}" if lines else ""), file=sys.stderr)
         if client.tel.sysid and client.abort(str(exc)):
             print("sls fly: the autopilot landed and disarmed", file=sys.stderr)
     except KeyboardInterrupt:
