@@ -92,16 +92,22 @@ def blend(t: float, duration: float) -> np.ndarray:
     return out
 
 
+_ORDERS = np.arange(ORDER + 1)
+# Leibniz' rule as one matrix product: (a b)^(k) = sum_j C(k, j) a^(j) b^(k-j)
+_LEIBNIZ = np.array([[comb(k, j) if j <= k else 0.0 for j in range(ORDER + 1)]
+                     for k in range(ORDER + 1)])  # fmt: skip
+_SHIFT = np.array([[k - j if j <= k else 0 for j in range(ORDER + 1)]
+                   for k in range(ORDER + 1)])  # fmt: skip
+
+
 def _sine(t: float, omega: float, phase: float = 0.0) -> np.ndarray:
     """sin(omega t + phase) and its time derivatives (7,)."""
-    return np.array([omega**k * math.sin(omega * t + phase + k * math.pi / 2)
-                     for k in range(ORDER + 1)])  # fmt: skip
+    return omega**_ORDERS * np.sin(omega * t + phase + _ORDERS * (math.pi / 2))
 
 
 def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Derivatives (7,) of a product from those of its factors (Leibniz' rule)."""
-    return np.array([sum(comb(k, j) * a[j] * b[k - j] for j in range(k + 1))
-                     for k in range(ORDER + 1)])  # fmt: skip
+    return np.sum(_LEIBNIZ * a[None, :] * b[_SHIFT] * (_SHIFT >= 0), axis=1)
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -187,10 +193,12 @@ class Figure8:
     def __call__(self, t: float) -> np.ndarray:
         t = _time(t)
         w = 2.0 * math.pi / self.period
-        r = blend(t, self.ramp) if self.ramp > 0.0 else np.eye(1, ORDER + 1)[0]
+        faded = self.ramp > 0.0 and t < self.ramp  # fading in (or not yet started)
+        r = blend(t, self.ramp) if faded else None
         out = np.zeros((N_OUT, ORDER + 1))
         for i, k in enumerate((1, 2, 1)):
-            out[i] = self.amplitude[i] * _product(r, _sine(t, k * w))
+            wave = _sine(t, k * w)
+            out[i] = self.amplitude[i] * (_product(r, wave) if faded else wave)
             out[i, 0] += self.center[i]
         out[3, 0] = self.yaw + self.yaw_rate * t
         out[3, 1] = self.yaw_rate
