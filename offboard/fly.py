@@ -199,14 +199,19 @@ def summarize(records: list[dict], metrics_from: float) -> dict:
 
 
 def format_summary(s: dict) -> str:
-    """The summary as a few lines of text."""
+    """The summary as a few lines of text (n/a where a figure does not apply)."""
     if not s.get("steps"):
         return "no OFFBOARD steps flown"
-    return (f"OFFBOARD {s['offboard_s']:.1f} s, {s['steps']} steps; after "
-            f"{s['metrics_from_s']:.1f} s: load error RMS {100 * s['rms_error_m']:.2f} cm, "
-            f"max {100 * s['max_error_m']:.2f} cm (whole: {100 * s['max_error_all_m']:.2f} cm)\n"
+
+    def cm(v: float) -> str:
+        return f"{100 * v:.2f} cm" if math.isfinite(v) else "n/a"
+
+    thrust = f"{s['min_thrust_n']:.2f} N" if math.isfinite(s["min_thrust_n"]) else "n/a"
+    return (f"OFFBOARD {s['offboard_s']:.1f} s, {s['steps']} steps; from "
+            f"{s['metrics_from_s']:.1f} s on: load error RMS {cm(s['rms_error_m'])}, "
+            f"max {cm(s['max_error_m'])} (whole OFFBOARD: {cm(s['max_error_all_m'])})\n"
             f"max cable angle {s['max_cable_angle_deg']:.1f} deg, motor saturation "
-            f"{s['saturated_pct']:.1f} % of steps, min thrust {s['min_thrust_n']:.2f} N, "
+            f"{s['saturated_pct']:.1f} % of steps, min thrust {thrust}, "
             f"degraded steps {s['degraded_steps']}, singular steps {s['singular_steps']}")
 
 
@@ -386,7 +391,8 @@ def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidanc
     summary["complete"] = any(r["kind"] == "event" and r["text"] == "phase done"
                               for r in records)
     log.write("summary", records[-1]["t"] if records else math.nan, **summary)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=True) + "\n")
+    written = read_log(log.path)[-1]  # as logged: strict JSON, non-finite figures as null
+    (out / "summary.json").write_text(json.dumps(written, indent=1) + "\n")
     print(format_summary(summary))
     if not no_plots:
         from offboard.flight_plots import plot_flight

@@ -62,6 +62,7 @@ STALE_S = 0.5  # wall clock without a new load sample: state stale
 RESEND_S = 0.05  # wall clock: repeat the last command when no sample came (lost datagram)
 COMMAND_TIMEOUT_S = 0.5  # wall clock per COMMAND_LONG attempt
 COMMAND_TRIES = 3
+ARM_TRIES, ARM_RETRY_S = 20, 0.25  # arming retried while pre-arm checks fail (autopilot clock)
 MODE_LAG_S = 0.3  # simulated s after the OFFBOARD ACK before a heartbeat must show it
 PRESTREAM_S = 1.2  # simulated s of setpoints before OFFBOARD (PX4 needs > 2 Hz for 1 s)
 TAKEOFF_TIMEOUT_S = 30.0  # simulated s
@@ -454,7 +455,10 @@ class MavlinkClient:
         self.command(C.MAV_CMD_REQUEST_MESSAGE, C.MAVLINK_MSG_ID_HOME_POSITION)
         self._resend = self.keepalive
         self.keepalive()
+        deadline = time.monotonic() + timeout
         while not self.tel.has_state() or self.tel.home is None:
+            if time.monotonic() > deadline:
+                raise FlightError("no vehicle ODOMETRY or HOME_POSITION from the autopilot")
             self.next_sample()
             self.keepalive()
 
@@ -491,11 +495,11 @@ class MavlinkClient:
         after handing the vehicle to the autopilot's LAND (see :meth:`abort`)."""
         C = mavlink
         self._phase("arm")
-        for _ in range(10):
+        for _ in range(ARM_TRIES):
             if self.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1) == C.MAV_RESULT_ACCEPTED:
                 break
-            self.keepalive()
-            self.next_sample()
+            self._fly_autopilot(lambda t0=self.tel.t: self.tel.t - t0 >= ARM_RETRY_S, 5.0,
+                                "arming retry")
         else:
             raise FlightError("arming refused" + (f": {self.statustext[-1]}"
                                                   if self.statustext else ""))
@@ -559,6 +563,9 @@ class MavlinkClient:
         """LAND, wait for the landed state (EXTENDED_SYS_STATE), disarm."""
         C = mavlink
         self._phase("land")
+        if not self.tel.armed and self.tel.landed_state == C.MAV_LANDED_STATE_ON_GROUND:
+            self._phase("done")  # already down (never took off, or the autopilot landed)
+            return
         self.require("LAND", C.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan,
                      math.nan)
         self._fly_autopilot(lambda: self.tel.landed_state == C.MAV_LANDED_STATE_ON_GROUND,

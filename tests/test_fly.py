@@ -105,7 +105,9 @@ def test_autopilot_killed_mid_flight(tmp_path: Path) -> None:
             if any(r["kind"] == "step" and r["phase"] == "offboard" for r in recs):
                 break
             time.sleep(0.2)
-        assert sim_pid is not None and proc.poll() is None, "never reached OFFBOARD"
+        if proc.poll() is not None:
+            pytest.fail(f"sls fly ended before OFFBOARD: {proc.communicate()[1][-2000:]}")
+        assert sim_pid is not None, "never reached OFFBOARD"
         os.kill(sim_pid, signal.SIGKILL)
         _, err = proc.communicate(timeout=60)
     finally:
