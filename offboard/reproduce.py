@@ -137,36 +137,42 @@ def write_csv(path: Path, log: np.ndarray) -> None:
 
 
 def plot_case(path: Path, logs: dict[str, np.ndarray], case: Case) -> None:
-    """Figure like thesis Figs 3.8-3.15: position, errors, angles, inputs per controller."""
+    """Figure like thesis Figs 3.8-3.15: position, errors, angles, inputs, 3-D load path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig = plt.figure(figsize=(15, 8))
+    axes = [fig.add_subplot(2, 3, i) for i in range(1, 6)]
+    ax3d = fig.add_subplot(2, 3, 6, projection="3d")
     styles = {"dea": "-", "geometric": "--"}
     for kind, log in logs.items():
         t = log[:, 0]
         ls = styles.get(kind, ":")
         for i, c in enumerate(("tab:red", "tab:green", "tab:blue")):
-            axes[0, 0].plot(t, log[:, 1 + i], ls, color=c, label=f"{kind} p{i + 1}")
-            axes[0, 1].plot(t, log[:, 13 + i], ls, color=c, label=f"{kind} e{i + 1}")
+            axes[0].plot(t, log[:, 1 + i], ls, color=c, label=f"{kind} p{i + 1}")
+            axes[1].plot(t, log[:, 13 + i], ls, color=c, label=f"{kind} e{i + 1}")
+            axes[4].plot(t, log[:, 10 + i], ls, color=c, label=f"{kind} tau{i + 1}")
         for j, (name, c) in enumerate(zip(("alpha", "beta", "phi", "theta", "psi"),
                                           ("C0", "C1", "C2", "C3", "C4"))):
-            axes[1, 0].plot(t, np.degrees(log[:, 4 + j]), ls, color=c, label=f"{kind} {name}")
-        axes[1, 1].plot(t, log[:, 9], ls, color="k", label=f"{kind} ubar")
-    axes[0, 0].set_ylabel("load position p (m, NED)")
-    axes[0, 1].set_ylabel("tracking error y - y_d (m)")
-    axes[1, 0].set_ylabel("angles (deg)")
-    axes[1, 1].set_ylabel("thrust ubar (N)")
-    for ax in axes.flat:
+            axes[2].plot(t, np.degrees(log[:, 4 + j]), ls, color=c, label=f"{kind} {name}")
+        axes[3].plot(t, log[:, 9], ls, color="k", label=f"{kind} ubar")
+        ax3d.plot(log[:, 1], log[:, 2], -log[:, 3], ls, label=f"{kind} load")
+    labels = ("load position p (m, NED)", "tracking error y - y_d (m)", "angles (deg)",
+              "thrust ubar (N)", "torque tau (N m)")
+    for ax, label in zip(axes, labels):
+        ax.set_ylabel(label)
+        ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, ncol=2)
-    for ax in axes[1]:
-        ax.set_xlabel("t (s)")
+    ax3d.set_xlabel("north (m)")
+    ax3d.set_ylabel("east (m)")
+    ax3d.set_zlabel("up (m)")
+    ax3d.legend(fontsize=7)
     fig.suptitle(f"{case.name}: DEA (solid) vs geometric (dashed)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -178,7 +184,7 @@ def summarize(kind: str, case: Case, log: np.ndarray, margins: dict[str, float])
         for axis, (ts, os_) in zip("xyz", step_metrics(log, case.p0)):
             lines.append(f"  {axis}: 10% settling {ts:.2f} s, overshoot {100 * os_:.1f} %")
     tail = t >= t[-1] - 5.0
-    lines.append(f"  max |e| over the last 5 s: {np.max(np.abs(log[tail, 13:16])) * 1e3:.4f} mm"
+    lines.append(f"  max |e| over the last 5 s: {np.max(np.abs(log[tail, 13:16])) * 1e3:.3g} mm"
                  f" (yaw {np.max(np.abs(log[tail, 16])):.2e} rad)")
     if case.d_q is not None:
         lines.append(f"  final alpha, beta = {log[-1, 4]:.2e}, {log[-1, 5]:.2e} rad; "
