@@ -10,16 +10,28 @@ by tens of centimetres (see docs/comparison.md). Every process started here is k
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from offboard.flight_log import read_log
+from offboard.flight_log import FlightLog, read_log
+from offboard.mavlink_client import (
+    ActuatorOutput,
+    FlightError,
+    MavlinkClient,
+    PositionTargetOutput,
+    UdpLink,
+    mavlink,
+    parse_url,
+)
 
 ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
 CASCADED_MAX_ERROR_M = 1.5  # documented bound for the stock cascaded flight
@@ -125,3 +137,54 @@ def test_autopilot_killed_mid_flight(tmp_path: Path) -> None:
     assert records[-1]["kind"] == "summary" and records[-1]["status"] == 1
     assert not records[-1]["complete"]
     assert sum(r["kind"] == "step" for r in records) > 0
+
+
+def test_connect_urls() -> None:
+    assert parse_url("udpin://0.0.0.0:14540") == ("in", "0.0.0.0", 14540)
+    assert parse_url("udp://:14540") == ("in", "0.0.0.0", 14540)
+    assert parse_url("udpout:127.0.0.1:14580") == ("out", "127.0.0.1", 14580)
+    for bad in ("tcp://h:1", "udpin://h", "udpin://h:0", "udpin://h:99999", "serial"):
+        with pytest.raises(ValueError):
+            parse_url(bad)
+
+
+def test_output_stages_never_send_bad_commands(tmp_path: Path) -> None:
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(1.0)
+    link = UdpLink(("127.0.0.1", 0), ("127.0.0.1", rx.getsockname()[1]))
+    try:
+        with FlightLog(tmp_path / "log.jsonl") as log:
+            client = MavlinkClient(link, log, cable_length=1.0)
+            motors, position = ActuatorOutput(client), PositionTargetOutput(client)
+            for bad in ([0.5, math.nan, 0.5, 0.5], [0.5, 0.5, 1.2, 0.5], [-0.1, 0, 0, 0]):
+                with pytest.raises(FlightError):
+                    motors.send(np.array(bad))
+            with pytest.raises(FlightError):
+                position.send(np.full(10, math.inf))
+            motors.send(np.array([0.1, 0.2, 0.3, 1.0 + 1e-9]))
+        parser = mavlink.MAVLink(None)
+        msg = parser.parse_char(rx.recv(1024))
+        assert msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and msg.group_mlx == 0
+        assert list(msg.controls[:4]) == pytest.approx([0.1, 0.2, 0.3, 1.0])
+        cmds = [r for r in read_log(tmp_path / "log.jsonl") if r["kind"] == "cmd"]
+        assert len(cmds) == 1 and cmds[0]["W"][3] == 1.0
+    finally:
+        link.close()
+        rx.close()
+
+
+def test_log_is_strict_json_and_survives_a_torn_line(tmp_path: Path) -> None:
+    path = tmp_path / "log.jsonl"
+    with FlightLog(path) as log:
+        log.write("step", 0.1, x=np.array([1.0, math.nan]), err=math.inf, ok=True)
+        log.write("event", 0.2, text="phase done")
+    with path.open("a") as f:
+        f.write('{"kind": "step", "t": 0.3, "x": [1.0')  # the writer was killed mid-line
+    recs = read_log(path)
+    assert [r["kind"] for r in recs] == ["step", "event"]
+    assert recs[0]["x"] == [1.0, None] and recs[0]["err"] is None
+    assert "NaN" not in path.read_text() and "Infinity" not in path.read_text()
+    path.write_text('{"kind": "step"}\nnot json\n{"kind": "event"}\n')
+    with pytest.raises(ValueError, match="line 2"):
+        read_log(path)
