@@ -15,9 +15,11 @@ trajectories in time.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from math import comb
+from operator import mul
 from typing import Protocol
 
 import numpy as np
@@ -77,37 +79,53 @@ def _blend_coefficients() -> list[np.ndarray]:
     return out
 
 
-_BLEND = _blend_coefficients()
+# highest power first, as plain floats, for Horner's rule on floats
+_BLEND = [tuple(float(v) for v in c[::-1]) for c in _blend_coefficients()]
+_REST = (0.0,) * ORDER
+
+
+def _blend_values(t: float, duration: float) -> list[float]:
+    """sigma(t / T) and its time derivatives (7 floats): 0 before 0, 1 after T."""
+    s = t / duration
+    if s >= 1.0:
+        return [1.0, *_REST]
+    if not s > 0.0:
+        return [0.0, *_REST]
+    out = []
+    for k, coeffs in enumerate(_BLEND):
+        acc = 0.0
+        for c in coeffs:
+            acc = acc * s + c
+        out.append(acc / duration**k)
+    return out
 
 
 def blend(t: float, duration: float) -> np.ndarray:
     """sigma(t / T) and its time derivatives (7,): 0 before 0, 1 after T, C^6 everywhere."""
-    s = t / duration
-    out = np.zeros(ORDER + 1)
-    if s >= 1.0:
-        out[0] = 1.0
-    elif s > 0.0:
-        for k in range(ORDER + 1):
-            out[k] = poly.polyval(s, _BLEND[k]) / duration**k
-    return out
+    return np.array(_blend_values(t, duration))
 
 
-_ORDERS = np.arange(ORDER + 1)
-# Leibniz' rule as one matrix product: (a b)^(k) = sum_j C(k, j) a^(j) b^(k-j)
-_LEIBNIZ = np.array([[comb(k, j) if j <= k else 0.0 for j in range(ORDER + 1)]
-                     for k in range(ORDER + 1)])  # fmt: skip
-_SHIFT = np.array([[k - j if j <= k else 0 for j in range(ORDER + 1)]
-                   for k in range(ORDER + 1)])  # fmt: skip
+def _sine(t: float, omega: float) -> list[float]:
+    """sin(omega t) and its time derivatives (7 floats): omega^k sin(omega t + k pi/2)."""
+    s, c = math.sin(omega * t), math.cos(omega * t)
+    w2 = omega * omega
+    w3, w4 = w2 * omega, w2 * w2
+    return [s, omega * c, -w2 * s, -w3 * c, w4 * s, w4 * omega * c, -w4 * w2 * s]
 
 
-def _sine(t: float, omega: float, phase: float = 0.0) -> np.ndarray:
-    """sin(omega t + phase) and its time derivatives (7,)."""
-    return omega**_ORDERS * np.sin(omega * t + phase + _ORDERS * (math.pi / 2))
+_BINOMIAL = tuple(tuple(float(comb(k, j)) for j in range(k + 1)) for k in range(ORDER + 1))
 
 
-def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Derivatives (7,) of a product from those of its factors (Leibniz' rule)."""
-    return np.sum(_LEIBNIZ * a[None, :] * b[_SHIFT] * (_SHIFT >= 0), axis=1)
+def _leibniz_weights(a: list[float]) -> list[list[float]]:
+    """Row k: C(k, j) a^(j), j = 0..k — the factor ``a``'s share of Leibniz' rule."""
+    return [list(map(mul, row, a)) for row in _BINOMIAL]  # map stops at j = k
+
+
+def _product(weights: list[list[float]], b: list[float]) -> list[float]:
+    """Derivatives (7 floats) of a product a b from the weights of ``a``
+    (:func:`_leibniz_weights`) and the derivatives of ``b``:
+    (a b)^(k) = sum_j C(k, j) a^(j) b^(k-j)."""
+    return [sum(map(mul, wk, b[k::-1])) for k, wk in enumerate(weights)]
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -159,10 +177,20 @@ class PointToPoint:
     start: np.ndarray
     end: np.ndarray
     duration: float
+    _ends: tuple[tuple[float, float], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        ends = tuple((float(a), float(b) - float(a)) for a, b in zip(self.start, self.end,
+                                                                      strict=True))
+        object.__setattr__(self, "_ends", ends)
 
     def __call__(self, t: float) -> np.ndarray:
-        s = blend(_time(t), self.duration)
-        return self.start[:, None] * np.eye(1, ORDER + 1)[0] + np.outer(self.end - self.start, s)
+        s0, *ds = _blend_values(_time(t), self.duration)
+        flat = []
+        for a, d in self._ends:
+            flat.append(a + d * s0)
+            flat += [d * v for v in ds]
+        return np.array(flat).reshape(N_OUT, ORDER + 1)
 
 
 def point_to_point(start: Sequence[float] | np.ndarray, end: Sequence[float] | np.ndarray,
@@ -190,19 +218,30 @@ class Figure8:
     ramp: float
     duration: float
 
+    _axes: tuple[tuple[float, float, float], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        w = 2.0 * math.pi / self.period
+        axes = tuple((float(c), float(a), k * w) for c, a, k in zip(self.center, self.amplitude,
+                                                                    (1, 2, 1), strict=True))
+        object.__setattr__(self, "_axes", axes)
+
     def __call__(self, t: float) -> np.ndarray:
         t = _time(t)
-        w = 2.0 * math.pi / self.period
         faded = self.ramp > 0.0 and t < self.ramp  # fading in (or not yet started)
-        r = blend(t, self.ramp) if faded else None
-        out = np.zeros((N_OUT, ORDER + 1))
-        for i, k in enumerate((1, 2, 1)):
-            wave = _sine(t, k * w)
-            out[i] = self.amplitude[i] * (_product(r, wave) if faded else wave)
-            out[i, 0] += self.center[i]
-        out[3, 0] = self.yaw + self.yaw_rate * t
-        out[3, 1] = self.yaw_rate
-        return out
+        r = _leibniz_weights(_blend_values(t, self.ramp)) if faded else None
+        waves: dict[float, list[float]] = {}  # n1 and n3 share their frequency
+        flat = []
+        for c, a, omega in self._axes:
+            wave = waves.get(omega)
+            if wave is None:
+                wave = _sine(t, omega)
+                waves[omega] = wave = _product(r, wave) if faded else wave
+            row = [a * v for v in wave]
+            row[0] += c
+            flat += row
+        flat += (self.yaw + self.yaw_rate * t, self.yaw_rate, *_REST[1:])
+        return np.array(flat).reshape(N_OUT, ORDER + 1)
 
 
 THESIS_CENTER = (1.0, 0.0, -3.0)
@@ -266,7 +305,7 @@ class Chain:
 
     def __call__(self, t: float) -> np.ndarray:
         t = _time(t)
-        i = max(0, int(np.searchsorted(self.starts, t, side="right")) - 1)
+        i = max(0, bisect_right(self.starts, t) - 1)
         return self.segments[i](t - self.starts[i])
 
 
