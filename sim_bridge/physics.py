@@ -22,7 +22,14 @@ import numpy as np
 
 from mixer.airframe import Airframe, Body, load_airframe
 from sim_bridge import frames
-from sim_bridge.rigid_body import STATE_SIZE, Constants, derivative, rk4_step
+from sim_bridge.rigid_body import (
+    STATE_SIZE,
+    CompiledTautStep,
+    Constants,
+    compiled_taut_function,
+    derivative,
+    rk4_step,
+)
 
 _PB, _VB, _QUAT, _OMEGA, _P, _V = (
     slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 19)
@@ -157,8 +164,10 @@ class SlungLoadPlant:
     ``airframe``: vehicle parameters (default: the packaged airframe). ``physics_rate_hz``: the
     RK4 rate (>= 1000). ``ground_z``: NED height of the ground (m; ``None`` for no ground, as the
     thesis' simulations). ``leg_height``: height of the vehicle's centre of mass above the ground
-    when landed (m). ``friction``: Coulomb coefficient between load and ground. The plant starts
-    landed at the origin (with ground) or hovering with the load at the origin (without).
+    when landed (m). ``friction``: Coulomb coefficient between load and ground. ``compiled``:
+    take substeps on a taut cable in flight as one compiled call (see :meth:`step`; False: the
+    plain-Python equations throughout). The plant starts landed at the origin (with ground) or
+    hovering with the load at the origin (without).
     """
 
     def __init__(
@@ -169,6 +178,7 @@ class SlungLoadPlant:
         ground_z: float | None = 0.0,
         leg_height: float = 0.1,
         friction: float = 0.8,
+        compiled: bool = True,
     ) -> None:
         if not physics_rate_hz >= 1000.0:
             raise ValueError(f"physics_rate_hz must be >= 1000, got {physics_rate_hz}")
@@ -182,6 +192,8 @@ class SlungLoadPlant:
         self._c = _constants(body, drag=True, friction=friction, slip_speed=0.01)
         self._tau_motor = self.airframe.rotors.time_constant
         self._forward = None  # the mixer's forward map, imported when motors are first used
+        fn = compiled_taut_function() if compiled else None
+        self._fast = CompiledTautStep(fn, self._c) if fn is not None else None
         self.motor_commands_clamped = 0  # entries changed by clamp_motor_commands, in total
         if ground_z is None:
             self.reset_hover((0.0, 0.0, 0.0))
@@ -327,14 +339,31 @@ class SlungLoadPlant:
         n = max(1, math.ceil(dt * self.physics_rate_hz - 1e-9))
         h = dt / n
         decay = 1.0 - math.exp(-h / self._tau_motor) if lagging else 0.0
-        for _ in range(n):
+        fast = self._fast
+        zg = self.ground_z
+        z_legs = math.inf if zg is None else zg - self.leg_height
+        z_load = math.inf if zg is None else zg
+        i = 0
+        while i < n:
             if lagging:
                 self._motors += decay * (self._cmd - self._motors)
                 self._w = (*self._wrench_of(self._motors), *d)
+            if fast is not None and self._taut and not (self._landed or self._grounded):
+                # the common case compiled, as many substeps as the input is held (one with
+                # motor lag); at an event the general path below takes over from that state
+                k = 1 if lagging else n - i
+                done, s, T = fast.run(self._s, self._w, h, k, z_legs, z_load)
+                if done:
+                    self._s = s
+                    self._tension = T
+                    i += done
+                    if done == k:
+                        continue
             k1 = self._select_constraints()
             self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
                                self._grounded, k1)  # fmt: skip
             self._resolve_events()
+            i += 1
         self._t += dt
 
     def _wrench_of(self, W: np.ndarray) -> list[float]:

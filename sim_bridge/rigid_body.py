@@ -19,9 +19,11 @@ ground. A landed vehicle is held by the ground: it has no acceleration and no ro
 
 from __future__ import annotations
 
+import array
 import math
-from collections.abc import Sequence
-from typing import NamedTuple
+import struct
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 STATE_SIZE = 19
 
@@ -49,6 +51,7 @@ def derivative(
     taut: bool,
     landed: bool,
     grounded: bool,
+    sqrt: Callable = math.sqrt,
 ) -> tuple[list[float], float, float]:
     """State derivative (19 floats) and the constraint forces ``(T, N)`` (N).
 
@@ -57,6 +60,7 @@ def derivative(
     is held by the ground; ``grounded``: the load rests on the ground (vertical velocity zero).
     The constraint forces are returned with their signs unchecked; a negative ``T`` or ``N`` tells
     the caller that the constraint would have to push, i.e. that it is about to release.
+    ``sqrt`` is the square root used (symbolic when :class:`CompiledTautStep` builds its code).
     """
     xq, yq, zq, vqx, vqy, vqz, qw, qx, qy, qz, wx, wy, wz, xp, yp, zp, vpx, vpy, vpz = s
     u, t1, t2, t3, dx, dy, dz = w
@@ -78,13 +82,13 @@ def derivative(
     T = N = nx = ny = nz = gx = gy = 0.0
     if grounded:
         # ground force on the load per newton of normal force: (gx, gy, -1)
-        vh = math.sqrt(vpx * vpx + vpy * vpy)
+        vh = sqrt(vpx * vpx + vpy * vpy)
         k = mu / (vh if vh > slip else slip)
         gx = -k * vpx
         gy = -k * vpy
     if taut:
         rx, ry, rz = xp - xq, yp - yq, zp - zq
-        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        rn = sqrt(rx * rx + ry * ry + rz * rz)
         nx, ny, nz = rx / rn, ry / rn, rz / rn
         ux, uy, uz = vpx - vqx, vpy - vqy, vpz - vqz
         # n . (a_p - a_q) = -|r_dot|^2 / |r|  (second derivative of |r|^2 = L^2)
@@ -149,13 +153,14 @@ def rk4_step(
     landed: bool,
     grounded: bool,
     k1: Sequence[float],
+    sqrt: Callable = math.sqrt,
 ) -> list[float]:
     """One classical Runge–Kutta step of length ``h`` (s) with the constraint set held fixed.
 
     ``k1`` is the derivative at ``s`` (the caller has it from choosing the constraint set).
     """
     h2 = 0.5 * h
-    mode = (c, taut, landed, grounded)
+    mode = (c, taut, landed, grounded, sqrt)
     k2 = derivative([a + h2 * b for a, b in zip(s, k1, strict=False)], w, *mode)[0]
     k3 = derivative([a + h2 * b for a, b in zip(s, k2, strict=False)], w, *mode)[0]
     k4 = derivative([a + h * b for a, b in zip(s, k3, strict=False)], w, *mode)[0]
@@ -164,3 +169,100 @@ def rk4_step(
         a + h6 * (b1 + b4) + h3 * (b2 + b3)
         for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=False)
     ]
+
+
+def settle_taut(s: Sequence[float], c: Constants, sqrt: Callable = math.sqrt) -> list[float]:
+    """The end of a substep on a taut cable, both bodies airborne (see ``docs/physics.md``):
+    the quaternion renormalized, the bodies put back on ``|r| = L`` along the cable in inverse
+    proportion to their masses, and the relative velocity along the cable removed with equal and
+    opposite impulses. :meth:`sim_bridge.physics.SlungLoadPlant.step` does the same in its
+    general event handling; this is that case alone, as the compiled step evaluates it."""
+    s = list(s)
+    qw, qx, qy, qz = s[6:10]
+    qn = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    s[6:10] = [qw * qn, qx * qn, qy * qn, qz * qn]
+    rx, ry, rz = s[13] - s[0], s[14] - s[1], s[15] - s[2]
+    rn = sqrt(rx * rx + ry * ry + rz * rz)
+    nx, ny, nz = rx / rn, ry / rn, rz / rn
+    ip, iq = 1.0 / c.m_p, 1.0 / c.m_q
+    ik = 1.0 / (ip + iq)
+    e = (rn - c.L) * ik
+    ep, eq = ip * e, iq * e
+    s[0:3] = [s[0] + eq * nx, s[1] + eq * ny, s[2] + eq * nz]
+    s[13:16] = [s[13] - ep * nx, s[14] - ep * ny, s[15] - ep * nz]
+    vr = nx * (s[16] - s[3]) + ny * (s[17] - s[4]) + nz * (s[18] - s[5])
+    jp, jq = ip * vr * ik, iq * vr * ik
+    s[3:6] = [s[3] + jq * nx, s[4] + jq * ny, s[5] + jq * nz]
+    s[16:19] = [s[16] - jp * nx, s[17] - jp * ny, s[18] - jp * nz]
+    return s
+
+
+# ---------------------------------------------------------------------- compiled taut step
+# Inputs of the compiled function: state (19), input w (7), step h, then the constants it reads.
+_CONST_FIELDS = ("m_q", "m_p", "L", "J1", "J2", "J3", "g", "drag_q", "drag_p")
+_N_IN = STATE_SIZE + 7 + 1 + len(_CONST_FIELDS)
+_PACK_SW = struct.Struct(f"{STATE_SIZE + 8}d")  # state, input w and h, packed into a buffer
+_compiled: list[Any] = []  # the process-wide compiled function, once built
+
+
+def _build_taut_step() -> Any:
+    """Compile (symengine, LLVM, common subexpressions) one RK4 substep on a taut cable in
+    flight followed by :func:`settle_taut`. Outputs: the new state (19), the other inputs
+    unchanged (so that the output of one substep is the input of the next) and the tension at
+    the start of the substep. Takes about 0.1 s."""
+    import symengine as se
+
+    syms = se.symbols(f"x0:{_N_IN}")
+    s, w, h = list(syms[:STATE_SIZE]), list(syms[STATE_SIZE:STATE_SIZE + 7]), syms[26]
+    c = Constants(*syms[27:], friction=0.0, slip_speed=1.0)
+    k1, T, _ = derivative(s, w, c, True, False, False, se.sqrt)
+    s1 = rk4_step(s, h, w, c, True, False, False, k1, se.sqrt)
+    outputs = [*settle_taut(s1, c, se.sqrt), *syms[STATE_SIZE:], T]
+    return se.Lambdify(list(syms), outputs, backend="llvm", cse=True, opt_level=3)
+
+
+def compiled_taut_function() -> Any | None:
+    """The compiled taut-cable substep (built once per process; the airframe's constants are
+    inputs), or None where symengine has no LLVM backend."""
+    if not _compiled:
+        from symengine.lib import symengine_wrapper
+
+        have = getattr(symengine_wrapper, "have_llvm", False)
+        _compiled.append(_build_taut_step() if have else None)
+    return _compiled[0]
+
+
+class CompiledTautStep:
+    """Substeps of the common flight case — cable taut, neither body touching the ground — as
+    one compiled call each: :func:`rk4_step` then :func:`settle_taut`. The state stays in two
+    float64 buffers that take turns as input and output.
+
+    :meth:`run` stops before the first substep that has an event it does not handle (the cable
+    would push, a body reaches the ground, a non-finite value); the caller takes the general
+    path from there, starting again from the last accepted state.
+    """
+
+    def __init__(self, fn: Any, c: Constants) -> None:
+        self._fn = fn.unsafe_real
+        consts = [float(getattr(c, name)) for name in _CONST_FIELDS]
+        self._a = array.array("d", [0.0] * 27 + consts + [0.0])
+        self._b = array.array("d", self._a)
+
+    def run(self, s: Sequence[float], w: Sequence[float], h: float, n: int, z_legs: float,
+            z_load: float) -> tuple[int, list[float], float]:
+        """Up to ``n`` substeps of ``h`` s from ``s`` under input ``w``, each accepted only if the
+        tension at its start is >= 0 and it ends with the vehicle above ``z_legs`` and the load
+        above ``z_load`` (NED). Returns how many were accepted, the state after them (19) and
+        the tension at the start of the last one (0.0 when none)."""
+        a, b, fn = self._a, self._b, self._fn
+        _PACK_SW.pack_into(a, 0, *s, *w, h)
+        done, T = 0, 0.0
+        while done < n:
+            fn(a, b)
+            t = b[_N_IN]
+            if not (t >= 0.0 and b[2] < z_legs and b[15] < z_load):
+                break
+            a, b = b, a
+            T = t
+            done += 1
+        return done, a[:STATE_SIZE].tolist(), T

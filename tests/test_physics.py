@@ -10,6 +10,7 @@ import pytest
 
 from mixer.airframe import Airframe, load_airframe
 from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
+from sim_bridge.rigid_body import compiled_taut_function
 
 AF = load_airframe()
 M_Q, M_P, L, G = AF.body.m_q, AF.body.m_p, AF.body.L, AF.body.g
@@ -223,3 +224,59 @@ def test_bad_setup_is_refused() -> None:
         plant.reset_hover((0.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="beyond the cable"):
         plant.reset_landed(load_offset=(2.0, 0.0))
+
+
+def plant_vector(p: SlungLoadPlant) -> np.ndarray:
+    s = p.state
+    return np.concatenate([s.vehicle_position, s.vehicle_velocity, s.quaternion, s.body_rates,
+                           s.load_position, s.load_velocity, [s.tension]])
+
+
+@pytest.mark.skipif(compiled_taut_function() is None, reason="symengine without LLVM")
+def test_compiled_taut_step_equals_the_python_equations() -> None:
+    """Random taut states and inputs, 4 substeps each: the compiled path and the plain-Python
+    equations agree to round-off (both stay taut and airborne, so every substep is compiled)."""
+    rng = np.random.default_rng(5)
+    fast = SlungLoadPlant(ground_z=None, physics_rate_hz=1000.0)
+    slow = SlungLoadPlant(ground_z=None, physics_rate_hz=1000.0, compiled=False)
+    assert fast._fast is not None and slow._fast is None
+    worst, compared = 0.0, 0
+    for _ in range(300):
+        x = random_thesis_state(rng)
+        u = [rng.uniform(10.0, 30.0), *rng.uniform(-0.3, 0.3, 3)]
+        d = rng.uniform(-2.0, 2.0, 3)
+        for p in (fast, slow):
+            p.set_thesis_state(x)
+            p.step(0.004, wrench=u, d_q=d)
+        a, b = plant_vector(fast), plant_vector(slow)
+        assert fast.state.cable_taut == slow.state.cable_taut
+        if slow.state.cable_taut:
+            compared += 1
+            worst = max(worst, float(np.max(np.abs(a - b) / (1.0 + np.abs(b)))))
+    assert compared > 200
+    assert worst < 1e-12
+
+
+@pytest.mark.skipif(compiled_taut_function() is None, reason="symengine without LLVM")
+def test_compiled_path_hands_events_to_the_general_path() -> None:
+    """A flight with events (take-off, cable slack and jerk, load lift-off; with and without
+    motor lag) gives the same history with and without the compiled step."""
+    lagged = dataclasses.replace(AF, rotors=dataclasses.replace(AF.rotors, time_constant=0.02))
+    for af in (AF, lagged):
+        plants = [SlungLoadPlant(af), SlungLoadPlant(af, compiled=False)]
+        W_up = math.sqrt(1.25 * (M_Q + M_P) * G / (4 * AF.rotors.k_u))
+        events = set()
+        for k in range(1500):
+            W = [W_up] * 4 if k < 400 else [W_up * 0.97] * 4
+            push = 25.0 if 400 <= k < 410 else 0.0  # a gust pushes the vehicle down: slack
+            for p in plants:
+                p.step(0.004, motors=W, d_q=[0.3, -0.2, push])
+            a, b = plants[0].state, plants[1].state
+            assert (a.cable_taut, a.vehicle_landed, a.load_grounded) == (
+                b.cable_taut, b.vehicle_landed, b.load_grounded)
+            events.add((a.cable_taut, a.vehicle_landed, a.load_grounded))
+            np.testing.assert_allclose(plant_vector(plants[0]), plant_vector(plants[1]),
+                                       rtol=0, atol=1e-9)
+        # (taut, landed, grounded) seen: take-off with slack cable, taut flight, slack after the
+        # gust (the jerk tightens it again)
+        assert {(False, False, True), (True, False, False), (False, False, False)} <= events
