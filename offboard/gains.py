@@ -17,6 +17,7 @@ import numpy as np
 from scipy import linalg, optimize
 
 from offboard.cache import cache_dir, load_pickle, store_pickle
+from offboard.control import step_metrics
 
 MAX_POLE = 12.0  # rad/s, the fastest pole the spec search may place
 
@@ -46,14 +47,6 @@ def offset_response(K: np.ndarray, t: np.ndarray, integral: bool = True) -> np.n
     c = np.linalg.solve(V, z0)
     idx = 1 if integral else 0
     return np.real((V[idx] * c) @ np.exp(np.outer(w, t)))
-
-
-def response_metrics(e: np.ndarray, t: np.ndarray, band: float = 0.1) -> tuple[float, float]:
-    """(settling time into +-band of the offset, overshoot past zero) of a response e/e0."""
-    outside = np.nonzero(np.abs(e) > band)[0]
-    settling = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else (
-        float(t[-1]) if outside.size else 0.0)
-    return settling, float(max(0.0, -np.min(e)))
 
 
 @dataclass(frozen=True)
@@ -105,7 +98,7 @@ def _search(order: int, settling: float, overshoot: float, integral: bool,
                 and 0.02 < slow < 3 and wn * (1 + spread * (order - 3)) <= MAX_POLE):
             return 1e6
         K = gains_from_poles(_poles(p, order))
-        ts, os_ = response_metrics(offset_response(K, t, integral), t)
+        ts, os_ = step_metrics(t, offset_response(K, t, integral))
         return ((ts - settling) / settling) ** 2 + ((os_ - overshoot) / max(overshoot, 0.01)) ** 2
 
     best = None
@@ -120,7 +113,7 @@ def _search(order: int, settling: float, overshoot: float, integral: bool,
             if best is None or res.fun < best[0]:
                 best = (res.fun, params)
     K = gains_from_poles(_poles(best[1], order))
-    ts, os_ = response_metrics(offset_response(K, t, integral), t)
+    ts, os_ = step_metrics(t, offset_response(K, t, integral))
     A, B = chain_matrices(order)
     return ChannelDesign(K=K, poles=np.linalg.eigvals(A + B @ K[None, :]), settling=ts,
                          overshoot=os_)
@@ -134,6 +127,6 @@ def lqr_channel(order: int, q: float | np.ndarray = 1.0, r: float = 1.0,
     P = linalg.solve_continuous_are(A, B, Q, np.array([[r]]))
     K = -(B.T @ P / r).ravel()
     t = np.linspace(0.0, 60.0, 6000)
-    ts, os_ = response_metrics(offset_response(K, t, integral), t)
+    ts, os_ = step_metrics(t, offset_response(K, t, integral))
     return ChannelDesign(K=K, poles=np.linalg.eigvals(A + B @ K[None, :]), settling=ts,
                          overshoot=os_)

@@ -19,6 +19,7 @@ from scipy.linalg import expm
 
 from mixer.airframe import Airframe, load_airframe
 from offboard.cli_args import ArgumentParser
+from offboard.control import step_metrics
 from offboard.gains import chain_matrices
 from offboard.tracking import DEAController, DEAGains, lqr_gains, spec_gains
 from offboard.trajectory import hold, thesis_tracking
@@ -102,16 +103,9 @@ def simulate(kind: str, case: Case, airframe: Airframe, rate_hz: float = 500.0,
     return log, margins
 
 
-def step_metrics(log: np.ndarray, p0: tuple[float, float, float]) -> list[tuple[float, float]]:
-    """(10 % settling time, overshoot past the target) of each position axis."""
-    t = log[:, 0]
-    out = []
-    for i in range(3):
-        e = log[:, 13 + i] / p0[i]
-        outside = np.nonzero(np.abs(e) > 0.1)[0]
-        settle = float(t[outside[-1] + 1]) if outside.size else 0.0
-        out.append((settle, float(max(0.0, -np.min(e)))))
-    return out
+def axis_metrics(log: np.ndarray) -> list[tuple[float, float]]:
+    """(10 % settling time, overshoot past the target) of each position axis of a log."""
+    return [step_metrics(log[:, 0], log[:, 13 + i]) for i in range(3)]
 
 
 def lti_deviation(log: np.ndarray, gains: DEAGains, p0: tuple[float, float, float]) -> float:
@@ -181,7 +175,7 @@ def summarize(kind: str, case: Case, log: np.ndarray, margins: dict[str, float])
     t = log[:, 0]
     lines = [f"{case.name} [{kind}]"]
     if not case.tracking and case.d_q is None:
-        for axis, (ts, os_) in zip("xyz", step_metrics(log, case.p0)):
+        for axis, (ts, os_) in zip("xyz", axis_metrics(log)):
             lines.append(f"  {axis}: 10% settling {ts:.2f} s, overshoot {100 * os_:.1f} %")
     tail = t >= t[-1] - 5.0
     lines.append(f"  max |e| over the last 5 s: {np.max(np.abs(log[tail, 13:16])) * 1e3:.3g} mm"

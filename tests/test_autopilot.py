@@ -200,7 +200,8 @@ def test_command_acks_and_message_interval() -> None:
         assert mean_ms == pytest.approx(10.0, abs=0.5)  # 100 Hz in simulated time, on ticks
         assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, rid, -1) == mav.MAV_RESULT_ACCEPTED
         time.sleep(0.2)
-        while c.recv(0.05) is not None:
+        drain_until = time.monotonic() + 1.0  # bounded: other streams keep arriving
+        while time.monotonic() < drain_until and c.recv(0.05) is not None:
             pass
         t0 = time.monotonic()
         while time.monotonic() - t0 < 0.5:

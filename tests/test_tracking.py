@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from mixer.airframe import load_airframe
-from offboard.gains import design_channel, offset_response, response_metrics
-from offboard.reproduce import CASES, case_gains, lti_deviation, simulate, step_metrics
+from offboard.control import step_metrics
+from offboard.gains import design_channel, offset_response
+from offboard.reproduce import CASES, axis_metrics, case_gains, lti_deviation, simulate
 from offboard.tracking import DEAController
 from offboard.trajectory import hold
 
@@ -27,7 +28,7 @@ def test_hover_is_the_trim():
 def test_spec_design_meets_spec_on_the_lti_chain():
     d = design_channel(7, 3.0, 0.15)
     t = np.linspace(0, 18, 3000)
-    ts, os_ = response_metrics(offset_response(d.K, t), t)
+    ts, os_ = step_metrics(t, offset_response(d.K, t))
     assert ts == pytest.approx(3.0, abs=0.15) and os_ == pytest.approx(0.15, abs=0.01)
     assert np.all(d.poles.real < 0)
 
@@ -39,7 +40,7 @@ def far():
 
 def test_stabilize_far_meets_the_spec(far):
     log, margins = far
-    for settle, overshoot in step_metrics(log, CASES["stabilize-far"].p0):
+    for settle, overshoot in axis_metrics(log):
         assert settle <= 3.3
         assert 0.10 <= overshoot <= 0.20
     assert log[:, -1].sum() == 0  # never degraded
