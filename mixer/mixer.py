@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from operator import mul
 
 import numpy as np
 
@@ -90,7 +91,10 @@ def _desaturate(base: list[float], d: list[float], e: list[float]) -> tuple[floa
     base is feasible. Each motor bounds t between lines in s; s is feasible while every upper
     line stays above every lower line, which gives s in closed form (a 2-variable LP).
     """
-    if all(-_EPS <= b + di + ei <= 1.0 + _EPS for b, di, ei in zip(base, d, e, strict=True)):
+    for b, di, ei in zip(base, d, e, strict=True):
+        if not -_EPS <= b + di + ei <= 1.0 + _EPS:
+            break
+    else:
         return 1.0, 1.0  # reachable as requested (rounding at the bounds is clipped later)
     ups = [(1.0, 0.0)]  # t <= p + q s
     los = [(0.0, 0.0)]  # t >= p + q s
@@ -124,10 +128,9 @@ class Mixer:
         self.rotors = rotors
         self.B = effectiveness_matrix(rotors)
         A = np.linalg.inv(self.B)
-        self._a_thrust = [float(v) for v in A[:, 0]]
-        self._a_roll = [float(v) for v in A[:, 1]]
-        self._a_pitch = [float(v) for v in A[:, 2]]
-        self._a_yaw = [float(v) for v in A[:, 3]]
+        # per motor: its row of B⁻¹ (the y = W̃² it needs per unit thrust, roll, pitch, yaw)
+        self._columns = [tuple(float(v) for v in row) for row in A]
+        self._B_rows = [[float(v) for v in row] for row in self.B]
         self.thrust_max = float(self.B[0].sum())
         # Caps larger than anything reachable: scaling a request down to them changes nothing
         # (only its direction matters once it is out of reach) and keeps B⁻¹·u from overflowing.
@@ -147,8 +150,11 @@ class Mixer:
         return self.pwm_min + np.asarray(W, dtype=float) * self.pwm_span
 
     def inverse(self, u: np.ndarray) -> MixResult:
-        """Commands W̃ for a requested [ū, τ1, τ2, τ3] (4,), desaturated as documented."""
-        u0, u1, u2, u3 = (float(v) for v in u)
+        """Commands W̃ for a requested [ū, τ1, τ2, τ3] (4,), desaturated as documented.
+
+        Four motors: the arithmetic runs on plain floats (numpy only for the result arrays).
+        """
+        u0, u1, u2, u3 = u.tolist() if type(u) is np.ndarray else (float(v) for v in u)
         if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
                 and math.isfinite(u3)):
             W = np.zeros(4)
@@ -157,27 +163,35 @@ class Mixer:
                              True, True, 0.0, 0.0, 0.0)
         # 1. Thrust: clipped to what four rotors can give, never traded for torque.
         thrust = min(max(u0, 0.0), self.thrust_max)
-        y = [a * thrust for a in self._a_thrust]
         # 2. Roll/pitch: the largest common scale s of (τ1, τ2) for which some yaw scale
         #    t ∈ [0, 1] fits on top of the thrust; 3. yaw: the largest t given s.
         n = math.hypot(u1, u2)
         c = self._rp_cap / n if n > self._rp_cap else 1.0
-        d = [(ar * u1 + ap * u2) * c
-             for ar, ap in zip(self._a_roll, self._a_pitch, strict=True)]
         t3 = min(max(u3, -self._yaw_cap), self._yaw_cap)
-        e = [a * t3 for a in self._a_yaw]
+        y, d, e = [], [], []
+        for a_t, a_r, a_p, a_y in self._columns:
+            y.append(a_t * thrust)
+            d.append((a_r * u1 + a_p * u2) * c)
+            e.append(a_y * t3)
         s, t = _desaturate(y, d, e)
-        y = np.clip([yi + s * di + t * ei for yi, di, ei in zip(y, d, e, strict=True)],
-                    0.0, 1.0)
-        W = np.sqrt(y)
-        achieved = self.B @ y
-        requested = np.array([u0, u1, u2, u3])
+        pwm_min, span = self.pwm_min, self.pwm_span
+        W, pwm = [], []
+        for i in range(4):
+            yi = min(max(y[i] + s * d[i] + t * e[i], 0.0), 1.0)
+            y[i] = yi
+            w = math.sqrt(yi)
+            W.append(w)
+            pwm.append(pwm_min + w * span)
+        achieved = [sum(map(mul, row, y)) for row in self._B_rows]
         rp_scale = s * c
         yaw_scale = t * t3 / u3 if u3 != 0.0 else 1.0
         thrust_scale = thrust / u0 if u0 != 0.0 else 1.0
         saturated = thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0
-        return MixResult(W, self.pwm(W), achieved, achieved - requested, saturated, False,
-                         thrust_scale, rp_scale if n > 0.0 else 1.0, yaw_scale)
+        return MixResult(np.array(W), np.array(pwm), np.array(achieved),
+                         np.array([a - r for a, r in zip(achieved, (u0, u1, u2, u3),
+                                                         strict=True)]),
+                         saturated, False, thrust_scale, rp_scale if n > 0.0 else 1.0,
+                         yaw_scale)
 
 
 @lru_cache(maxsize=32)
