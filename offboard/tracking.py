@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from operator import itemgetter, mul, sub
 
 import numpy as np
 
@@ -25,8 +26,14 @@ from offboard.codegen import GeneratedLaw, compile_system
 from offboard.control import ControlOutput
 from offboard.gains import ChannelDesign, design_channel, lqr_channel
 from offboard.systems import slung_load_system
+from offboard.trajectory import ORDER
 
 Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
+
+
+def _all_finite(values: list[float]) -> bool:
+    """Every entry is finite (a finite sum proves it at once; otherwise look at each)."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
 @dataclass(frozen=True)
@@ -102,10 +109,19 @@ class DEAController:
         if self.law.relative_degrees[-1] != (6, 6, 6, 2):
             raise ValueError(f"unexpected relative degree {self.law.relative_degrees[-1]}")
         self.gains = self.gains or spec_gains()
-        self._K = [np.asarray(d.K, dtype=float) for d in (*self.gains.position, self.gains.yaw)]
-        self._out = np.empty(self.law.layout.size)
-        self._slices = self.law.layout.slices
-        self._xbar = np.zeros(self.law.layout.n_state)
+        self._K = [tuple(float(k) for k in d.K) for d in (*self.gains.position, self.gains.yaw)]
+        layout = self.law.layout
+        self._out = np.empty(layout.size)
+        sl = layout.slices
+        self._lie, self._u, self._xi_dot = sl["lie"], sl["u"], sl["xi_dot"]
+        self._det = sl["det"].start
+        # y_d entries the Lie derivatives are compared with: orders 0..5 of p1..p3, 0..1 of psi
+        cols = ORDER + 1
+        self._yd_lie = itemgetter(*[i * cols + k for i in range(3) for k in range(6)],
+                                  3 * cols, 3 * cols + 1)
+        self._xbar = np.zeros(layout.n_state)
+        self._zero_v = np.zeros(layout.m)
+        self._v_r = np.empty(layout.m)
         self.margins = Margins()
         self.reset(0.0, np.zeros(16))
 
@@ -117,8 +133,8 @@ class DEAController:
     def reset(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> None:
         """Start at time t from state x; xi defaults to the load at rest (xi = 0: no jerk)."""
         self._t = float(t)
-        self.xi = np.zeros(4) if xi is None else np.asarray(xi, dtype=float).copy()
-        self.integral = np.zeros(3)
+        self.xi = [0.0] * 4 if xi is None else [float(v) for v in np.asarray(xi).reshape(4)]
+        self.integral = [0.0] * 3
         self._started = False
 
     def _evaluate(self, v_r: np.ndarray) -> np.ndarray:
@@ -130,53 +146,60 @@ class DEAController:
         dt = t - self._t if self._started else 0.0
         self._t = float(t)
         self._started = True
-        if x.shape != (16,) or not np.all(np.isfinite(x)):
+        if x.shape != (16,):
             return self._fallback(x, "invalid state (non-finite or wrong shape)")
-        yd = np.asarray(self.trajectory(t), dtype=float)
+        xs = x.tolist()
+        if not _all_finite(xs):
+            return self._fallback(x, "invalid state (non-finite or wrong shape)")
+        yd = np.asarray(self.trajectory(t), dtype=float).ravel().tolist()
         self._xbar[:16] = x
         self._xbar[16:] = self.xi
-        flat = self._evaluate(np.zeros(4))
-        lie = flat[self._slices["lie"]]
-        e = lie - np.concatenate([yd[0, :6], yd[1, :6], yd[2, :6], yd[3, :2]])
+        lie = self._evaluate(self._zero_v)[self._lie].tolist()
+        e = list(map(sub, lie, self._yd_lie(yd)))
         # integral of the position errors (thesis 3.12), held while degraded
+        i1, i2, i3 = self.integral
         if dt > 0:
-            self.integral += dt * e[[0, 6, 12]]
-        v_r = np.empty(4)
-        for i in range(3):
-            z = np.concatenate([[self.integral[i]], e[6 * i:6 * i + 6]])
-            v_r[i] = yd[i, 6] + self._K[i] @ z
-        v_r[3] = yd[3, 2] + self._K[3] @ e[18:20]
+            i1, i2, i3 = i1 + dt * e[0], i2 + dt * e[6], i3 + dt * e[12]
+            self.integral = [i1, i2, i3]
+        k1, k2, k3, k_yaw = self._K
+        c = ORDER + 1
+        v_r = self._v_r
+        v_r[:] = (yd[6] + sum(map(mul, k1, (i1, *e[0:6]))),
+                  yd[c + 6] + sum(map(mul, k2, (i2, *e[6:12]))),
+                  yd[2 * c + 6] + sum(map(mul, k3, (i3, *e[12:18]))),
+                  yd[3 * c + 2] + sum(map(mul, k_yaw, e[18:20])))
         flat = self._evaluate(v_r)
-        reason = self._check(x, flat)
+        reason = self._check(xs, flat)
         if reason:
             return self._fallback(x, reason)
-        u = flat[self._slices["u"]].copy()
-        self._advance_xi(flat[self._slices["xi_dot"]].copy(), v_r)
+        u = flat[self._u].copy()
+        self._advance_xi(flat[self._xi_dot].tolist(), v_r)
         return ControlOutput(u=u)
 
-    def _advance_xi(self, xi_dot: np.ndarray, v_r: np.ndarray) -> None:
+    def _advance_xi(self, xi_dot: list[float], v_r: np.ndarray) -> None:
         """xi over one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
         dt = 1.0 / self.rate_hz
-        guess = self.xi + dt * xi_dot
-        self._xbar[16:] = guess
-        slope = self._evaluate(v_r)[self._slices["xi_dot"]]
-        self.xi += 0.5 * dt * (xi_dot + slope)
+        xi = self.xi
+        self._xbar[16:] = [a + dt * b for a, b in zip(xi, xi_dot, strict=True)]
+        slope = self._evaluate(v_r)[self._xi_dot].tolist()
+        h = 0.5 * dt
+        self.xi = [a + h * (b + c) for a, b, c in zip(xi, xi_dot, slope, strict=True)]
 
-    def _check(self, x: np.ndarray, flat: np.ndarray) -> str:
+    def _check(self, x: list[float], flat: np.ndarray) -> str:
         """Why the law cannot be used at x (empty when it can); updates :attr:`margins`."""
         alpha, beta, phi, theta, psi = x[3:8]
-        u = flat[self._slices["u"]]
         ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
         cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
         cy, sy = math.cos(psi), math.sin(psi)
         re3 = (cp * st * cy + sp_ * sy, cp * st * sy - sp_ * cy, cp * ct)
+        values = flat.tolist()
         m = self.margins
-        m.det = float(flat[self._slices["det"]][0])
-        m.thrust = float(u[0])
+        m.det = values[self._det]
+        m.thrust = values[self._u.start]
         m.cos_theta, m.cos_beta, m.cos_phi = ct, cb, cp
         m.cable_thrust = sb * re3[0] - sa * cb * re3[1] + ca * cb * re3[2]
-        m.xi1_minus_g = self.body.g - float(self.xi[0])
-        if not np.all(np.isfinite(flat)):
+        m.xi1_minus_g = self.body.g - self.xi[0]
+        if not _all_finite(values):
             return "law not finite (singular point)"
         if abs(ct) < 0.1 or abs(cb) < 0.1 or abs(cp) < 0.1:
             return "attitude or cable angle near 90 deg (3.18a, Euler/pendulum singularity)"
