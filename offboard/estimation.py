@@ -19,6 +19,7 @@ normalized to a unit direction and reported as ``slack``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +57,17 @@ def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
     ])
 
 
-def euler_zyx(quat: np.ndarray) -> tuple[float, float, float]:
+def rotate(quat: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """R(quat) v: a body FRD vector (3,) in NED, for a unit quaternion (w, x, y, z); the
+    product with :func:`quat_to_rotation` on plain floats."""
+    w, x, y, z = quat
+    a, b, c = v
+    return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+            2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+            2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c)
+
+
+def euler_zyx(quat: Sequence[float]) -> tuple[float, float, float]:
     """ZYX Euler angles (φ, θ, ψ), rad, of a quaternion (w, x, y, z) (R = Rz(ψ) Ry(θ) Rx(φ))."""
     w, x, y, z = (float(c) for c in quat)
     n = w * w + x * x + y * y + z * z
@@ -66,45 +77,47 @@ def euler_zyx(quat: np.ndarray) -> tuple[float, float, float]:
     return phi, theta, psi
 
 
-def cable_angles(p_vehicle: np.ndarray, v_vehicle: np.ndarray, p_load: np.ndarray,
-                 v_load: np.ndarray, L: float) -> tuple[float, float, float, float, float, bool]:
+def cable_angles(p_vehicle: Sequence[float], v_vehicle: Sequence[float],
+                 p_load: Sequence[float], v_load: Sequence[float],
+                 L: float) -> tuple[float, float, float, float, float, bool]:
     """(α, β, α̇, β̇, distance ratio, singular) of the cable from NED positions (m) and
-    velocities (m/s) of vehicle and load and the cable length L (m); see the module docstring."""
-    d = np.asarray(p_load, float) - np.asarray(p_vehicle, float)
-    dist = math.sqrt(float(d @ d))
+    velocities (m/s), (3,) each, of vehicle and load and the cable length L (m); see the
+    module docstring."""
+    (a0, a1, a2), (b0, b1, b2) = p_vehicle, p_load
+    d0, d1, d2 = float(b0 - a0), float(b1 - a1), float(b2 - a2)
+    dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if not dist > 1e-9:
         return 0.0, 0.0, 0.0, 0.0, 0.0, False
-    q = d / dist
-    dv = np.asarray(v_load, float) - np.asarray(v_vehicle, float)
-    qd = (dv - q * float(q @ dv)) / dist  # rate of the unit direction
-    q1, q2, q3 = (float(c) for c in q)
+    q1, q2, q3 = d0 / dist, d1 / dist, d2 / dist
+    (a0, a1, a2), (b0, b1, b2) = v_vehicle, v_load
+    e0, e1, e2 = float(b0 - a0), float(b1 - a1), float(b2 - a2)
+    along = q1 * e0 + q2 * e1 + q3 * e2
     beta = math.asin(max(-1.0, min(1.0, q1)))
     alpha = math.atan2(-q2, q3)
     cb = math.cos(beta)
     if abs(cb) < SINGULAR_COS:
         return alpha, beta, 0.0, 0.0, dist / L, True
+    # rate of the unit direction: the relative velocity without its part along the cable
+    qd1, qd2, qd3 = (e0 - q1 * along) / dist, (e1 - q2 * along) / dist, (e2 - q3 * along) / dist
     ca, sa = math.cos(alpha), math.sin(alpha)
-    beta_d = float(qd[0]) / cb
-    alpha_d = -(ca * float(qd[1]) + sa * float(qd[2])) / cb
+    beta_d = qd1 / cb
+    alpha_d = -(ca * qd2 + sa * qd3) / cb
     return alpha, beta, alpha_d, beta_d, dist / L, False
 
 
-def estimate(quat: np.ndarray, rates: np.ndarray, p_vehicle: np.ndarray, v_vehicle: np.ndarray,
-             p_load: np.ndarray, v_load: np.ndarray, L: float) -> Estimate:
+def estimate(quat: Sequence[float], rates: Sequence[float], p_vehicle: Sequence[float],
+             v_vehicle: Sequence[float], p_load: Sequence[float], v_load: Sequence[float],
+             L: float) -> Estimate:
     """The thesis state x16 from one set of measurements.
 
     quat: vehicle attitude (w, x, y, z), FRD → NED. rates: FRD body rates (3,), rad/s.
     p_vehicle, v_vehicle, p_load, v_load: NED positions (m) and velocities (m/s), (3,) each.
-    L: cable length, m.
+    L: cable length, m. Sequences of floats or arrays alike.
     """
     alpha, beta, alpha_d, beta_d, ratio, singular = cable_angles(
         p_vehicle, v_vehicle, p_load, v_load, L)
     phi, theta, psi = euler_zyx(quat)
-    x = np.empty(16)
-    x[0:3] = p_load
-    x[3:8] = (alpha, beta, phi, theta, psi)
-    x[8:11] = v_load
-    x[11:13] = (alpha_d, beta_d)
-    x[13:16] = rates
+    x = np.array([*p_load, alpha, beta, phi, theta, psi, *v_load, alpha_d, beta_d, *rates],
+                 dtype=float)
     tilt = math.acos(max(-1.0, min(1.0, math.cos(alpha) * math.cos(beta))))
     return Estimate(x, ratio, ratio < SLACK_RATIO, singular, tilt)
