@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,8 +159,9 @@ class Autopilot:
         self._offboard_sp: Setpoint | None = None
         self._offboard_motors: np.ndarray | None = None
         self._motors = np.zeros(4)
-        self._accel = np.zeros(3)
-        self._ang_accel = np.zeros(3)
+        # vehicle velocity and body rates before and after the last tick (for the controller's
+        # acceleration measurement)
+        self._kinematics = (([0.0] * 3, [0.0] * 3), ([0.0] * 3, [0.0] * 3))
         self._start()
 
     # ------------------------------------------------------------------ set-up
@@ -230,7 +231,7 @@ class Autopilot:
     @property
     def landed(self) -> bool:
         """The vehicle stands on the ground."""
-        return self.plant.state.vehicle_landed
+        return self.plant.vehicle_landed
 
     def custom_mode(self) -> int:
         """HEARTBEAT ``custom_mode``."""
@@ -267,11 +268,11 @@ class Autopilot:
 
     def snapshot(self) -> Snapshot:
         """The vehicle as telemetry reports it now."""
-        s = self.plant.state
+        s = self.plant.raw_state()
         return Snapshot(
-            t=s.t, position=s.vehicle_position, velocity=s.vehicle_velocity, quat=s.quaternion,
-            rates=s.body_rates, specific_force=self.plant.specific_force(),
-            load_position=s.load_position, load_velocity=s.load_velocity, armed=self.armed,
+            t=self.plant.t, position=s[0:3], velocity=s[3:6], quat=s[6:10], rates=s[10:13],
+            specific_force=_SpecificForce(self.plant), load_position=s[13:16],
+            load_velocity=s[16:19], armed=self.armed,
             base_mode=self.base_mode(), custom_mode=self.custom_mode(),
             system_status=self.system_status(), landed_state=self.landed_state(),
             battery_remaining=max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S),
@@ -658,13 +659,15 @@ class Autopilot:
             self._offboard_lost()
         if not self.armed:
             return
-        pos = self.plant.vehicle_position()
-        if self.mode == TAKEOFF and abs(pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M:
-            self.mode = HOLD  # keeps the take-off setpoint as the hold point
-            self.say("Takeoff complete")
-        home_dist = math.hypot(pos[0] - self.home[0], pos[1] - self.home[1])
-        if self.mode == RTL and home_dist < RTL_REACHED_M:
-            self._enter(LAND)
+        mode = self.mode
+        if mode in (TAKEOFF, RTL):
+            pos = self.plant.vehicle_position()
+            if mode == TAKEOFF and abs(pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M:
+                self.mode = HOLD  # keeps the take-off setpoint as the hold point
+                self.say("Takeoff complete")
+            home_dist = math.hypot(pos[0] - self.home[0], pos[1] - self.home[1])
+            if self.mode == RTL and home_dist < RTL_REACHED_M:
+                self._enter(LAND)
         if self.mode == LAND:
             if self.landed:
                 if self._landed_since is None:
@@ -701,17 +704,20 @@ class Autopilot:
 
     def _measure(self) -> VehicleState:
         s = self.plant.state
+        (v0, w0), (v1, w1) = self._kinematics
+        dt = self.tick_s
         return VehicleState(position=s.vehicle_position, velocity=s.vehicle_velocity,
-                            acceleration=self._accel, quat=s.quaternion, rates=s.body_rates,
-                            angular_accel=self._ang_accel)
+                            acceleration=(np.array(v1) - v0) / dt, quat=s.quaternion,
+                            rates=s.body_rates, angular_accel=(np.array(w1) - w0) / dt)
 
-    def _disturbance(self) -> np.ndarray:
+    def _disturbance(self) -> np.ndarray | tuple[float, float, float]:
         o = self.opts
         if o.gust > 0.0:
             a = math.exp(-self.tick_s / o.gust_time)
             noise = self._rng.standard_normal(3)
             self._gust = a * self._gust + o.gust * math.sqrt(1 - a * a) * noise
-        return np.asarray(o.wind, float) + self._gust
+            return np.asarray(o.wind, float) + self._gust
+        return o.wind
 
     def tick(self) -> None:
         """Advance one control period: state machine, controller or offboard motors, physics."""
@@ -729,12 +735,35 @@ class Autopilot:
             else:
                 thr, torque = self.ctrl.update(dt, self._measure(), sp)
                 self._motors = mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W
-        v0, w0 = self.plant.vehicle_velocity(), self.plant.body_rates()
+        s0 = self.plant.raw_state()
         self.plant.step(dt, motors=self._motors, d_q=self._disturbance())
-        self._accel = (self.plant.vehicle_velocity() - v0) / dt
-        self._ang_accel = (self.plant.body_rates() - w0) / dt
+        s1 = self.plant.raw_state()
+        self._kinematics = ((s0[3:6], s0[10:13]), (s1[3:6], s1[10:13]))
         if self.armed:
             self._armed_time += dt
+
+
+class _SpecificForce:
+    """The plant's accelerometer reading as a lazy 3-sequence: evaluated when first read (only
+    HIGHRES_IMU needs it), which telemetry does before the plant steps again."""
+
+    def __init__(self, plant: SlungLoadPlant) -> None:
+        self._plant = plant
+        self._value: list[float] | None = None
+
+    def _get(self) -> list[float]:
+        if self._value is None:
+            self._value = self._plant.specific_force().tolist()
+        return self._value
+
+    def __getitem__(self, i: int) -> float:
+        return self._get()[i]
+
+    def __len__(self) -> int:
+        return 3
+
+    def __iter__(self) -> Iterator[float]:
+        return iter(self._get())
 
 
 def _param_name(raw: bytes | str) -> str:

@@ -148,8 +148,20 @@ class Endpoint:
         p.buf, p.buf_index = bytearray(), 0
         p.expected_length = mavlink.HEADER_LEN_V1 + 2
         sig_before = p.signing.badsig_count + p.signing.reject_count
+        n, flags = len(data), data[2] if len(data) > 2 else 0
         try:
-            parsed = p.parse_buffer(data) or []
+            if (n > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2
+                    and not flags & ~mavlink.MAVLINK_IFLAG_SIGNED
+                    and n == mavlink.HEADER_LEN_V2 + 2 + data[1]
+                    + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if flags else 0)):
+                # exactly one MAVLink 2 frame (the usual datagram): decoded as parse_buffer
+                # would, without its byte-stream bookkeeping
+                try:
+                    parsed = [p.decode(bytearray(data))]
+                except mavlink.MAVError as reason:
+                    parsed = [mavlink.MAVLink_bad_data(bytearray(data), reason.message)]
+            else:
+                parsed = p.parse_buffer(data) or []
         except mavlink.MAVError:
             self.counters.bad_data += 1
             return []
@@ -171,8 +183,8 @@ class Endpoint:
 
     def send(self, msg: mavlink.MAVLink_message, compid: int = 1) -> None:
         """Encode ``msg`` as component ``compid`` and send it to the current peer."""
-        buf = msg.pack(self.encoder(compid))
-        enc = self._encoders[compid]
+        enc = self._encoders.get(compid) or self.encoder(compid)
+        buf = msg.pack(enc)
         enc.seq = (enc.seq + 1) % 256
         # nobody listening yet (port unreachable) or a full buffer: UDP drops it
         with contextlib.suppress(OSError):

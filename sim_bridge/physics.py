@@ -59,11 +59,9 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
 
     NaN becomes 0 (motor off); values outside [0, 1] (infinities included) are clipped.
     """
-    safe = []
-    for v in np.asarray(W, dtype=float).reshape(4).tolist():
-        safe.append(0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v)
-    changed = sum(1 for a, b in zip(safe, np.asarray(W, dtype=float).reshape(4).tolist(),
-                                    strict=True) if a != b)  # fmt: skip
+    vals = np.asarray(W, dtype=float).reshape(4).tolist()
+    safe = [0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v for v in vals]
+    changed = sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
     return np.array(safe), changed
 
 
@@ -79,7 +77,12 @@ def _finite(name: str, value: Sequence[float] | np.ndarray | None, n: int) -> tu
     """``value`` as ``n`` finite floats (zeros for ``None``); a ValueError names it otherwise."""
     if value is None:
         return (0.0,) * n
-    vals = tuple(np.asarray(value, dtype=float).ravel().tolist())
+    try:  # a flat list or tuple without numpy (the common case)
+        vals = tuple(map(float, value)) if isinstance(value, tuple | list) else ()
+    except TypeError:
+        vals = ()
+    if len(vals) != n:
+        vals = tuple(np.asarray(value, dtype=float).ravel().tolist())
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
     return vals
@@ -191,7 +194,7 @@ class SlungLoadPlant:
         self.leg_height = float(leg_height)
         self._c = _constants(body, drag=True, friction=friction, slip_speed=0.01)
         self._tau_motor = self.airframe.rotors.time_constant
-        self._forward = None  # the mixer's forward map, imported when motors are first used
+        self._mixer = None  # the mixer (its forward map), imported when motors are first used
         fn = compiled_taut_function() if compiled else None
         self._fast = CompiledTautStep(fn, self._c) if fn is not None else None
         self.motor_commands_clamped = 0  # entries changed by clamp_motor_commands, in total
@@ -367,11 +370,11 @@ class SlungLoadPlant:
         self._t += dt
 
     def _wrench_of(self, W: np.ndarray) -> list[float]:
-        if self._forward is None:
-            from mixer.mixer import forward
+        if self._mixer is None:
+            from mixer.mixer import Mixer
 
-            self._forward = forward
-        return np.asarray(self._forward(W, self.airframe.rotors), dtype=float).tolist()
+            self._mixer = Mixer(self.airframe.rotors)
+        return np.asarray(self._mixer.forward(W), dtype=float).tolist()
 
     def _constraint_forces(self) -> tuple[float, float]:
         _, T, N = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)
@@ -460,6 +463,17 @@ class SlungLoadPlant:
     def t(self) -> float:
         """Simulated time (s)."""
         return self._t
+
+    @property
+    def vehicle_landed(self) -> bool:
+        """The vehicle stands on its legs."""
+        return self._landed
+
+    def raw_state(self) -> list[float]:
+        """The integrated state as 19 floats (a copy): vehicle position, velocity, quaternion
+        (w, x, y, z), body rates, load position, velocity — the order of
+        :mod:`sim_bridge.rigid_body`."""
+        return self._s[:]
 
     @property
     def state(self) -> PlantState:

@@ -13,10 +13,8 @@ load-angle sensor on a real rig would report them.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
-
-import numpy as np
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from sim_bridge.link import mavlink
 
@@ -29,30 +27,31 @@ HOME_LAT_DEG = 47.397742
 HOME_LON_DEG = 8.545594
 HOME_ALT_M = 488.0
 _EARTH_RADIUS = 6371000.0
-_MAG_NED_GAUSS = np.array([0.21, 0.01, 0.42])  # Earth field near the default home
+_MAG_NED_GAUSS = (0.21, 0.01, 0.42)  # Earth field near the default home
 _CELLS = 4
 _CELL_FULL_V = 4.2
 
 
 @dataclass
 class Snapshot:
-    """The vehicle after a tick, as reported on the wire."""
+    """The vehicle after a tick, as reported on the wire. Vectors are any float sequences
+    (plain lists or tuples on the hot path; numpy arrays work too)."""
 
     t: float
-    position: np.ndarray
-    velocity: np.ndarray
-    quat: np.ndarray
-    rates: np.ndarray
-    specific_force: np.ndarray  # accelerometer, body FRD, m/s²
-    load_position: np.ndarray
-    load_velocity: np.ndarray
+    position: Sequence[float]
+    velocity: Sequence[float]
+    quat: Sequence[float]
+    rates: Sequence[float]
+    specific_force: Sequence[float]  # accelerometer, body FRD, m/s² (read only by HIGHRES_IMU)
+    load_position: Sequence[float]
+    load_velocity: Sequence[float]
     armed: bool
     base_mode: int
     custom_mode: int
     system_status: int
     landed_state: int
     battery_remaining: float = 1.0  # fraction
-    home: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    home: Sequence[float] = (0.0, 0.0, 0.0)
 
     @property
     def time_boot_ms(self) -> int:
@@ -72,11 +71,11 @@ class Snapshot:
         yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         return roll, pitch, yaw
 
-    def body_velocity(self) -> np.ndarray:
+    def body_velocity(self) -> tuple[float, float, float]:
         """Velocity in the body FRD frame (m/s)."""
-        return _rotation(self.quat).T @ self.velocity
+        return _to_body(self.quat, self.velocity)
 
-    def geodetic(self, ned: np.ndarray) -> tuple[int, int, float]:
+    def geodetic(self, ned: Sequence[float]) -> tuple[int, int, float]:
         """Latitude, longitude (degE7) and altitude AMSL (m) of a local NED position."""
         lat = HOME_LAT_DEG + math.degrees(ned[0] / _EARTH_RADIUS)
         lon = HOME_LON_DEG + math.degrees(
@@ -88,13 +87,15 @@ class Snapshot:
         return _CELLS * (3.5 + (_CELL_FULL_V - 3.5) * self.battery_remaining)
 
 
-def _rotation(q: np.ndarray) -> np.ndarray:
+def _to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """``R(q)^T v``: an NED vector in the body FRD frame of the unit quaternion ``q``."""
     w, x, y, z = (float(c) for c in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    a, b, c = (float(e) for e in v)
+    return (
+        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
+        2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
+        2 * (x * z + w * y) * a + 2 * (y * z - w * x) * b + (1 - 2 * (x * x + y * y)) * c,
+    )
 
 
 def _f(v: float) -> float:
@@ -131,7 +132,7 @@ def odometry(s: Snapshot) -> mavlink.MAVLink_message:
     nan21 = [math.nan] + [0.0] * 20
     return mavlink.MAVLink_odometry_message(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *map(_f, s.position), list(map(_f, s.quat)), *map(_f, s.body_velocity()),
+        *map(_f, s.position), list(map(_f, s.quat)), *s.body_velocity(),
         *map(_f, s.rates), nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
 
@@ -147,7 +148,7 @@ def payload_odometry(s: Snapshot) -> mavlink.MAVLink_message:
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
     """HIGHRES_IMU: accelerometer (specific force), gyro, magnetometer, barometer (ideal)."""
-    mag = _rotation(s.quat).T @ _MAG_NED_GAUSS
+    mag = _to_body(s.quat, _MAG_NED_GAUSS)
     alt = HOME_ALT_M - float(s.position[2])
     pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
     return mavlink.MAVLink_highres_imu_message(
@@ -191,7 +192,7 @@ def home_position(s: Snapshot) -> mavlink.MAVLink_message:
 def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
     """GLOBAL_POSITION_INT: geodetic position, altitude above home, NED velocity, heading."""
     lat, lon, alt = s.geodetic(s.position)
-    rel = float(s.home[2] - s.position[2])
+    rel = float(s.home[2]) - float(s.position[2])
     hdg = int(round(math.degrees(s.euler()[2]) % 360.0 * 100)) % 36000
     vx, vy, vz = (int(round(v * 100)) for v in s.velocity)
     return mavlink.MAVLink_global_position_int_message(
