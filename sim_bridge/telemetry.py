@@ -288,11 +288,12 @@ class StreamTable:
 
     def due(self, now: float) -> list[str]:
         """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next."""
-        eps = 1e-9
+        t = now + 1e-9
+        nxt = self._next
         out = []
         for name, iv in self.intervals.items():
-            if iv > 0 and now + eps >= self._next[name]:
+            if iv > 0 and t >= nxt[name]:
                 out.append(name)
-                nxt = self._next[name] + iv
-                self._next[name] = nxt if nxt > now + eps else now + iv
+                n = nxt[name] + iv
+                nxt[name] = n if n > t else now + iv
         return out
