@@ -6,9 +6,11 @@ Run:  .venv/bin/python benchmarks/bench_flight.py [--controller dea] [--rate 250
 
 Flies the whole plan (take-off, transfer, figure-8, land) and prints, for the OFFBOARD phase:
 simulated seconds per wall-clock second (the speed-up over real time) and the mean wall time per
-control cycle split into telemetry (waiting for and parsing the next sample — this includes the
-simulator's own tick, which runs while the client waits), law, mixer, send (encode, UDP, log
-line) and the rest (estimation, logging, bookkeeping).
+control cycle, split into the wait for the next sample (the simulator's own tick and the UDP
+hops: the client is blocked) and the client's own work — receive and parse the datagrams
+(pymavlink), telemetry bookkeeping and its log lines, estimation, law (including the
+trajectory), mixer, send (encode, UDP, command log line) and the rest (step log line,
+bookkeeping). Each timed call adds about half a microsecond of timer overhead.
 """
 
 from __future__ import annotations
@@ -18,12 +20,19 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from mixer.airframe import load_airframe
 from offboard import fly
 from offboard.flight_log import FlightLog
 from offboard.mavlink_client import ActuatorOutput, MavlinkClient, PositionTargetOutput, UdpLink
+
+NAMES = {"wait": "wait for the sample (simulator tick, UDP)",
+         "receive": "receive + parse (pymavlink)", "telemetry": "telemetry bookkeeping + log",
+         "estimate": "estimate x16", "law": "law (incl. trajectory)", "mixer": "mixer",
+         "send": "send (encode, UDP, log)", "other": "other (step log, bookkeeping)"}
 
 
 class Timer:
@@ -33,10 +42,11 @@ class Timer:
         self.active = False
         self.total: dict[str, float] = {}
 
-    def wrap(self, name: str, fn):
+    def wrap(self, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` with its wall time added to ``total[name]``."""
         self.total[name] = 0.0
 
-        def timed(*a, **k):
+        def timed(*a: Any, **k: Any) -> Any:
             t0 = time.perf_counter()
             try:
                 return fn(*a, **k)
@@ -46,7 +56,14 @@ class Timer:
         return timed
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Fly once and print the speed-up and the per-cycle split."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--controller", choices=("dea", "geometric", "cascaded"), default="dea")
     ap.add_argument("--rate", type=float, default=250.0)
@@ -56,7 +73,6 @@ def main(argv: list[str] | None = None) -> int:
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
     timer = Timer()
-    fly.mix_inverse = timer.wrap("mixer", fly.mix_inverse)
     out = Path(tempfile.mkdtemp(prefix="bench-flight-"))
     link = UdpLink(("127.0.0.1", 0), None)
     proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
@@ -67,31 +83,38 @@ def main(argv: list[str] | None = None) -> int:
         os.sched_setaffinity(proc.pid, {cpus[1]})
     log = FlightLog(out / "flight.jsonl")
     client = MavlinkClient(link, log, airframe.body.L, ns.rate)
-    client.poll = timer.wrap("telemetry", client.poll)
-    client._handle = timer.wrap("parse", client._handle)
+    link.wait = timer.wrap("wait", link.wait)
+    link.receive = timer.wrap("receive", link.receive)
+    client._handle = timer.wrap("telemetry", client._handle)
+    client.estimate = timer.wrap("estimate", client.estimate)
     plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
     if ns.controller == "cascaded":
         guidance = fly.CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
     else:
         make = fly.controller_factory(ns.controller, airframe, ns.rate)
 
-        def make_timed(traj):
+        def make_timed(traj: Any) -> Any:
             ctrl = make(traj)
             timed = timer.wrap("law", ctrl.__call__)
             return type("Timed", (), {"__call__": lambda self, t, x: timed(t, x),
                                       "reset": lambda self, t, x: ctrl.reset(t, x)})()
         guidance = fly.MotorGuidance(make_timed, plan, airframe, ActuatorOutput(client))
+        guidance.mixer.inverse = timer.wrap("mixer", guidance.mixer.inverse)
     guidance.output.send = timer.wrap("send", guidance.output.send)
     marks: list[tuple[float, float]] = []
+    cpu: list[tuple[float, float]] = []  # (client, simulator) CPU seconds at start and end
 
     def progress(t: float, mode: str, rec: dict) -> None:
         if client.phase == "offboard":
+            if not timer.active:
+                cpu.append((time.process_time(), _cpu_seconds(proc.pid)))
             timer.active = True
             marks.append((t, time.perf_counter()))
 
     land = client.land
 
     def land_untimed() -> None:
+        cpu.append((time.process_time(), _cpu_seconds(proc.pid)))
         timer.active = False
         land()
 
@@ -111,16 +134,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep, "
           f"{t1 - t0:.2f} s simulated in {wall:.2f} s wall: {(t1 - t0) / wall:.1f}x real time")
     parts = dict(timer.total)
-    parts["telemetry"] -= parts["parse"]  # waiting: the simulator's tick and the UDP hops
+    parts["receive"] -= parts["wait"]  # receive's own work: recvfrom and pymavlink parsing
     parts["other"] = wall - sum(parts.values())
-    names = {"telemetry": "telemetry wait (simulator tick, UDP)",
-             "parse": "telemetry parse + log", "law": "law (incl. trajectory)", "mixer": "mixer",
-             "send": "send (encode, UDP, log)", "other": "other (estimate, step log)"}
     print(f"per cycle ({n} cycles), mean wall time:")
-    for name, tot in parts.items():
-        print(f"  {names[name]:<38} {1e6 * tot / n:8.1f} us  ({100 * tot / wall:4.1f} %)")
-    print(f"  {'total':<38} {1e6 * wall / n:8.1f} us  (real time: {1e6 / ns.rate:.0f} us; "
+    for name in NAMES:
+        if name in parts:
+            tot = parts[name]
+            print(f"  {NAMES[name]:<42} {1e6 * tot / n:8.1f} us  ({100 * tot / wall:4.1f} %)")
+    work = wall - parts["wait"]
+    print(f"  {'client work (all but the wait)':<42} {1e6 * work / n:8.1f} us")
+    print(f"  {'total':<42} {1e6 * wall / n:8.1f} us  (real time: {1e6 / ns.rate:.0f} us; "
           f"20x: {1e6 / ns.rate / 20:.0f} us)")
+    (c0, s0), (c1, s1) = cpu[0], cpu[-1]
+    print(f"CPU time per cycle (not counting time other processes took): client "
+          f"{1e6 * (c1 - c0) / n:.1f} us, simulator {1e6 * (s1 - s0) / n:.1f} us")
     return 0
 
 

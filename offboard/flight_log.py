@@ -1,4 +1,4 @@
-"""The flight log: JSON lines, written and flushed record by record, so a crash loses nothing.
+"""The flight log: JSON lines, one record per line, written incrementally.
 
 Every line is one JSON object with a ``kind`` and the simulated/autopilot time ``t`` (s):
 
@@ -13,19 +13,34 @@ Every line is one JSON object with a ``kind`` and the simulated/autopilot time `
 - ``event``: a phase change, a warning or an abort (``text``).
 - ``summary``: the flight's figures, written last.
 
-Non-finite numbers are written as ``null`` so that every line is strict JSON.
+Non-finite numbers are written as ``null`` so that every line is strict JSON. The per-cycle
+records (telemetry samples, commands, steps) are formatted by the client's fast path
+(:meth:`FlightLog.line` with :func:`numbers`): numbers with 10 significant digits — the telemetry
+and the commands travel as float32 (about 7 digits) on the wire.
+
+Durability: records are collected in memory and handed to the operating system (written and
+flushed) at least every :data:`FLUSH_S` of wall-clock time, at once for ``header``, ``event``
+and ``summary`` records (phase changes, aborts), and on :meth:`FlightLog.close`. An exception,
+Ctrl-C, an abort or a dead simulator therefore loses nothing; a hard kill of the client process
+itself (SIGKILL, SIGTERM without a handler, a power cut) loses at most the records of the last
+:data:`FLUSH_S` and can leave a torn last line, which :func:`read_log` skips.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
+from collections.abc import Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 FORMAT = "sls-flight-log/1"
+FLUSH_S = 0.1  # wall-clock s: the longest a record waits in memory
+_FLUSH_KINDS = frozenset({"header", "event", "summary"})  # handed to the OS at once
 
 
 def _clean(v: Any) -> Any:
@@ -49,27 +64,103 @@ def _clean(v: Any) -> Any:
 _PLAIN = (int, bool, str, type(None))
 
 
-class FlightLog:
-    """An open log file; :meth:`write` appends one record and flushes it to the OS."""
+@lru_cache(maxsize=64)
+def _formats(n: int) -> tuple[str, str]:
+    """Format of n numbers with 10 significant digits, as a JSON array, and its fallback."""
+    return "[" + ",".join(["{:.10g}"] * n) + "]", "[" + ",".join(["{}"] * n) + "]"
 
-    def __init__(self, path: str | Path) -> None:
+
+def numbers(values: Sequence[float]) -> str:
+    """A JSON array of floats (10 significant digits; NaN and ±inf as ``null``)."""
+    fast, slow = _formats(len(values))
+    out = fast.format(*values)
+    if "n" in out:  # "nan" or "inf": only non-finite values contain an n
+        out = slow.format(*(number(v) for v in values))
+    return out
+
+
+def number(value: float) -> str:
+    """One float as JSON (10 significant digits; NaN and ±inf as ``null``)."""
+    return f"{value:.10g}" if math.isfinite(value) else "null"
+
+
+@lru_cache(maxsize=256)
+def text(value: str) -> str:
+    """A string as JSON (cached: the fast path logs the same few mode and status names)."""
+    return json.dumps(value)
+
+
+def _generic(value: Any) -> str:
+    return json.dumps(_clean(value), separators=(",", ":"), allow_nan=False)
+
+
+def _array(value: np.ndarray) -> str:
+    return numbers(value.tolist()) if value.ndim == 1 and value.dtype.kind == "f" else \
+        _generic(value)
+
+
+def _sequence(value: Sequence[Any]) -> str:
+    if all(type(v) is float for v in value):
+        return numbers(value)
+    return _generic(value)
+
+
+_ENCODERS = {float: number, bool: lambda v: "true" if v else "false", int: str, str: text,
+             np.ndarray: _array, list: _sequence, tuple: _sequence}
+
+
+class FlightLog:
+    """An open log file; records go to the OS at least every :data:`FLUSH_S` (see the module
+    docstring for what that guarantees)."""
+
+    def __init__(self, path: str | Path, flush_s: float = FLUSH_S) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = self.path.open("w", encoding="utf-8")
+        self._pending: list[str] = []
+        self._flush_s = float(flush_s)
+        self._next_flush = time.monotonic() + self._flush_s
         self.records = 0
 
     def write(self, kind: str, t: float, **fields: Any) -> None:
         """Append a record of ``kind`` at time ``t`` (s) with ``fields`` (numbers, arrays, text)."""
+        rec = {"kind": kind, "t": t, **fields}
+        line = json.dumps(_clean(rec), separators=(",", ":"), allow_nan=False)
+        self.line(line, flush=kind in _FLUSH_KINDS)
+
+    def record(self, kind: str, t: float, **fields: Any) -> None:
+        """:meth:`write` for the per-cycle records, without the generic JSON encoder: fields
+        are floats, ints, bools, strings or 1-D float arrays/lists/tuples (anything else goes
+        through the generic encoder)."""
+        parts = [f'{{"kind":{text(kind)},"t":{number(t)}']
+        for key, value in fields.items():
+            encode = _ENCODERS.get(type(value), _generic)
+            parts.append(f'"{key}":{encode(value)}')
+        self.line(",".join(parts) + "}", flush=kind in _FLUSH_KINDS)
+
+    def line(self, line: str, flush: bool = False) -> None:
+        """Append one record already formatted as a JSON object (no newline); ``flush``: hand
+        it and everything before it to the OS now."""
         if self._f.closed:
             return
-        rec = {"kind": kind, "t": t, **fields}
-        self._f.write(json.dumps(_clean(rec), separators=(",", ":"), allow_nan=False) + "\n")
-        self._f.flush()
+        self._pending.append(line)
         self.records += 1
+        if flush or time.monotonic() >= self._next_flush:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write and flush the records collected so far."""
+        if self._pending and not self._f.closed:
+            self._pending.append("")
+            self._f.write("\n".join(self._pending))
+            self._f.flush()
+            self._pending.clear()
+        self._next_flush = time.monotonic() + self._flush_s
 
     def close(self) -> None:
-        """Close the file (further writes are ignored)."""
+        """Flush and close the file (further writes are ignored)."""
         if not self._f.closed:
+            self.flush()
             self._f.close()
 
     def __enter__(self) -> FlightLog:

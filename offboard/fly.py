@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from mixer.airframe import Airframe, load_airframe
-from mixer.mixer import inverse as mix_inverse
+from mixer.mixer import mixer_for
 from offboard import trajectory as tr
 from offboard.cli_args import ArgumentParser
 from offboard.control import Controller
@@ -111,12 +111,19 @@ class LastValue:
         return self._value
 
 
+def _distance(x: np.ndarray, ref: list[float]) -> float:
+    """Distance (m) of the load (x[:3]) from its reference position (ref[:3])."""
+    p1, p2, p3 = x[:3].tolist()
+    return math.hypot(p1 - ref[0], p2 - ref[1], p3 - ref[2])
+
+
 class MotorGuidance:
     """A thesis-state controller → mixer → motor commands W̃ (see :class:`Guidance`)."""
 
     def __init__(self, make: Callable[[tr.Trajectory], Controller], plan: Callable[..., Plan],
                  airframe: Airframe, output: OutputStage) -> None:
         self._make, self._plan, self.airframe, self.output = make, plan, airframe, output
+        self.mixer = mixer_for(airframe.rotors)
         self.plan: Plan | None = None
         self.duration = 0.0
 
@@ -130,9 +137,9 @@ class MotorGuidance:
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
         out = self.ctrl(tau, est.x)
-        mix = mix_inverse(out.u, self.airframe.rotors)
-        ref = self.traj(tau)[:, 0]
-        return {"command": mix.W, "ref": ref, "err": float(np.linalg.norm(est.x[:3] - ref[:3])),
+        mix = self.mixer.inverse(out.u)
+        ref = self.traj(tau)[:, 0].tolist()
+        return {"command": mix.W, "ref": ref, "err": _distance(est.x, ref),
                 "u": out.u, "W": mix.W, "sat": bool(mix.saturated),
                 "degraded": bool(out.degraded or est.singular), "status": out.status}
 
@@ -153,8 +160,8 @@ class CascadedGuidance:
     def step(self, tau: float, est: Estimate) -> dict:
         r = self.plan.traj(tau)
         sp = np.concatenate([r[:3, 0] - [0.0, 0.0, self.L], r[:3, 1], r[:3, 2], r[3:, 0]])
-        ref = r[:, 0]
-        return {"command": sp, "ref": ref, "err": float(np.linalg.norm(est.x[:3] - ref[:3])),
+        ref = r[:, 0].tolist()
+        return {"command": sp, "ref": ref, "err": _distance(est.x, ref),
                 "setpoint": sp, "sat": False, "degraded": bool(est.singular), "status": ""}
 
 
@@ -384,6 +391,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidance,
             status: int, no_plots: bool) -> int:
+    log.flush()
     records = read_log(log.path)
     metrics_from = guidance.plan.metrics_from if guidance.plan else 0.0
     summary = summarize(records, metrics_from)

@@ -42,8 +42,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from offboard.estimation import Estimate, estimate, quat_to_rotation  # noqa: E402
-from offboard.flight_log import FlightLog  # noqa: E402
+from offboard.estimation import Estimate, estimate, rotate  # noqa: E402
+from offboard.flight_log import FlightLog, number, numbers  # noqa: E402
 
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # the payload tracker (197)
@@ -70,6 +70,7 @@ LAND_TIMEOUT_S = 40.0  # simulated s
 SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this speed
 SETTLE_S = 1.0  # ... for this long (simulated s)
 
+_UNUSED_CONTROLS = [0.0] * 4  # controls[4..7] of SET_ACTUATOR_CONTROL_TARGET
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
@@ -105,6 +106,8 @@ class UdpLink:
             self.sock.close()
             raise OSError(f"cannot bind UDP {bind[0]}:{bind[1]} ({exc.strerror})") from None
         self.sock.setblocking(False)
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
         self.remote = remote
         self._follow = remote is None
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=CLIENT_COMPID)
@@ -134,49 +137,60 @@ class UdpLink:
         with contextlib.suppress(OSError):  # peer gone or buffer full: UDP drops it
             self.sock.sendto(buf, self.remote)
 
+    def wait(self, timeout: float) -> bool:
+        """Block until a datagram is waiting or ``timeout`` s (wall) have passed; True if one
+        is."""
+        return bool(self._poller.poll(max(0.0, timeout) * 1e3))
+
     def receive(self, timeout: float) -> list[mavlink.MAVLink_message]:
         """Messages that arrive within ``timeout`` s (wall); returns as soon as some did."""
-        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
         out: list[mavlink.MAVLink_message] = []
-        if not ready:
+        if not self.wait(timeout):
             return out
+        recv, p = self.sock.recvfrom, self._rx
         while True:
             try:
-                data, addr = self.sock.recvfrom(65535)
+                data, addr = recv(65535)
             except (BlockingIOError, InterruptedError):
                 return out
             except OSError:
                 continue
-            p = self._rx
             p.buf, p.buf_index = bytearray(), 0
             p.expected_length = mavlink.HEADER_LEN_V1 + 2
             try:
-                msgs = p.parse_buffer(data) or []
+                msgs = p.parse_buffer(data)
             except mavlink.MAVError:
+                continue
+            if not msgs:
                 continue
             good = [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")]
             if good and self._follow:
                 self.remote = addr
-            out.extend(good)
+            out += good
 
     def close(self) -> None:
         """Release the socket."""
         self.sock.close()
 
 
+Vec3 = tuple[float, float, float]
+_NAN3: Vec3 = (math.nan, math.nan, math.nan)
+
+
 @dataclass
 class Telemetry:
-    """The latest of everything the client listens to (SI units, NED/FRD)."""
+    """The latest of everything the client listens to (SI units, NED/FRD; vectors as tuples of
+    floats)."""
 
     t: float = math.nan  # time of the latest load sample, s (autopilot clock)
     load_samples: int = 0
-    p_load: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    v_load: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    p_load: Vec3 = _NAN3  # NED, m
+    v_load: Vec3 = _NAN3  # NED, m/s
     t_vehicle: float = math.nan
-    p_vehicle: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    v_vehicle: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0, 0, 0]))
-    rates: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    p_vehicle: Vec3 = _NAN3  # NED, m
+    v_vehicle: Vec3 = _NAN3  # NED, m/s
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # w, x, y, z; FRD -> NED
+    rates: Vec3 = (0.0, 0.0, 0.0)  # FRD body rates, rad/s
     sysid: int = 0
     autopilot_wall: float = -math.inf  # wall clock of the latest autopilot message, s
     heartbeat_t: float = math.nan  # autopilot clock (latest load sample) at the heartbeat, s
@@ -224,15 +238,17 @@ class ActuatorOutput:
 
     def send(self, command: np.ndarray) -> None:
         """Send W̃ (4,)."""
-        W = np.asarray(command, dtype=float).reshape(4)
-        if not np.all(np.isfinite(W)) or np.any(W < -1e-6) or np.any(W > 1 + 1e-6):
-            raise FlightError(f"refusing to send motor commands {W}")
-        W = np.clip(W, 0.0, 1.0)
+        W = np.asarray(command, dtype=float).reshape(4).tolist()
+        # NaN fails every comparison, so this also refuses non-finite commands
+        if not all(-1e-6 <= w <= 1 + 1e-6 for w in W):
+            raise FlightError(f"refusing to send motor commands {np.array(W)}")
+        W = [min(max(w, 0.0), 1.0) for w in W]
         c = self.client
-        controls = [float(w) for w in W] + [0.0] * 4
-        c.send(mavlink.MAVLink_set_actuator_control_target_message(
-            c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, controls),
-            W=W)
+        msg = mavlink.MAVLink_set_actuator_control_target_message(
+            c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, W + _UNUSED_CONTROLS)
+        c.link.send(msg)
+        c.log.line(f'{{"kind":"cmd","t":{number(c.tel.t)},"msg":"{self.name}",'
+                   f'"W":{numbers(W)}}}')
 
 
 class PositionTargetOutput:
@@ -295,8 +311,11 @@ class MavlinkClient:
     def send(self, msg: mavlink.MAVLink_message, **logged: object) -> None:
         """Send ``msg`` and log it (``logged`` replaces the decoded fields when given)."""
         self.link.send(msg)
-        fields = logged or {k: getattr(msg, k) for k in msg.get_fieldnames()}
-        self.log.write("cmd", self.tel.t, msg=msg.get_type(), **fields)
+        if logged:
+            self.log.record("cmd", self.tel.t, msg=msg.get_type(), **logged)
+        else:
+            self.log.write("cmd", self.tel.t, msg=msg.get_type(),
+                           **{k: getattr(msg, k) for k in msg.get_fieldnames()})
 
     def heartbeat(self) -> None:
         """Our HEARTBEAT (1 Hz wall clock, as a companion computer)."""
@@ -325,25 +344,28 @@ class MavlinkClient:
         src = msg.get_srcComponent()
         tel, t = self.tel, self.tel.t
         if kind == "ODOMETRY":
-            pos = np.array([msg.x, msg.y, msg.z])
-            vel = np.array([msg.vx, msg.vy, msg.vz])
+            pos = (msg.x, msg.y, msg.z)
+            vel = (msg.vx, msg.vy, msg.vz)
             ts = msg.time_usec * 1e-6
             if src == PAYLOAD_COMPID:
-                if math.isfinite(tel.t) and ts <= tel.t:
+                if ts <= tel.t:  # an old or repeated sample (False while tel.t is NaN)
                     return False
                 tel.t, tel.p_load, tel.v_load = ts, pos, vel
                 tel.load_samples += 1
-                self.log.write("tel", ts, msg="LOAD_ODOMETRY", src=src, p=pos, v=vel)
+                self.log.line(f'{{"kind":"tel","t":{number(ts)},"msg":"LOAD_ODOMETRY",'
+                              f'"src":{src},"p":{numbers(pos)},"v":{numbers(vel)}}}')
                 return True
             if src == AUTOPILOT_COMPID:
                 tel.autopilot_wall = time.monotonic()
-                q = np.array(msg.q, dtype=float)
+                q = tuple(msg.q)
                 if msg.child_frame_id in (mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_BODY_NED):
-                    vel = quat_to_rotation(q) @ vel
-                tel.t_vehicle, tel.p_vehicle, tel.v_vehicle, tel.quat = ts, pos, vel, q
-                tel.rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed])
-                self.log.write("tel", ts, msg="ODOMETRY", src=src, p=pos, v=vel, q=q,
-                               w=tel.rates)
+                    vel = rotate(q, vel)
+                rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+                tel.t_vehicle, tel.p_vehicle, tel.v_vehicle = ts, pos, vel
+                tel.quat, tel.rates = q, rates
+                self.log.line(f'{{"kind":"tel","t":{number(ts)},"msg":"ODOMETRY","src":{src},'
+                              f'"p":{numbers(pos)},"v":{numbers(vel)},"q":{numbers(q)},'
+                              f'"w":{numbers(rates)}}}')
             return False
         if src != AUTOPILOT_COMPID and kind != "STATUSTEXT":
             return False
@@ -514,7 +536,7 @@ class MavlinkClient:
             lifted = (tel.mode != (MAIN_AUTO, SUB_TAKEOFF)
                       and tel.landed_state == C.MAV_LANDED_STATE_IN_AIR
                       and not self.estimate().slack
-                      and float(np.linalg.norm(tel.v_load)) < SETTLE_SPEED)
+                      and math.hypot(*tel.v_load) < SETTLE_SPEED)
             if not lifted:
                 settled[0] = math.inf
                 return False
@@ -551,7 +573,7 @@ class MavlinkClient:
         cmd = rec.pop("command")
         guidance.output.send(cmd)
         self._resend = lambda: guidance.output.send(cmd)
-        self.log.write("step", self.tel.t, phase=self.phase, tau=tau, x=est.x,
+        self.log.record("step", self.tel.t, phase=self.phase, tau=tau, x=est.x,
                        cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
                        mode=self.tel.mode_name, **rec)
         if progress is not None:
