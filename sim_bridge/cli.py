@@ -145,11 +145,15 @@ class SimRunner:
         t = self.ap.t
         snap = None
         for ep, streams in self.links:
-            for name in streams.due(t):
+            due = streams.due(t)
+            if due:
                 if snap is None:
                     snap = self.ap.snapshot()
-                _, comp, enc = ENCODERS[name]
-                ep.send(enc(snap), comp)
+                batch = []
+                for name in due:
+                    _, comp, enc = ENCODERS[name]
+                    batch.append((enc(snap), comp))
+                ep.send_batch(batch)
         if self.duration and t >= self.duration - 1e-9:
             self.stop = True
 

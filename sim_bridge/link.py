@@ -28,6 +28,7 @@ GCS_REMOTE_PORT = 14550
 SIMULATOR_PORT = 4560
 LOCALHOST = "127.0.0.1"
 _MAX_DATAGRAM = 65535
+BATCH_BYTES = 1200  # most bytes of telemetry frames put into one datagram
 # MAVLink 2 signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH = 1420070400
 
@@ -186,9 +187,29 @@ class Endpoint:
         enc = self._encoders.get(compid) or self.encoder(compid)
         buf = msg.pack(enc)
         enc.seq = (enc.seq + 1) % 256
+        self._sendto(buf)
+
+    def send_batch(self, items: list[tuple[mavlink.MAVLink_message, int]]) -> None:
+        """Encode ``(message, compid)`` pairs and send them in as few datagrams as fit in
+        :data:`BATCH_BYTES` each, in order (as PX4 fills its UDP packets)."""
+        frames: list[bytes] = []
+        size = 0
+        for msg, compid in items:
+            enc = self._encoders.get(compid) or self.encoder(compid)
+            buf = msg.pack(enc)
+            enc.seq = (enc.seq + 1) % 256
+            if frames and size + len(buf) > BATCH_BYTES:
+                self._sendto(b"".join(frames))
+                frames, size = [], 0
+            frames.append(buf)
+            size += len(buf)
+        if frames:
+            self._sendto(frames[0] if len(frames) == 1 else b"".join(frames))
+
+    def _sendto(self, data: bytes) -> None:
         # nobody listening yet (port unreachable) or a full buffer: UDP drops it
         with contextlib.suppress(OSError):
-            self.sock.sendto(buf, self._remote)
+            self.sock.sendto(data, self._remote)
 
     def close(self) -> None:
         """Release the socket."""

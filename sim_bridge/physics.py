@@ -59,7 +59,10 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
 
     NaN becomes 0 (motor off); values outside [0, 1] (infinities included) are clipped.
     """
-    vals = np.asarray(W, dtype=float).reshape(4).tolist()
+    if type(W) is list and len(W) == 4 and all(type(v) is float for v in W):
+        vals = W  # the common case (a decoded MAVLink command), without numpy conversions
+    else:
+        vals = np.asarray(W, dtype=float).reshape(4).tolist()
     safe = [0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v for v in vals]
     changed = sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
     return np.array(safe), changed
@@ -194,7 +197,7 @@ class SlungLoadPlant:
         self.leg_height = float(leg_height)
         self._c = _constants(body, drag=True, friction=friction, slip_speed=0.01)
         self._tau_motor = self.airframe.rotors.time_constant
-        self._mixer = None  # the mixer (its forward map), imported when motors are first used
+        self._B: list[list[float]] | None = None  # the mixer's effectiveness matrix, on first use
         fn = compiled_taut_function() if compiled else None
         self._fast = CompiledTautStep(fn, self._c) if fn is not None else None
         self.motor_commands_clamped = 0  # entries changed by clamp_motor_commands, in total
@@ -370,11 +373,15 @@ class SlungLoadPlant:
         self._t += dt
 
     def _wrench_of(self, W: np.ndarray) -> list[float]:
-        if self._mixer is None:
-            from mixer.mixer import Mixer
+        """The mixer's forward map (thesis eq. 2.4), ``B @ W²`` with W clipped to [0, 1], on
+        plain floats."""
+        if self._B is None:
+            from mixer.mixer import effectiveness_matrix
 
-            self._mixer = Mixer(self.airframe.rotors)
-        return np.asarray(self._mixer.forward(W), dtype=float).tolist()
+            self._B = effectiveness_matrix(self.airframe.rotors).tolist()
+        w = [min(max(v, 0.0), 1.0) for v in W.tolist()]
+        a, b, c, d = (v * v for v in w)
+        return [r0 * a + r1 * b + r2 * c + r3 * d for r0, r1, r2, r3 in self._B]
 
     def _constraint_forces(self) -> tuple[float, float]:
         _, T, N = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)

@@ -28,6 +28,8 @@ HOME_LON_DEG = 8.545594
 HOME_ALT_M = 488.0
 _EARTH_RADIUS = 6371000.0
 _MAG_NED_GAUSS = (0.21, 0.01, 0.42)  # Earth field near the default home
+_NAN21 = (math.nan,) + (0.0,) * 20  # covariance unknown
+_NAN4 = (math.nan, 0.0, 0.0, 0.0)  # no orientation
 _CELLS = 4
 _CELL_FULL_V = 4.2
 
@@ -129,21 +131,18 @@ def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
 
 def odometry(s: Snapshot) -> mavlink.MAVLink_message:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
-    nan21 = [math.nan] + [0.0] * 20
     return mavlink.MAVLink_odometry_message(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *map(_f, s.position), list(map(_f, s.quat)), *s.body_velocity(),
-        *map(_f, s.rates), nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        *s.position, list(s.quat), *s.body_velocity(), *s.rates, _NAN21, _NAN21, 0,
+        mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
 
 def payload_odometry(s: Snapshot) -> mavlink.MAVLink_message:
     """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
-    nan21 = [math.nan] + [0.0] * 20
-    nan4 = [math.nan, 0.0, 0.0, 0.0]
     return mavlink.MAVLink_odometry_message(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-        *map(_f, s.load_position), nan4, *map(_f, s.load_velocity),
-        math.nan, math.nan, math.nan, nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+        *s.load_position, _NAN4, *s.load_velocity, math.nan, math.nan, math.nan, _NAN21, _NAN21,
+        0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
 
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:

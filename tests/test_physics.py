@@ -280,3 +280,16 @@ def test_compiled_path_hands_events_to_the_general_path() -> None:
         # (taut, landed, grounded) seen: take-off with slack cable, taut flight, slack after the
         # gust (the jerk tightens it again)
         assert {(False, False, True), (True, False, False), (False, False, False)} <= events
+
+
+def test_motor_commands_act_through_the_mixers_forward_map() -> None:
+    """The plant's wrench of motor commands is the mixer's forward map (eq. 2.4), clipping
+    included."""
+    from mixer.mixer import forward
+
+    plant = SlungLoadPlant()
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        W = rng.uniform(-0.2, 1.2, 4)
+        np.testing.assert_allclose(plant._wrench_of(W), forward(W, AF.rotors), rtol=0,
+                                   atol=1e-12)
