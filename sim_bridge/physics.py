@@ -60,11 +60,13 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
     NaN becomes 0 (motor off); values outside [0, 1] (infinities included) are clipped.
     """
     if type(W) is list and len(W) == 4 and all(type(v) is float for v in W):
-        vals = W  # the common case (a decoded MAVLink command), without numpy conversions
+        vals = W  # a decoded MAVLink command: no numpy conversion
+    elif type(W) is np.ndarray and W.shape == (4,) and W.dtype == np.float64:
+        vals = W.tolist()
     else:
         vals = np.asarray(W, dtype=float).reshape(4).tolist()
     safe = [0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v for v in vals]
-    changed = sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
+    changed = 0 if safe == vals else sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
     return np.array(safe), changed
 
 
