@@ -334,6 +334,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     make = None if ns.controller == "cascaded" else controller_factory(ns.controller, airframe,
                                                                        ns.rate)
+    if ns.controller == "dea":
+        from offboard.tracking import spec_gains
+
+        print("DEA gains, closed-loop poles of the error dynamics (3.15):\n"
+              + spec_gains().describe())
     if ns.connect:
         link, proc = UdpLink.from_url(ns.connect), None
     else:
