@@ -174,7 +174,15 @@ def controller_factory(name: str, airframe: Airframe,
         cls = getattr(importlib.import_module(module), cls_name)
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"controller {name!r} is not available ({exc})") from None
-    return lambda traj: cls(airframe.body, traj, rate_hz=rate_hz)
+    # Built now, before the flight: the first construction may derive and compile the law
+    # (tens of seconds on a new machine), which must not stall the lockstep loop mid-flight.
+    ctrl = cls(airframe.body, tr.hold((0.0, 0.0, 0.0)), rate_hz=rate_hz)
+
+    def make(traj: tr.Trajectory) -> Controller:
+        ctrl.trajectory = traj
+        return ctrl
+
+    return make
 
 
 # --------------------------------------------------------------------------- summary

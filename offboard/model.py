@@ -14,6 +14,7 @@ y = [p, psi]; disturbance d_q (N) is a force on the vehicle (2.3b).
 from __future__ import annotations
 
 import hashlib
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -172,6 +173,8 @@ def _cached(name: str, derive: Callable[[], T]) -> T:
     path = cache_dir() / f"{name}-{key}.pkl"
     value = load_pickle(path)
     if value is None:
+        print(f"deriving {name} (first start on this machine; cached in {cache_dir()})",
+              file=sys.stderr, flush=True)
         value = derive()
         store_pickle(path, value)
     return value
