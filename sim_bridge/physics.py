@@ -28,6 +28,8 @@ from sim_bridge.rigid_body import (
     Constants,
     compiled_taut_function,
     derivative,
+    normalize_quaternion,
+    project_onto_cable,
     rk4_step,
 )
 
@@ -421,29 +423,14 @@ class SlungLoadPlant:
     def _resolve_events(self) -> None:
         """After a substep: renormalize, keep the cable constraint, apply jerk and contacts."""
         s = self._s
-        qw, qx, qy, qz = s[6:10]
-        qn = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        s[6:10] = [qw * qn, qx * qn, qy * qn, qz * qn]
+        normalize_quaternion(s)
         c = self._c
         rx, ry, rz = s[13] - s[0], s[14] - s[1], s[15] - s[2]
-        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
-        if self._taut or rn >= c.L:
-            nx, ny, nz = rx / rn, ry / rn, rz / rn
-            ip = 1.0 / c.m_p
-            iq = 0.0 if self._landed else 1.0 / c.m_q
-            ik = 1.0 / (ip + iq)
-            # positions back onto |r| = L, moving the bodies in inverse proportion to their masses
-            e = (rn - c.L) * ik
-            ep, eq = ip * e, iq * e
-            s[0:3] = [s[0] + eq * nx, s[1] + eq * ny, s[2] + eq * nz]
-            s[13:16] = [s[13] - ep * nx, s[14] - ep * ny, s[15] - ep * nz]
-            # radial relative velocity: removed when taut (drift), tightening jerk when separating
-            vr = nx * (s[16] - s[3]) + ny * (s[17] - s[4]) + nz * (s[18] - s[5])
-            if self._taut or vr > 0.0:
-                jp, jq = ip * vr * ik, iq * vr * ik
-                s[3:6] = [s[3] + jq * nx, s[4] + jq * ny, s[5] + jq * nz]
-                s[16:19] = [s[16] - jp * nx, s[17] - jp * ny, s[18] - jp * nz]
-                self._taut = True
+        # taut: drift removed; reaching L while slack: tightening jerk if separating
+        reaches = self._taut or rx * rx + ry * ry + rz * rz >= c.L * c.L
+        if reaches and project_onto_cable(s, c, vehicle_fixed=self._landed,
+                                          jerk_only_if_separating=not self._taut):
+            self._taut = True
         if self.ground_z is not None:
             self._ground_contact(s)
 

@@ -171,29 +171,50 @@ def rk4_step(
     ]
 
 
-def settle_taut(s: Sequence[float], c: Constants, sqrt: Callable = math.sqrt) -> list[float]:
-    """The end of a substep on a taut cable, both bodies airborne (see ``docs/physics.md``):
-    the quaternion renormalized, the bodies put back on ``|r| = L`` along the cable in inverse
-    proportion to their masses, and the relative velocity along the cable removed with equal and
-    opposite impulses. :meth:`sim_bridge.physics.SlungLoadPlant.step` does the same in its
-    general event handling; this is that case alone, as the compiled step evaluates it."""
-    s = list(s)
+def normalize_quaternion(s: list[float], sqrt: Callable = math.sqrt) -> None:
+    """Renormalize the attitude quaternion s[6:10] in place."""
     qw, qx, qy, qz = s[6:10]
     qn = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     s[6:10] = [qw * qn, qx * qn, qy * qn, qz * qn]
+
+
+def project_onto_cable(s: list[float], c: Constants, *, vehicle_fixed: bool = False,
+                       jerk_only_if_separating: bool = False,
+                       sqrt: Callable = math.sqrt) -> bool:
+    """Put the bodies back on ``|r| = L`` along the cable, in inverse proportion to their masses,
+    and take out their relative velocity along it with equal and opposite impulses (in place).
+
+    ``vehicle_fixed``: the vehicle is held by the ground (infinite mass). With
+    ``jerk_only_if_separating`` the impulse is applied only when the bodies move apart (the
+    tightening jerk of a slack cable). Returns whether the impulse was applied.
+    """
     rx, ry, rz = s[13] - s[0], s[14] - s[1], s[15] - s[2]
     rn = sqrt(rx * rx + ry * ry + rz * rz)
     nx, ny, nz = rx / rn, ry / rn, rz / rn
-    ip, iq = 1.0 / c.m_p, 1.0 / c.m_q
+    ip = 1.0 / c.m_p
+    iq = 0.0 if vehicle_fixed else 1.0 / c.m_q
     ik = 1.0 / (ip + iq)
     e = (rn - c.L) * ik
     ep, eq = ip * e, iq * e
     s[0:3] = [s[0] + eq * nx, s[1] + eq * ny, s[2] + eq * nz]
     s[13:16] = [s[13] - ep * nx, s[14] - ep * ny, s[15] - ep * nz]
     vr = nx * (s[16] - s[3]) + ny * (s[17] - s[4]) + nz * (s[18] - s[5])
+    if jerk_only_if_separating and not vr > 0.0:
+        return False
     jp, jq = ip * vr * ik, iq * vr * ik
     s[3:6] = [s[3] + jq * nx, s[4] + jq * ny, s[5] + jq * nz]
     s[16:19] = [s[16] - jp * nx, s[17] - jp * ny, s[18] - jp * nz]
+    return True
+
+
+def settle_taut(s: Sequence[float], c: Constants, sqrt: Callable = math.sqrt) -> list[float]:
+    """The end of a substep on a taut cable, both bodies airborne (see ``docs/physics.md``):
+    the quaternion renormalized and the bodies projected onto the cable constraint. This is the
+    common case of :meth:`sim_bridge.physics.SlungLoadPlant.step`'s event handling, as the
+    compiled step evaluates it."""
+    s = list(s)
+    normalize_quaternion(s, sqrt)
+    project_onto_cable(s, c, sqrt=sqrt)
     return s
 
 
