@@ -389,7 +389,8 @@ def dynamic_extension(
                            f"after {step} steps", result(False))
         choice = _choose_pivot(A_vals, m)
         if isinstance(choice, str):
-            raise DEAError(f"step {step + 1}: {choice}", result(False))
+            where = "original system" if step == 0 else f"after step {step}"
+            raise DEAError(f"{where}: {choice}", result(False))
         i0, j0 = choice
         entry.pivot = (i0 + 1, j0 + 1)
         pivots.append((i0 + 1, j0 + 1))
