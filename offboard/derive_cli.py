@@ -56,8 +56,9 @@ def format_result(result: DEAResult) -> str:
 def main(argv: list[str]) -> int:
     """Entry point of ``sls derive``."""
     parser = ArgumentParser(prog="sls derive", description=__doc__.splitlines()[0])
-    parser.add_argument("--system", default="sls", choices=sorted(SYSTEMS),
-                        help="example system (default: sls, the slung-load system)")
+    parser.add_argument("--system", default="sls", metavar="NAME",
+                        help=f"example system ({', '.join(SYSTEMS)}; default sls, the "
+                             "slung-load system) or FILE.py:FUNCTION returning a System")
     parser.add_argument("--airframe", help="airframe TOML for the sls system (default Table 3.1)")
     parser.add_argument("--backend", default="auto", choices=BACKENDS)
     parser.add_argument("--max-steps", type=int, default=10)

@@ -7,8 +7,10 @@ system); the fifth is the 12-state quadrotor with outputs (x, y, z, psi).
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import sympy as sp
 
@@ -132,11 +134,35 @@ SYSTEMS: dict[str, Callable[[], System]] = {
 
 
 def get_system(name: str) -> System:
-    """The example system called ``name`` (see :data:`SYSTEMS`)."""
+    """The example system called ``name`` (see :data:`SYSTEMS`), or ``FILE.py:FUNCTION``: a
+    function in your own file returning a :class:`System`."""
+    if ":" in name:
+        return _user_system(name)
     try:
         return SYSTEMS[name]()
     except KeyError:
-        raise ValueError(f"unknown system {name!r} (known: {', '.join(SYSTEMS)})") from None
+        raise ValueError(f"unknown system {name!r} (known: {', '.join(SYSTEMS)}, "
+                         "or FILE.py:FUNCTION)") from None
+
+
+def _user_system(spec: str) -> System:
+    path, _, func = spec.rpartition(":")
+    file = Path(path)
+    if not file.is_file():
+        raise ValueError(f"{path}: no such file")
+    loader = importlib.util.spec_from_file_location(file.stem, file)
+    module = importlib.util.module_from_spec(loader)
+    try:
+        loader.loader.exec_module(module)
+    except Exception as exc:  # a user's file: any error is reported in one line
+        raise ValueError(f"{path}: cannot load ({type(exc).__name__}: {exc})") from None
+    make = getattr(module, func, None)
+    if not callable(make):
+        raise ValueError(f"{path}: no function {func!r}")
+    system = make()
+    if not isinstance(system, System):
+        raise ValueError(f"{spec} must return offboard.systems.System, got {type(system).__name__}")
+    return system
 
 
 __all__ = ["SYSTEMS", "System", "get_system"]

@@ -226,3 +226,23 @@ def test_cli_prints_steps():
     assert "pivot (i0, j0) = (3, 1)" in proc.stdout
     assert "r = [4, 4, 4, 2]" in proc.stdout
     assert "Generated law:" in proc.stdout
+
+
+def test_cli_derives_a_users_own_system(tmp_path):
+    """A system the toolbox does not ship (planar VTOL), given as FILE.py:FUNCTION."""
+    (tmp_path / "pvtol.py").write_text(
+        "import sympy as sp\n"
+        "from offboard.systems import System\n\n"
+        "def pvtol():\n"
+        "    y, z, th, vy, vz, w = sp.symbols('y z theta v_y v_z omega', real=True)\n"
+        "    x = [y, z, th, vy, vz, w]\n"
+        "    f = sp.Matrix([vy, vz, w, 0, -9.81, 0])\n"
+        "    g = sp.Matrix([[0, 0], [0, 0], [0, 0], [-sp.sin(th), 0], [sp.cos(th), 0], [0, 1]])\n"
+        "    return System('pvtol', 'planar VTOL', f, g, sp.Matrix([y, z]), x,\n"
+        "                  dict.fromkeys(x, 0.0))\n")
+    proc = _sls("derive", "--system", f"{tmp_path / 'pvtol.py'}:pvtol")
+    assert proc.returncode == 0, proc.stderr
+    assert "r = [4, 4], total relative degree 8 = extended state dimension 8" in proc.stdout
+    assert "pivot (i0, j0) = (2, 1)" in proc.stdout
+    missing = _sls("derive", "--system", f"{tmp_path / 'pvtol.py'}:nope")
+    assert missing.returncode != 0 and len(missing.stderr.strip().splitlines()) == 1
