@@ -11,6 +11,8 @@ import argparse
 import importlib
 import sys
 
+from offboard.cli_args import ArgumentParser
+
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "derive": ("offboard.derive_cli", "run the Dynamic Extension Algorithm and generate the law"),
@@ -46,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     """Dispatch ``sls SUBCOMMAND ...`` to its module."""
     argv = list(sys.argv[1:] if argv is None else argv)
     available = _available()
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="sls",
         description="Quadrotor with a cable-suspended load: derive, simulate, calibrate, fly.",
     )
