@@ -123,6 +123,8 @@ class DEAController:
         self._zero_v = np.zeros(layout.m)
         self._v_r = np.empty(layout.m)
         self.margins = Margins()
+        hover = self.law.evaluate(np.zeros(layout.n_state))
+        self._det_hover = abs(hover.det)  # scale for the det-Abar guard
         self.reset(0.0, np.zeros(16))
 
     @property
@@ -207,6 +209,8 @@ class DEAController:
             return "thrust nearly perpendicular to the cable (3.18b)"
         if m.thrust < self.min_thrust or m.xi1_minus_g < 0.05 * self.body.g:
             return "thrust near zero: load near free fall (3.18c/d)"
+        if abs(m.det) < 1e-3 * self._det_hover:
+            return "decoupling matrix nearly singular (det Abar -> 0)"
         return ""
 
     def _fallback(self, x: np.ndarray, reason: str) -> ControlOutput:
