@@ -33,10 +33,9 @@ def _median_call_us(fn, calls: int, batch: int = 100) -> float:
 WARM = """
 import time
 t = time.perf_counter()
-from offboard.codegen import compile_system
-from offboard.systems import slung_load_system
-s = slung_load_system()
-law = compile_system(s.f, s.g, s.h, s.x, s.x0)
+from mixer.airframe import Body
+from offboard.tracking import sls_law
+law = sls_law(Body())
 print(time.perf_counter() - t)
 """
 
@@ -67,14 +66,19 @@ def main() -> None:
     print(f"cold DEA: {t_dea:.2f} s, code generation ({law.backend}): {t_gen:.2f} s, "
           f"total {t_dea + t_gen:.2f} s  [target <= 5 s]")
 
-    compile_system(system.f, system.g, system.h, system.x, system.x0)  # populate the cache
+    from mixer.airframe import Body
+    from offboard.tracking import sls_law
+
+    compile_system(system.f, system.g, system.h, system.x, system.x0)  # populate the caches
+    sls_law(Body())
     t = time.perf_counter()
     compile_system(system.f, system.g, system.h, system.x, system.x0)
     t_warm = time.perf_counter() - t
     proc = subprocess.run([sys.executable, "-c", WARM], capture_output=True, text=True,
                           env=os.environ, check=True)
-    print(f"warm load (cache hit): {t_warm * 1e3:.0f} ms in-process; fresh process, imports "
-          f"and model included: {float(proc.stdout.strip()):.2f} s  [target <= 0.5 s]")
+    print(f"warm load (cache hit): compile_system {t_warm * 1e3:.0f} ms in-process (system "
+          f"hashed); second start of the SLS law in a fresh process, imports included: "
+          f"{float(proc.stdout.strip()):.2f} s  [target <= 0.5 s]")
 
     rng = np.random.default_rng(0)
     x = result.x0 + rng.uniform(-0.2, 0.2, len(result.x))

@@ -13,18 +13,16 @@ compilation.
 from __future__ import annotations
 
 import hashlib
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import symengine as se
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
 from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.dea import DEAResult, dynamic_extension, lie_derivative
+from offboard.law import GeneratedLaw, LawOutput, Layout
 
 FORMAT_VERSION = "1"
 BACKENDS = ("auto", "llvm", "python")
@@ -34,109 +32,6 @@ def _have_llvm() -> bool:
     from symengine.lib import symengine_wrapper
 
     return bool(getattr(symengine_wrapper, "have_llvm", False))
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where each quantity sits in the flat output of a generated law."""
-
-    relative_degree: tuple[int, ...]
-    n_state: int
-    m: int
-    n_xi: int
-
-    @property
-    def n_lie(self) -> int:
-        """Number of Lie derivatives (the z-tilde entries without integral states)."""
-        return sum(self.relative_degree)
-
-    @property
-    def slices(self) -> dict[str, slice]:
-        """Name -> slice of the flat output: lie, b, A, det, vbar, u, xi_dot."""
-        sizes = [("lie", self.n_lie), ("b", self.m), ("A", self.m * self.m), ("det", 1),
-                 ("vbar", self.m), ("u", self.m), ("xi_dot", self.n_xi)]
-        out, start = {}, 0
-        for name, size in sizes:
-            out[name] = slice(start, start + size)
-            start += size
-        return out
-
-    @property
-    def size(self) -> int:
-        """Length of the flat output."""
-        return self.n_lie + 3 * self.m + self.m * self.m + 1 + self.n_xi
-
-
-@dataclass
-class LawOutput:
-    """One evaluation of the generated law, split by quantity."""
-
-    lie: np.ndarray  # (sum r,)
-    b: np.ndarray  # (m,)
-    A: np.ndarray  # (m, m)
-    det: float
-    vbar: np.ndarray  # (m,)
-    u: np.ndarray  # (m,)
-    xi_dot: np.ndarray  # (n_xi,)
-
-
-@dataclass
-class GeneratedLaw:
-    """A compiled DEA law. Call :meth:`evaluate` (split output) or :meth:`into` (fast path)."""
-
-    layout: Layout
-    state_names: tuple[str, ...]
-    backend: str
-    key: str
-    pivots: tuple[tuple[int, int], ...]
-    relative_degrees: tuple[tuple[int, ...], ...]
-    _fn: Any = field(repr=False)
-    _source: str | None = field(default=None, repr=False)
-    path: str | None = None
-
-    def __post_init__(self) -> None:
-        self._in = np.zeros(self.layout.n_state + self.layout.m)
-        if self.backend == "python" and self._source is not None:
-            scope: dict[str, Any] = {"math": math}
-            exec(compile(self._source, f"<generated law {self.key}>", "exec"), scope)
-            self._fn = scope["law"]
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state.pop("_in", None)
-        if self.backend == "python":
-            state["_fn"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self.__post_init__()
-
-    def into(self, xbar: np.ndarray, v_r: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Evaluate into a preallocated flat float64 array ``out`` of length ``layout.size``."""
-        n = self.layout.n_state
-        self._in[:n] = xbar
-        self._in[n:] = v_r
-        if self.backend == "llvm":
-            self._fn.unsafe_real(self._in, out)
-        else:
-            out[:] = self._fn(*self._in)
-        return out
-
-    def evaluate(self, xbar: Sequence[float], v_r: Sequence[float] | None = None) -> LawOutput:
-        """Every quantity at the extended state xbar (N,) for the desired v_r (m,), default 0."""
-        xbar = np.asarray(xbar, dtype=float)
-        if xbar.shape != (self.layout.n_state,):
-            raise ValueError(f"xbar must have shape ({self.layout.n_state},), got {xbar.shape}")
-        v = np.zeros(self.layout.m) if v_r is None else np.asarray(v_r, dtype=float)
-        if v.shape != (self.layout.m,):
-            raise ValueError(f"v_r must have shape ({self.layout.m},), got {v.shape}")
-        flat = self.into(xbar, v, np.empty(self.layout.size))
-        s = self.layout.slices
-        m = self.layout.m
-        return LawOutput(lie=flat[s["lie"]], b=flat[s["b"]], A=flat[s["A"]].reshape(m, m),
-                         det=float(flat[s["det"]][0]), vbar=flat[s["vbar"]], u=flat[s["u"]],
-                         xi_dot=flat[s["xi_dot"]])
 
 
 def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import linalg, optimize
 
 from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.control import step_metrics
@@ -89,6 +88,7 @@ def design_channel(order: int, settling: float = 3.0, overshoot: float = 0.15,
 
 def _search(order: int, settling: float, overshoot: float, integral: bool,
             slow_integral: float | None) -> ChannelDesign:
+    from scipy import optimize  # only when a design is not cached
     t = np.linspace(0.0, 6.0 * settling, 3000)
 
     def cost(p: np.ndarray) -> float:
@@ -122,6 +122,7 @@ def _search(order: int, settling: float, overshoot: float, integral: bool,
 def lqr_channel(order: int, q: float | np.ndarray = 1.0, r: float = 1.0,
                 integral: bool = True) -> ChannelDesign:
     """LQR gains for one chain: Q = q I (or diag(q)), R = r."""
+    from scipy import linalg
     A, B = chain_matrices(order)
     Q = np.diag(np.broadcast_to(np.asarray(q, dtype=float), (order,)))
     P = linalg.solve_continuous_are(A, B, Q, np.array([[r]]))

@@ -14,18 +14,22 @@ returning anything non-finite.
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib import metadata
 from operator import itemgetter, mul, sub
+from pathlib import Path
 
 import numpy as np
 
 from mixer.airframe import Airframe, Body
-from offboard.codegen import GeneratedLaw, compile_system
+from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.control import ControlOutput
 from offboard.gains import ChannelDesign, design_channel, lqr_channel
-from offboard.systems import slung_load_system
+from offboard.law import GeneratedLaw
 from offboard.trajectory import ORDER
 
 Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
@@ -34,6 +38,38 @@ Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative 
 def _all_finite(values: list[float]) -> bool:
     """Every entry is finite (a finite sum proves it at once; otherwise look at each)."""
     return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
+# the modules whose source decides the slung-load law (part of its cache key)
+_LAW_SOURCES = ("offboard.model", "offboard.dea", "offboard.codegen", "offboard.law",
+                "offboard.systems")
+
+
+def _law_key(body: Body) -> str:
+    h = hashlib.sha256(repr(body).encode() + metadata.version("symengine").encode())
+    for name in _LAW_SOURCES:
+        h.update(Path(importlib.util.find_spec(name).origin).read_bytes())
+    return h.hexdigest()[:20]
+
+
+def sls_law(body: Body) -> GeneratedLaw:
+    """The slung-load system's DEA law for ``body``.
+
+    A cache hit takes milliseconds and imports no symbolic package (the key is the parameter
+    values and the source of the modules that derive the law); a miss derives the model, runs
+    the DEA and compiles the law (seconds; the model derivation once per machine).
+    """
+    path = cache_dir() / f"sls-law-{_law_key(body)}.pkl"
+    law = load_pickle(path)
+    if isinstance(law, GeneratedLaw):
+        return law
+    from offboard.codegen import compile_system
+    from offboard.systems import slung_load_system
+
+    system = slung_load_system(body)
+    law = compile_system(system.f, system.g, system.h, system.x, system.x0)
+    store_pickle(path, law)
+    return law
 
 
 @dataclass(frozen=True)
@@ -104,8 +140,7 @@ class DEAController:
             self.body = self.body.body
         if not self.rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
-        system = slung_load_system(self.body)
-        self.law = compile_system(system.f, system.g, system.h, system.x, system.x0)
+        self.law = sls_law(self.body)
         if self.law.relative_degrees[-1] != (6, 6, 6, 2):
             raise ValueError(f"unexpected relative degree {self.law.relative_degrees[-1]}")
         self.gains = self.gains or spec_gains()

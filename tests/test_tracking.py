@@ -113,3 +113,20 @@ def test_bad_airframe_is_one_line_naming_the_field(tmp_path, toml, field):
     assert proc.returncode != 0
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0], proc.stderr
+
+
+def test_cached_law_starts_without_symbolic_packages():
+    """The second start loads the compiled law without importing sympy or scipy."""
+    from offboard.tracking import sls_law
+
+    sls_law(AIRFRAME.body)  # make sure it is cached
+    code = ("import sys, numpy as np\n"
+            "from mixer.airframe import Body\n"
+            "from offboard.tracking import sls_law\n"
+            "u = sls_law(Body()).evaluate(np.zeros(20)).u\n"
+            "assert 'sympy' not in sys.modules and 'scipy' not in sys.modules\n"
+            "print(u[0])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert float(proc.stdout) == pytest.approx(1.76 * 9.81)
