@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+from conftest import stop_process
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -149,12 +150,7 @@ def sim(sysid: int, *args: str) -> Iterator[Client]:
         assert proc.poll() is None, "emulator exited early"
     finally:
         client.close()
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
 
 
 def test_heartbeat_fields() -> None:

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import stop_process
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import System  # noqa: E402
@@ -77,12 +78,7 @@ def test_mavsdk_client_reads_arms_and_runs_actuator_offboard() -> None:
         out = asyncio.run(asyncio.wait_for(_fly(client_port, grpc_port), 60))
         assert proc.poll() is None, "emulator exited"
     finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
     pos = out["position"]
     assert pos.latitude_deg == pytest.approx(47.397742, abs=1e-5)
     assert pos.relative_altitude_m == pytest.approx(0.0, abs=0.05)
