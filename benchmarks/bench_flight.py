@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     link = UdpLink(("127.0.0.1", 0), None)
     proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
     link.remote = ("127.0.0.1", port)
+    link.spin_s = fly.lockstep_spin(True)
     if ns.pin and len(os.sched_getaffinity(0)) >= 2:  # one core each: the split shows who waits
         cpus = sorted(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {cpus[0]})

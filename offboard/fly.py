@@ -21,6 +21,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -52,6 +53,7 @@ TRANSIENT_S = 3.0  # s after the transfer (or step) excluded from the tracking f
 STEP_HOLD_S = 1.0  # setpoint: hold this long before the step
 RAMP_S = 4.0  # figure-8 amplitude fade-in, s (half the thesis period)
 SIM_START_S = 20.0  # wall clock allowed for the embedded simulator to answer
+LOCKSTEP_SPIN_S = 0.002  # wall s the client polls before sleeping (see lockstep_spin)
 
 
 # --------------------------------------------------------------------------- reference plans
@@ -252,6 +254,12 @@ def start_sim(client_port: int, rate: float, lockstep: bool, airframe: str | Non
     return proc, port
 
 
+def lockstep_spin(lockstep: bool) -> float:
+    """How long the client polls before sleeping (s): :data:`LOCKSTEP_SPIN_S` against the
+    embedded lockstep simulator when there is a core for each process, else 0."""
+    return LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
+
+
 def stop_sim(proc: subprocess.Popen) -> None:
     """Stop the simulator (SIGTERM, then SIGKILL after 5 s)."""
     if proc.poll() is None:
@@ -354,6 +362,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         proc, port = start_sim(link.port, ns.rate, not ns.realtime, ns.airframe,
                                out / "sim.log")
         link.remote = ("127.0.0.1", port)
+        link.spin_s = lockstep_spin(not ns.realtime)
     log = FlightLog(out / "flight.jsonl")
     L = airframe.body.L
     log.write("header", math.nan, format="sls-flight-log/1", controller=ns.controller,
@@ -391,6 +400,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = 130
         client.abort("interrupted")
     finally:
+        client.log_telemetry()
         if proc is not None:
             stop_sim(proc)
         link.close()

@@ -110,6 +110,7 @@ class UdpLink:
         self._poller.register(self.sock, select.POLLIN)
         self.remote = remote
         self._follow = remote is None
+        self.spin_s = 0.0  # see wait()
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=CLIENT_COMPID)
         self.mav.robust_parsing = True
         self._rx = mavlink.MAVLink(None)
@@ -139,15 +140,26 @@ class UdpLink:
 
     def wait(self, timeout: float) -> bool:
         """Block until a datagram is waiting or ``timeout`` s (wall) have passed; True if one
-        is."""
-        return bool(self._poller.poll(max(0.0, timeout) * 1e3))
+        is. With :attr:`spin_s` > 0 it first polls without sleeping for up to that long (a
+        lockstep peer on another core answers in tens of microseconds, sooner than the
+        scheduler wakes a sleeping process)."""
+        poll = self._poller.poll
+        if self.spin_s > 0.0:
+            end = time.perf_counter() + min(self.spin_s, timeout)
+            while True:
+                if poll(0):
+                    return True
+                if time.perf_counter() >= end:
+                    break
+            timeout -= self.spin_s
+        return bool(poll(max(0.0, timeout) * 1e3))
 
     def receive(self, timeout: float) -> list[mavlink.MAVLink_message]:
         """Messages that arrive within ``timeout`` s (wall); returns as soon as some did."""
         out: list[mavlink.MAVLink_message] = []
         if not self.wait(timeout):
             return out
-        recv, p = self.sock.recvfrom, self._rx
+        recv = self.sock.recvfrom
         while True:
             try:
                 data, addr = recv(65535)
@@ -155,22 +167,56 @@ class UdpLink:
                 return out
             except OSError:
                 continue
-            p.buf, p.buf_index = bytearray(), 0
-            p.expected_length = mavlink.HEADER_LEN_V1 + 2
-            try:
-                msgs = p.parse_buffer(data)
-            except mavlink.MAVError:
-                continue
-            if not msgs:
-                continue
-            good = [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")]
+            good = self._parse(data)
             if good and self._follow:
                 self.remote = addr
             out += good
 
+    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """The valid messages of one datagram. A datagram of whole MAVLink 2 frames (what PX4
+        and the emulator send) is cut at the frame lengths and each frame decoded by
+        pymavlink; anything else goes through pymavlink's byte-stream parser."""
+        p = self._rx
+        frames = _frames(data)
+        try:
+            if frames is None:
+                p.buf, p.buf_index = bytearray(), 0
+                p.expected_length = mavlink.HEADER_LEN_V1 + 2
+                msgs = p.parse_buffer(data) or []
+            else:
+                msgs = []
+                for a, b in frames:
+                    try:
+                        msgs.append(p.decode(bytearray(data[a:b])))
+                    except mavlink.MAVError:
+                        continue
+        except mavlink.MAVError:
+            return []
+        return [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")]
+
     def close(self) -> None:
         """Release the socket."""
         self.sock.close()
+
+
+_V2, _V2_OVERHEAD = mavlink.PROTOCOL_MARKER_V2, mavlink.HEADER_LEN_V2 + 2
+_SIGNED, _SIGNATURE = mavlink.MAVLINK_IFLAG_SIGNED, mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+
+
+def _frames(data: bytes) -> list[tuple[int, int]] | None:
+    """(start, end) of each frame when ``data`` is whole MAVLink 2 frames back to back, by
+    their length fields; None otherwise (MAVLink 1, a torn frame, garbage)."""
+    out = []
+    i, n = 0, len(data)
+    while i < n:
+        if n - i < _V2_OVERHEAD or data[i] != _V2 or data[i + 2] & ~_SIGNED:
+            return None
+        end = i + _V2_OVERHEAD + data[i + 1] + (_SIGNATURE if data[i + 2] else 0)
+        if end > n:
+            return None
+        out.append((i, end))
+        i = end
+    return out
 
 
 Vec3 = tuple[float, float, float]
@@ -247,6 +293,7 @@ class ActuatorOutput:
         msg = mavlink.MAVLink_set_actuator_control_target_message(
             c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, W + _UNUSED_CONTROLS)
         c.link.send(msg)
+        c.log_telemetry()
         c.log.line(f'{{"kind":"cmd","t":{number(c.tel.t)},"msg":"{self.name}",'
                    f'"W":{numbers(W)}}}')
 
@@ -301,6 +348,8 @@ class MavlinkClient:
         self._resend: Callable[[], None] | None = None
         self.statustext: list[str] = []
         self.phase = "connect"
+        # ODOMETRY samples not yet in the log: (t, src, p, v, q or None, rates or None)
+        self._unlogged: list[tuple] = []
 
     # ------------------------------------------------------------------ wire
     def time_usec(self) -> int:
@@ -311,6 +360,7 @@ class MavlinkClient:
     def send(self, msg: mavlink.MAVLink_message, **logged: object) -> None:
         """Send ``msg`` and log it (``logged`` replaces the decoded fields when given)."""
         self.link.send(msg)
+        self.log_telemetry()
         if logged:
             self.log.record("cmd", self.tel.t, msg=msg.get_type(), **logged)
         else:
@@ -338,6 +388,21 @@ class MavlinkClient:
         lockstep simulator's clock moving while the autopilot flies (take-off, land)."""
         self.position_target(np.zeros(10), _IGNORE_ALL)
 
+    def log_telemetry(self) -> None:
+        """Write the log lines of the ODOMETRY samples received since the last call. The
+        control loop calls it after sending its command, so that formatting the log overlaps
+        the autopilot's work instead of delaying the command."""
+        line = self.log.line
+        for ts, src, pos, vel, q, rates in self._unlogged:
+            if q is None:
+                line(f'{{"kind":"tel","t":{number(ts)},"msg":"LOAD_ODOMETRY","src":{src},'
+                     f'"p":{numbers(pos)},"v":{numbers(vel)}}}')
+            else:
+                line(f'{{"kind":"tel","t":{number(ts)},"msg":"ODOMETRY","src":{src},'
+                     f'"p":{numbers(pos)},"v":{numbers(vel)},"q":{numbers(q)},'
+                     f'"w":{numbers(rates)}}}')
+        self._unlogged.clear()
+
     def _handle(self, msg: mavlink.MAVLink_message) -> bool:
         """Update the telemetry from one message and log it; True for a new load sample."""
         kind = msg.get_type()
@@ -352,8 +417,7 @@ class MavlinkClient:
                     return False
                 tel.t, tel.p_load, tel.v_load = ts, pos, vel
                 tel.load_samples += 1
-                self.log.line(f'{{"kind":"tel","t":{number(ts)},"msg":"LOAD_ODOMETRY",'
-                              f'"src":{src},"p":{numbers(pos)},"v":{numbers(vel)}}}')
+                self._unlogged.append((ts, src, pos, vel, None, None))
                 return True
             if src == AUTOPILOT_COMPID:
                 tel.autopilot_wall = time.monotonic()
@@ -363,9 +427,7 @@ class MavlinkClient:
                 rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
                 tel.t_vehicle, tel.p_vehicle, tel.v_vehicle = ts, pos, vel
                 tel.quat, tel.rates = q, rates
-                self.log.line(f'{{"kind":"tel","t":{number(ts)},"msg":"ODOMETRY","src":{src},'
-                              f'"p":{numbers(pos)},"v":{numbers(vel)},"q":{numbers(q)},'
-                              f'"w":{numbers(rates)}}}')
+                self._unlogged.append((ts, src, pos, vel, q, rates))
             return False
         if src != AUTOPILOT_COMPID and kind != "STATUSTEXT":
             return False
@@ -399,6 +461,7 @@ class MavlinkClient:
     def poll(self, timeout: float) -> bool:
         """Receive for up to ``timeout`` s (wall); True as soon as a new load sample came."""
         self.heartbeat()
+        self.log_telemetry()
         fresh = False
         deadline = time.monotonic() + timeout
         while True:

@@ -14,6 +14,7 @@ failsafes still trigger. ``docs/sim.md`` states the protocol in full.
 from __future__ import annotations
 
 import argparse
+import os
 import select
 import signal
 import sys
@@ -26,6 +27,7 @@ from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan, mavli
 from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, StreamTable
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
+LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
 
 
 class _ArgError(Exception):
@@ -130,6 +132,9 @@ class SimRunner:
         for ep, _ in endpoints:
             autopilot.link_counters.append(ep.counters)
         self._offboard = endpoints[0][0]
+        # lockstep with a core to spare: wait for the next tick message by polling, not
+        # sleeping (the client on the other core answers sooner than a wake-up takes)
+        self.spin_s = LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
 
     def _send_pending_text(self) -> None:
         for severity, text in self.ap.statustext:
@@ -172,6 +177,14 @@ class SimRunner:
                     ticked = True
         return ticked
 
+    def _spin(self, socks: list[Endpoint]) -> list[Endpoint]:
+        """Poll without sleeping for up to :attr:`spin_s` (wall); the links with data."""
+        end = time.perf_counter() + self.spin_s
+        while True:
+            ready, _, _ = select.select(socks, [], [], 0.0)
+            if ready or time.perf_counter() >= end:
+                return ready
+
     def run(self) -> int:
         """Serve until stopped (signal or ``duration``); the exit status."""
         dt = self.ap.tick_s
@@ -185,7 +198,9 @@ class SimRunner:
                 timeout = max(0.0, next_wall - now)
             else:
                 timeout = max(0.0, last_tick_msg + self.grace - now)
-            ready, _, _ = select.select(socks, [], [], timeout)
+            ready = self._spin(socks) if not free_run and self.spin_s > 0.0 else None
+            if not ready:
+                ready, _, _ = select.select(socks, [], [], timeout)
             if ready and self._service(ready):
                 last_tick_msg = time.monotonic()
                 next_wall = last_tick_msg + dt
