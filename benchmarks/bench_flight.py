@@ -16,6 +16,7 @@ bookkeeping). Each timed call adds about half a microsecond of timer overhead.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import tempfile
@@ -120,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         land()
 
     client.land = land_untimed
+    gc.freeze()  # as sls fly does
     try:
         client.connect(fly.SIM_START_S)
         home = client.tel.home

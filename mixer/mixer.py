@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from operator import mul
 
 import numpy as np
 
@@ -168,28 +167,24 @@ class Mixer:
         n = math.hypot(u1, u2)
         c = self._rp_cap / n if n > self._rp_cap else 1.0
         t3 = min(max(u3, -self._yaw_cap), self._yaw_cap)
-        y, d, e = [], [], []
-        for a_t, a_r, a_p, a_y in self._columns:
-            y.append(a_t * thrust)
-            d.append((a_r * u1 + a_p * u2) * c)
-            e.append(a_y * t3)
+        cols = self._columns
+        y = [a_t * thrust for a_t, _, _, _ in cols]
+        d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]
+        e = [a_y * t3 for _, _, _, a_y in cols]
         s, t = _desaturate(y, d, e)
+        y = [min(max(b + s * di + t * ei, 0.0), 1.0) for b, di, ei in zip(y, d, e, strict=True)]
+        W = list(map(math.sqrt, y))
         pwm_min, span = self.pwm_min, self.pwm_span
-        W, pwm = [], []
-        for i in range(4):
-            yi = min(max(y[i] + s * d[i] + t * e[i], 0.0), 1.0)
-            y[i] = yi
-            w = math.sqrt(yi)
-            W.append(w)
-            pwm.append(pwm_min + w * span)
-        achieved = [sum(map(mul, row, y)) for row in self._B_rows]
+        y0, y1, y2, y3 = y
+        achieved = [r0 * y0 + r1 * y1 + r2 * y2 + r3 * y3 for r0, r1, r2, r3 in self._B_rows]
         rp_scale = s * c
         yaw_scale = t * t3 / u3 if u3 != 0.0 else 1.0
         thrust_scale = thrust / u0 if u0 != 0.0 else 1.0
         saturated = thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0
-        return MixResult(np.array(W), np.array(pwm), np.array(achieved),
-                         np.array([a - r for a, r in zip(achieved, (u0, u1, u2, u3),
-                                                         strict=True)]),
+        return MixResult(np.array(W), np.array([pwm_min + w * span for w in W]),
+                         np.array(achieved),
+                         np.array([achieved[0] - u0, achieved[1] - u1, achieved[2] - u2,
+                                   achieved[3] - u3]),
                          saturated, False, thrust_scale, rp_scale if n > 0.0 else 1.0,
                          yaw_scale)
 

@@ -9,6 +9,7 @@ plant with the thesis-state interface (``set_thesis_state``, ``thesis_state``,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -32,7 +33,9 @@ class ControlOutput:
 
     def __post_init__(self) -> None:
         u = np.array(self.u, dtype=float).reshape(4)
-        if not np.all(np.isfinite(u)):
+        values = u.tolist()
+        # a finite sum proves every entry finite; otherwise look at each (overflow)
+        if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
             raise ValueError(f"control output must be finite, got {u}")
         object.__setattr__(self, "u", u)
 

@@ -65,17 +65,16 @@ _PLAIN = (int, bool, str, type(None))
 
 
 @lru_cache(maxsize=64)
-def _formats(n: int) -> tuple[str, str]:
-    """Format of n numbers with 10 significant digits, as a JSON array, and its fallback."""
-    return "[" + ",".join(["{:.10g}"] * n) + "]", "[" + ",".join(["{}"] * n) + "]"
+def _format(n: int) -> str:
+    """%-format of n numbers with 10 significant digits, as a JSON array."""
+    return "[" + ",".join(["%.10g"] * n) + "]"
 
 
 def numbers(values: Sequence[float]) -> str:
     """A JSON array of floats (10 significant digits; NaN and ±inf as ``null``)."""
-    fast, slow = _formats(len(values))
-    out = fast.format(*values)
+    out = _format(len(values)) % tuple(values)
     if "n" in out:  # "nan" or "inf": only non-finite values contain an n
-        out = slow.format(*(number(v) for v in values))
+        out = "[" + ",".join(map(number, values)) + "]"
     return out
 
 

@@ -18,6 +18,7 @@ Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight_log`), ``summary.json``, 
 
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import math
@@ -98,7 +99,8 @@ def start_point(kind: str, target: Sequence[float] | None) -> np.ndarray | None:
 # --------------------------------------------------------------------------- guidance
 class LastValue:
     """A trajectory that remembers its latest evaluation: the controller and the logging
-    evaluate the same time once per step, and a figure-8 costs a fraction of a millisecond."""
+    evaluate the same time once per step, and the guidance evaluates the next step's time
+    ahead (:meth:`MotorGuidance.prepare`) while the autopilot computes."""
 
     def __init__(self, traj: tr.Trajectory) -> None:
         self.traj = traj
@@ -135,6 +137,10 @@ class MotorGuidance:
         self.traj = LastValue(self.plan.traj)
         self.ctrl = self._make(self.traj)
 
+    def prepare(self, tau: float) -> None:
+        """Evaluate the reference at ``tau`` ahead of its step."""
+        self.traj(tau)
+
     def step(self, tau: float, est: Estimate) -> dict:
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
@@ -158,6 +164,9 @@ class CascadedGuidance:
     def start(self, est: Estimate) -> None:
         self.plan = self._plan(est.x[:3].copy(), float(est.x[7]))
         self.duration = float(self.plan.traj.duration)
+
+    def prepare(self, tau: float) -> None:
+        """Nothing to prepare: the autopilot's controller does the work."""
 
     def step(self, tau: float, est: Estimate) -> dict:
         r = self.plan.traj(tau)
@@ -377,6 +386,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         guidance = MotorGuidance(make, plan_of, airframe, ActuatorOutput(client))
     progress = _Progress()
     status = 0
+    # everything built so far lives for the whole flight: keep it out of the garbage
+    # collector's scans, which would otherwise stall the control loop now and then
+    gc.freeze()
     try:
         client.connect(SIM_START_S)
         start = start_point(kind, target)

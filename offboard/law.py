@@ -95,10 +95,15 @@ class GeneratedLaw:
         n = self.layout.n_state
         self._in[:n] = xbar
         self._in[n:] = v_r
+        return self.raw(self._in, out)
+
+    def raw(self, inputs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The fastest call: ``inputs`` = [xbar, v_r] as one contiguous float64 array
+        (n_state + m,), evaluated into ``out`` (``layout.size``,); nothing is checked."""
         if self.backend == "llvm":
-            self._fn.unsafe_real(self._in, out)
+            self._fn.unsafe_real(inputs, out)
         else:
-            out[:] = self._fn(*self._in)
+            out[:] = self._fn(*inputs.tolist())
         return out
 
     def evaluate(self, xbar: Sequence[float], v_r: Sequence[float] | None = None) -> LawOutput:

@@ -329,6 +329,10 @@ class Guidance(Protocol):
         pre-streaming): what to send (``command``, for ``output``) and to log (``err`` (m),
         ``ref`` (4,) at least)."""
 
+    def prepare(self, tau: float) -> None:
+        """Work for the step expected at reference time ``tau`` that needs no measurement
+        (the reference itself), done while the autopilot computes the next sample."""
+
 
 Progress = Callable[[float, str, dict], None]
 
@@ -621,7 +625,10 @@ class MavlinkClient:
         next_t = t_off
         while self.tel.t - t_off < guidance.duration - 1e-9:
             if self.tel.t >= next_t - 1e-9:
-                self._step(guidance, self.tel.t - t_off, progress)
+                # the next sample's time as the autopilot stamps it (whole µs), when it
+                # answers every control period as a lockstep simulator does
+                t_next = round(self.tel.t * 1e6 + 1e6 * dt) * 1e-6
+                self._step(guidance, self.tel.t - t_off, progress, t_next - t_off)
                 next_t += dt
             else:  # the autopilot ticks faster than we control: hold the last command
                 self._resend()
@@ -630,7 +637,10 @@ class MavlinkClient:
                 raise FlightError(f"autopilot left OFFBOARD ({self.tel.mode_name})")
         self.land()
 
-    def _step(self, guidance: Guidance, tau: float, progress: Progress | None) -> None:
+    def _step(self, guidance: Guidance, tau: float, progress: Progress | None,
+              next_tau: float | None = None) -> None:
+        """One control step; the command goes out first, the bookkeeping (log, progress, the
+        reference for ``next_tau``) overlaps the autopilot's work on the next sample."""
         est = self.estimate()
         rec = guidance.step(tau, est)
         cmd = rec.pop("command")
@@ -641,6 +651,8 @@ class MavlinkClient:
                        mode=self.tel.mode_name, **rec)
         if progress is not None:
             progress(self.tel.t, self.tel.mode_name, rec)
+        if next_tau is not None:
+            guidance.prepare(next_tau)
         self.next_sample()
         self.check_link()
 

@@ -33,6 +33,7 @@ from offboard.law import GeneratedLaw
 from offboard.trajectory import ORDER
 
 Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
+_ZERO_V = [0.0] * 4  # v_r for the evaluation that only reads the Lie derivatives
 
 
 def _all_finite(values: list[float]) -> bool:
@@ -146,6 +147,8 @@ class DEAController:
         self.gains = self.gains or spec_gains()
         self._K = [tuple(float(k) for k in d.K) for d in (*self.gains.position, self.gains.yaw)]
         layout = self.law.layout
+        self._n = layout.n_state
+        self._in = np.zeros(layout.n_state + layout.m)  # the law's input [xbar, v_r]
         self._out = np.empty(layout.size)
         sl = layout.slices
         self._lie, self._u, self._xi_dot = sl["lie"], sl["u"], sl["xi_dot"]
@@ -154,9 +157,7 @@ class DEAController:
         cols = ORDER + 1
         self._yd_lie = itemgetter(*[i * cols + k for i in range(3) for k in range(6)],
                                   3 * cols, 3 * cols + 1)
-        self._xbar = np.zeros(layout.n_state)
-        self._zero_v = np.zeros(layout.m)
-        self._v_r = np.empty(layout.m)
+        self._yd_top = itemgetter(6, cols + 6, 2 * cols + 6, 3 * cols + 2)  # y_d^(r)
         self.margins = Margins()
         hover = self.law.evaluate(np.zeros(layout.n_state))
         self._det_hover = abs(hover.det)  # scale for the det-Abar guard
@@ -174,8 +175,12 @@ class DEAController:
         self.integral = [0.0] * 3
         self._started = False
 
-    def _evaluate(self, v_r: np.ndarray) -> np.ndarray:
-        return self.law.into(self._xbar, v_r, self._out)
+    def _evaluate(self, xi: list[float], v_r: list[float]) -> list[float]:
+        """The law's flat output at (x already in the input buffer, ``xi``, ``v_r``)."""
+        inp, n = self._in, self._n
+        inp[16:n] = xi
+        inp[n:] = v_r
+        return self.law.raw(inp, self._out).tolist()
 
     def __call__(self, t: float, x: np.ndarray) -> ControlOutput:
         """(ubar, tau) for the measured state x (16,) at time t (s)."""
@@ -189,47 +194,43 @@ class DEAController:
         if not _all_finite(xs):
             return self._fallback(x, "invalid state (non-finite or wrong shape)")
         yd = np.asarray(self.trajectory(t), dtype=float).ravel().tolist()
-        self._xbar[:16] = x
-        self._xbar[16:] = self.xi
-        lie = self._evaluate(self._zero_v)[self._lie].tolist()
+        self._in[:16] = x
+        lie = self._evaluate(self.xi, _ZERO_V)[self._lie]
         e = list(map(sub, lie, self._yd_lie(yd)))
-        # integral of the position errors (thesis 3.12), held while degraded
+        # integral of the position errors (thesis 3.12)
         i1, i2, i3 = self.integral
         if dt > 0:
             i1, i2, i3 = i1 + dt * e[0], i2 + dt * e[6], i3 + dt * e[12]
             self.integral = [i1, i2, i3]
         k1, k2, k3, k_yaw = self._K
-        c = ORDER + 1
-        v_r = self._v_r
-        v_r[:] = (yd[6] + sum(map(mul, k1, (i1, *e[0:6]))),
-                  yd[c + 6] + sum(map(mul, k2, (i2, *e[6:12]))),
-                  yd[2 * c + 6] + sum(map(mul, k3, (i3, *e[12:18]))),
-                  yd[3 * c + 2] + sum(map(mul, k_yaw, e[18:20])))
-        flat = self._evaluate(v_r)
+        f1, f2, f3, f_yaw = self._yd_top(yd)
+        v_r = [f1 + sum(map(mul, k1, (i1, *e[0:6]))),
+               f2 + sum(map(mul, k2, (i2, *e[6:12]))),
+               f3 + sum(map(mul, k3, (i3, *e[12:18]))),
+               f_yaw + sum(map(mul, k_yaw, e[18:20]))]
+        flat = self._evaluate(self.xi, v_r)
         reason = self._check(xs, flat)
         if reason:
             return self._fallback(x, reason)
-        u = flat[self._u].copy()
-        self._advance_xi(flat[self._xi_dot].tolist(), v_r)
-        return ControlOutput(u=u)
+        self._advance_xi(flat[self._xi_dot], v_r)
+        return ControlOutput(u=np.array(flat[self._u]))
 
-    def _advance_xi(self, xi_dot: list[float], v_r: np.ndarray) -> None:
+    def _advance_xi(self, xi_dot: list[float], v_r: list[float]) -> None:
         """xi over one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
         dt = 1.0 / self.rate_hz
         xi = self.xi
-        self._xbar[16:] = [a + dt * b for a, b in zip(xi, xi_dot, strict=True)]
-        slope = self._evaluate(v_r)[self._xi_dot].tolist()
+        guess = [a + dt * b for a, b in zip(xi, xi_dot, strict=True)]
+        slope = self._evaluate(guess, v_r)[self._xi_dot]
         h = 0.5 * dt
         self.xi = [a + h * (b + c) for a, b, c in zip(xi, xi_dot, slope, strict=True)]
 
-    def _check(self, x: list[float], flat: np.ndarray) -> str:
+    def _check(self, x: list[float], values: list[float]) -> str:
         """Why the law cannot be used at x (empty when it can); updates :attr:`margins`."""
         alpha, beta, phi, theta, psi = x[3:8]
         ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
         cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
         cy, sy = math.cos(psi), math.sin(psi)
         re3 = (cp * st * cy + sp_ * sy, cp * st * sy - sp_ * cy, cp * ct)
-        values = flat.tolist()
         m = self.margins
         m.det = values[self._det]
         m.thrust = values[self._u.start]
