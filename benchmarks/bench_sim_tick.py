@@ -151,6 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     frames = [client.pack(actuator_target([w + 1e-4 * ((i + k) % 7 - 3) for k, w in
                                            enumerate(hover)])) for i in range(64)]
     sock, remote = client.sock, client.remote
+    sent = [0.0]  # when the offboard link's telemetry batch of the tick was sent
+    send_batch = ep.send_batch
+
+    def stamped(items: list[tuple[mavlink.MAVLink_message, int]]) -> None:
+        send_batch(items)
+        sent[0] = time.perf_counter()
+
+    ep.send_batch = stamped
+    critical: list[float] = []
 
     def one(i: int) -> float:
         sock.sendto(frames[i % 64], remote)
@@ -158,18 +167,21 @@ def main(argv: list[str] | None = None) -> int:
         if not serve(runner, ep):
             raise RuntimeError("tick message not delivered")
         dt = time.perf_counter() - t0
+        critical.append(sent[0] - t0)
         client.drain()
         return dt
 
     for i in range(200):  # warm-up
         one(i)
+    critical.clear()
     times = [one(i) for i in range(ns.ticks)]
+    crit = critical[:]
 
     # second pass with timers around the parts
     cmd, tick, tel = [0.0], [0.0], [0.0]
     a = runner.ap
     a.tick = timed(a.tick, tick)
-    ep.receive = timed(ep.receive, cmd)
+    ep.receive_datagram = timed(ep.receive_datagram, cmd)
     a.handle = timed(a.handle, cmd)
     runner._tick = timed(runner._tick, tel)  # tick + telemetry; tick subtracted below
     total = sum(one(i) for i in range(ns.ticks))
@@ -178,7 +190,10 @@ def main(argv: list[str] | None = None) -> int:
     med, mean = statistics.median(times), statistics.fmean(times)
     print(f"lockstep tick, {ns.rate:g} Hz control, {ns.physics_rate:g} Hz physics, "
           f"{'default' if ns.default_streams else 'client'} stream rates, {n} ticks:")
-    print(f"  median {1e6 * med:7.1f} us   mean {1e6 * mean:7.1f} us   "
+    print(f"  critical path (tick message on the socket -> its telemetry sent): median "
+          f"{1e6 * statistics.median(crit):7.1f} us   mean {1e6 * statistics.fmean(crit):7.1f} us"
+          f"   (p10 {1e6 * statistics.quantiles(crit, n=10)[0]:.1f} us)")
+    print(f"  whole answer:  median {1e6 * med:7.1f} us   mean {1e6 * mean:7.1f} us   "
           f"(p90 {1e6 * statistics.quantiles(times, n=10)[-1]:.1f} us)")
     print("split (instrumented pass, mean per tick):")
     other = total - cmd[0] - tick[0] - tel[0]

@@ -144,37 +144,42 @@ class SimRunner:
         self.ap.statustext.clear()
 
     def _tick(self) -> None:
-        self.ap.tick()
-        self.ticks += 1
-        self._send_pending_text()
-        t = self.ap.t
+        """Advance one tick and send the telemetry due, the offboard link's first; the
+        bookkeeping comes after the sends."""
+        ap = self.ap
+        ap.tick()
+        if ap.statustext:
+            self._send_pending_text()
+        t = ap.t
         snap = None
         for ep, streams in self.links:
             due = streams.due(t)
             if due:
                 if snap is None:
-                    snap = self.ap.snapshot()
-                batch = []
-                for name in due:
-                    _, comp, enc = ENCODERS[name]
-                    batch.append((enc(snap), comp))
-                ep.send_batch(batch)
+                    snap = ap.snapshot()
+                ep.send_batch([(enc(snap), comp) for _, comp, enc in map(ENCODERS.get, due)])
+        self.ticks += 1
         if self.duration and t >= self.duration - 1e-9:
             self.stop = True
 
     def _service(self, ready: Sequence[Endpoint]) -> bool:
-        """Handle what arrived; True if a lockstep tick message was among it."""
+        """Handle what arrived, datagram by datagram; True if a lockstep tick message was among
+        it. A tick message is answered before the next datagram is read."""
         ticked = False
+        ap = self.ap
         for ep, streams in self.links:
             if ep not in ready:
                 continue
-            for msg in ep.receive():
-                for reply, comp in self.ap.handle(msg, streams):
-                    ep.send(reply, comp)
-                self._send_pending_text()
-                if self.lockstep and ep is self._offboard and self.ap.is_tick_message(msg):
-                    self._tick()
-                    ticked = True
+            ticks_here = self.lockstep and ep is self._offboard
+            while (msgs := ep.receive_datagram()) is not None:
+                for msg in msgs:
+                    for reply, comp in ap.handle(msg, streams):
+                        ep.send(reply, comp)
+                    if ticks_here and ap.is_tick_message(msg):
+                        self._tick()
+                        ticked = True
+                    elif ap.statustext:
+                        self._send_pending_text()
         return ticked
 
     def _spin(self, socks: list[Endpoint]) -> list[Endpoint]:

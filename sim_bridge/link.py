@@ -31,6 +31,10 @@ _MAX_DATAGRAM = 65535
 BATCH_BYTES = 1200  # most bytes of telemetry frames put into one datagram
 # MAVLink 2 signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH = 1420070400
+_MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
+_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and checksum of a MAVLink 2 frame
+_SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 
 
 @dataclass
@@ -130,11 +134,19 @@ class Endpoint:
     def receive(self) -> list[mavlink.MAVLink_message]:
         """All complete, valid messages waiting on the socket (never blocks)."""
         out: list[mavlink.MAVLink_message] = []
+        while (msgs := self.receive_datagram()) is not None:
+            out.extend(msgs)
+        return out
+
+    def receive_datagram(self) -> list[mavlink.MAVLink_message] | None:
+        """The valid messages of the next waiting datagram (possibly none), or None when the
+        socket is empty (never blocks). Lets the caller act on a datagram before reading on."""
+        recvfrom = self.sock.recvfrom
         while True:
             try:
-                data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
+                data, addr = recvfrom(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
-                return out
+                return None
             except OSError:  # e.g. ICMP port unreachable reported on a later call
                 continue
             self.counters.datagrams += 1
@@ -142,43 +154,52 @@ class Endpoint:
             if msgs:
                 self._remote = addr
                 self.peer_seen = True
-                out.extend(msgs)
+            return msgs
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         p = self._parser
-        p.buf, p.buf_index = bytearray(), 0
-        p.expected_length = mavlink.HEADER_LEN_V1 + 2
-        sig_before = p.signing.badsig_count + p.signing.reject_count
-        n, flags = len(data), data[2] if len(data) > 2 else 0
-        try:
-            if (n > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2
-                    and not flags & ~mavlink.MAVLINK_IFLAG_SIGNED
-                    and n == mavlink.HEADER_LEN_V2 + 2 + data[1]
-                    + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if flags else 0)):
-                # exactly one MAVLink 2 frame (the usual datagram): decoded as parse_buffer
-                # would, without its byte-stream bookkeeping
-                try:
-                    parsed = [p.decode(bytearray(data))]
-                except mavlink.MAVError as reason:
-                    parsed = [mavlink.MAVLink_bad_data(bytearray(data), reason.message)]
-            else:
+        c = self.counters
+        n = len(data)
+        flags = data[2] if n > 2 else 0
+        if (n > 2 and data[0] == _MARKER_V2 and not flags & ~_IFLAG_SIGNED
+                and n == _FRAME_OVERHEAD + data[1] + (_SIGNATURE_LEN if flags else 0)):
+            # exactly one MAVLink 2 frame (the usual datagram): decoded as parse_buffer would,
+            # without its byte-stream bookkeeping
+            signing = p.signing if self._key is not None else None
+            if signing is not None:
+                sig_before = signing.badsig_count + signing.reject_count
+            try:
+                m = p.decode(bytearray(data))
+            except mavlink.MAVError as reason:
+                m = mavlink.MAVLink_bad_data(bytearray(data), reason.message)
+            if signing is not None:
+                c.bad_signature += signing.badsig_count + signing.reject_count - sig_before
+            if type(m) is not mavlink.MAVLink_bad_data and type(m) is not mavlink.MAVLink_unknown:
+                c.messages += 1
+                return [m]
+            parsed = [m]
+        else:
+            p.buf, p.buf_index = bytearray(), 0
+            p.expected_length = mavlink.HEADER_LEN_V1 + 2
+            sig_before = p.signing.badsig_count + p.signing.reject_count
+            try:
                 parsed = p.parse_buffer(data) or []
-        except mavlink.MAVError:
-            self.counters.bad_data += 1
-            return []
-        self.counters.bad_signature += p.signing.badsig_count + p.signing.reject_count - sig_before
+            except mavlink.MAVError:
+                c.bad_data += 1
+                return []
+            c.bad_signature += p.signing.badsig_count + p.signing.reject_count - sig_before
         good = []
         for m in parsed:
             kind = m.get_type()
             if kind == "BAD_DATA":
                 if "crc" in str(getattr(m, "reason", "")).lower():
-                    self.counters.bad_crc += 1
+                    c.bad_crc += 1
                 else:
-                    self.counters.bad_data += 1
+                    c.bad_data += 1
             elif kind == "UNKNOWN" or isinstance(m, mavlink.MAVLink_unknown):
-                self.counters.unknown_id += 1
+                c.unknown_id += 1
             else:
-                self.counters.messages += 1
+                c.messages += 1
                 good.append(m)
         return good
 
