@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +25,7 @@ from mixer.airframe import Airframe
 from mixer.mixer import effectiveness_matrix
 from mixer.mixer import inverse as mix_inverse
 from sim_bridge.link import LinkCounters, mavlink
-from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
+from sim_bridge.physics import SlungLoadPlant, clamp_motor_list
 from sim_bridge.px4_control import DEFAULT_GAINS, CascadedController, Setpoint, VehicleState
 from sim_bridge.telemetry import (
     AUTOPILOT_COMPID,
@@ -157,11 +157,12 @@ class Autopilot:
         self._sp_last_t: float | None = None
         self._sp_stream_start = 0.0
         self._offboard_sp: Setpoint | None = None
-        self._offboard_motors: np.ndarray | None = None
-        self._motors = np.zeros(4)
-        # vehicle velocity and body rates before and after the last tick (for the controller's
-        # acceleration measurement)
-        self._kinematics = (([0.0] * 3, [0.0] * 3), ([0.0] * 3, [0.0] * 3))
+        self._offboard_motors: list[float] | None = None
+        self._motors: Sequence[float] = np.zeros(4)
+        # the plant's raw state before and after the last tick (the controller's acceleration
+        # measurement reads its velocities and body rates)
+        self._kinematics = ([0.0] * 19, [0.0] * 19)
+        self._status: tuple[tuple[object, ...], tuple[int, int, int, int]] = ((), (0, 0, 0, 0))
         self._start()
 
     # ------------------------------------------------------------------ set-up
@@ -266,17 +267,26 @@ class Autopilot:
             return mavlink.MAV_LANDED_STATE_LANDING
         return mavlink.MAV_LANDED_STATE_IN_AIR
 
+    def _status_fields(self) -> tuple[int, int, int, int]:
+        """HEARTBEAT base mode, custom mode, system status and the landed state, recomputed
+        only when what they depend on changed."""
+        key = (self.armed, self.mode, self.failsafe, self.plant.vehicle_landed)
+        cached_key, fields = self._status
+        if key != cached_key:
+            fields = (self.base_mode(), self.custom_mode(), self.system_status(),
+                      self.landed_state())
+            self._status = (key, fields)
+        return fields
+
     def snapshot(self) -> Snapshot:
         """The vehicle as telemetry reports it now."""
-        s = self.plant.raw_state()
+        plant = self.plant
+        s = plant.raw_state()
+        base, custom, status, landed = self._status_fields()
         return Snapshot(
-            t=self.plant.t, position=s[0:3], velocity=s[3:6], quat=s[6:10], rates=s[10:13],
-            specific_force=_SpecificForce(self.plant), load_position=s[13:16],
-            load_velocity=s[16:19], armed=self.armed,
-            base_mode=self.base_mode(), custom_mode=self.custom_mode(),
-            system_status=self.system_status(), landed_state=self.landed_state(),
-            battery_remaining=max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S),
-            home=self.home)
+            plant.t, s[0:3], s[3:6], s[6:10], s[10:13], _SpecificForce(plant), s[13:16],
+            s[16:19], self.armed, base, custom, status, landed,
+            max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S), self.home)
 
     def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT for every link."""
@@ -605,7 +615,7 @@ class Autopilot:
     def _on_actuator_target(self, msg, streams) -> list[Reply]:
         if msg.group_mlx != 0:
             return []
-        W, changed = clamp_motor_commands(list(msg.controls[:4]))
+        W, changed = clamp_motor_list(msg.controls[:4])
         if changed:
             if self.counters["act_clamped"] == 0:
                 self.say("Motor command out of [0, 1] or NaN: clamped",
@@ -704,11 +714,12 @@ class Autopilot:
 
     def _measure(self) -> VehicleState:
         s = self.plant.state
-        (v0, w0), (v1, w1) = self._kinematics
+        s0, s1 = self._kinematics
         dt = self.tick_s
         return VehicleState(position=s.vehicle_position, velocity=s.vehicle_velocity,
-                            acceleration=(np.array(v1) - v0) / dt, quat=s.quaternion,
-                            rates=s.body_rates, angular_accel=(np.array(w1) - w0) / dt)
+                            acceleration=(np.array(s1[3:6]) - s0[3:6]) / dt, quat=s.quaternion,
+                            rates=s.body_rates,
+                            angular_accel=(np.array(s1[10:13]) - s0[10:13]) / dt)
 
     def _disturbance(self) -> np.ndarray | tuple[float, float, float]:
         o = self.opts
@@ -735,10 +746,10 @@ class Autopilot:
             else:
                 thr, torque = self.ctrl.update(dt, self._measure(), sp)
                 self._motors = mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W
-        s0 = self.plant.raw_state()
-        self.plant.step(dt, motors=self._motors, d_q=self._disturbance())
-        s1 = self.plant.raw_state()
-        self._kinematics = ((s0[3:6], s0[10:13]), (s1[3:6], s1[10:13]))
+        plant = self.plant
+        s0 = plant.raw_state()
+        plant.step(dt, motors=self._motors, d_q=self._disturbance())
+        self._kinematics = (s0, plant.raw_state())
         if self.armed:
             self._armed_time += dt
 

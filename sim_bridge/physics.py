@@ -61,6 +61,17 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
 
     NaN becomes 0 (motor off); values outside [0, 1] (infinities included) are clipped.
     """
+    safe, changed = clamp_motor_list(W)
+    return np.array(safe), changed
+
+
+def clamp_motor_list(W: Sequence[float] | np.ndarray) -> tuple[list[float], int]:
+    """:func:`clamp_motor_commands` as a list of 4 floats (no numpy on the hot path)."""
+    if type(W) is list and len(W) == 4:
+        w0, w1, w2, w3 = W
+        if (type(w0) is type(w1) is type(w2) is type(w3) is float and 0.0 <= w0 <= 1.0
+                and 0.0 <= w1 <= 1.0 and 0.0 <= w2 <= 1.0 and 0.0 <= w3 <= 1.0):
+            return [w0, w1, w2, w3], 0  # a decoded MAVLink command within range
     if type(W) is list and len(W) == 4 and all(type(v) is float for v in W):
         vals = W  # a decoded MAVLink command: no numpy conversion
     elif type(W) is np.ndarray and W.shape == (4,) and W.dtype == np.float64:
@@ -69,7 +80,7 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
         vals = np.asarray(W, dtype=float).reshape(4).tolist()
     safe = [0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v for v in vals]
     changed = 0 if safe == vals else sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
-    return np.array(safe), changed
+    return safe, changed
 
 
 def _constants(body: Body, *, drag: bool, friction: float, slip_speed: float) -> Constants:
@@ -202,6 +213,7 @@ class SlungLoadPlant:
         self._c = _constants(body, drag=True, friction=friction, slip_speed=0.01)
         self._tau_motor = self.airframe.rotors.time_constant
         self._B: list[list[float]] | None = None  # the mixer's effectiveness matrix, on first use
+        self._d_q: tuple[object, tuple[float, ...]] = ((), ())  # last d_q tuple and its floats
         fn = compiled_taut_function() if compiled else None
         self._fast = CompiledTautStep(fn, self._c) if fn is not None else None
         self.motor_commands_clamped = 0  # entries changed by clamp_motor_commands, in total
@@ -215,8 +227,8 @@ class SlungLoadPlant:
         self._s = [float(v) for v in s]
         self._taut, self._landed, self._grounded = taut, landed, grounded
         self._t = 0.0
-        self._cmd = np.zeros(4)
-        self._motors = np.zeros(4)
+        self._cmd = [0.0] * 4
+        self._motors = [0.0] * 4
         self._motor_input = False  # the held input is motor commands (else a wrench)
         self._w = (0.0,) * 7
         self._tension = 0.0
@@ -237,8 +249,8 @@ class SlungLoadPlant:
         trim = (b.m_q + b.m_p) * b.g
         self._w = (trim, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         w_hover = math.sqrt(min(1.0, trim / (4.0 * self.airframe.rotors.k_u)))
-        self._cmd = np.full(4, w_hover)
-        self._motors = self._cmd.copy()
+        self._cmd = [w_hover] * 4
+        self._motors = self._cmd[:]
         self._tension = self._constraint_forces()[0]
 
     def reset_landed(
@@ -297,7 +309,7 @@ class SlungLoadPlant:
         self._check_above_ground(s)
         self._s = s
         self._t = float(state.t)
-        self._motors = clamp_motor_commands(state.motors)[0]
+        self._motors = clamp_motor_list(state.motors)[0]
         self._taut = bool(state.cable_taut) and dist >= self._c.L * (1 - 1e-9)
         self._landed = bool(state.vehicle_landed)
         self._grounded = bool(state.load_grounded)
@@ -332,9 +344,14 @@ class SlungLoadPlant:
             raise ValueError("give motors or wrench, not both")
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
-        d = _finite("d_q", d_q, 3)
+        if type(d_q) is tuple and d_q is self._d_q[0]:
+            d = self._d_q[1]  # the same steady disturbance as last time (a tuple cannot change)
+        else:
+            d = _finite("d_q", d_q, 3)
+            if type(d_q) is tuple:
+                self._d_q = (d_q, d)
         if motors is not None:
-            self._cmd, changed = clamp_motor_commands(motors)
+            self._cmd, changed = clamp_motor_list(motors)
             self.motor_commands_clamped += changed
             self._motor_input = True
         elif wrench is not None:
@@ -342,13 +359,14 @@ class SlungLoadPlant:
             self._motor_input = False
         lagging = self._motor_input and self._tau_motor > 0.0
         if self._motor_input and not lagging:
-            self._motors = self._cmd.copy()
+            self._motors = self._cmd[:]
             self._w = (*self._wrench_of(self._motors), *d)
         elif not self._motor_input:
             self._w = (*self._w[:4], *d)
         n = max(1, math.ceil(dt * self.physics_rate_hz - 1e-9))
         h = dt / n
-        decay = 1.0 - math.exp(-h / self._tau_motor) if lagging else 0.0
+        lag = self._lagged_inputs(n, 1.0 - math.exp(-h / self._tau_motor), d) if lagging else []
+        inputs = [w for _, w in lag]
         fast = self._fast
         zg = self.ground_z
         z_legs = math.inf if zg is None else zg - self.leg_height
@@ -356,36 +374,58 @@ class SlungLoadPlant:
         i = 0
         while i < n:
             if lagging:
-                self._motors += decay * (self._cmd - self._motors)
-                self._w = (*self._wrench_of(self._motors), *d)
+                self._motors, self._w = lag[i]
             if fast is not None and self._taut and not (self._landed or self._grounded):
-                # the common case compiled, as many substeps as the input is held (one with
-                # motor lag); at an event the general path below takes over from that state
-                k = 1 if lagging else n - i
-                done, s, T = fast.run(self._s, self._w, h, k, z_legs, z_load)
+                # the common case compiled, the remaining substeps in one call; at an event
+                # the general path below takes over from that state
+                done, s, T = fast.run(self._s, self._w, h, n - i, z_legs, z_load,
+                                      inputs[i:] if lagging else None)
                 if done:
                     self._s = s
                     self._tension = T
                     i += done
-                    if done == k:
-                        continue
+                    continue
             k1 = self._select_constraints()
             self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
                                self._grounded, k1)  # fmt: skip
             self._resolve_events()
             i += 1
+        if lagging:
+            self._motors, self._w = lag[-1]
         self._t += dt
 
-    def _wrench_of(self, W: np.ndarray) -> list[float]:
-        """The mixer's forward map (thesis eq. 2.4), ``B @ W²`` with W clipped to [0, 1], on
-        plain floats."""
+    def _mixer_rows(self) -> list[list[float]]:
+        """The mixer's effectiveness matrix (thesis eq. 2.4) as rows of floats, on first use."""
         if self._B is None:
             from mixer.mixer import effectiveness_matrix
 
             self._B = effectiveness_matrix(self.airframe.rotors).tolist()
-        w = [min(max(v, 0.0), 1.0) for v in W.tolist()]
-        a, b, c, d = (v * v for v in w)
-        return [r0 * a + r1 * b + r2 * c + r3 * d for r0, r1, r2, r3 in self._B]
+        return self._B
+
+    def _wrench_of(self, W: Sequence[float]) -> tuple[float, float, float, float]:
+        """The mixer's forward map (thesis eq. 2.4), ``B @ W²`` with W clipped to [0, 1], on
+        plain floats."""
+        (u0, u1, u2, u3), (p0, p1, p2, p3), (q0, q1, q2, q3), (y0, y1, y2, y3) = self._mixer_rows()
+        w0, w1, w2, w3 = W
+        a = w0 if 0.0 <= w0 <= 1.0 else min(max(w0, 0.0), 1.0)
+        b = w1 if 0.0 <= w1 <= 1.0 else min(max(w1, 0.0), 1.0)
+        c = w2 if 0.0 <= w2 <= 1.0 else min(max(w2, 0.0), 1.0)
+        d = w3 if 0.0 <= w3 <= 1.0 else min(max(w3, 0.0), 1.0)
+        a, b, c, d = a * a, b * b, c * c, d * d
+        return (u0 * a + u1 * b + u2 * c + u3 * d, p0 * a + p1 * b + p2 * c + p3 * d,
+                q0 * a + q1 * b + q2 * c + q3 * d, y0 * a + y1 * b + y2 * c + y3 * d)
+
+    def _lagged_inputs(self, n: int, decay: float, d: tuple[float, ...]
+                       ) -> list[tuple[list[float], tuple[float, ...]]]:
+        """The lagged motors and the input ``(*wrench, *d)`` of each of ``n`` substeps from the
+        current motors towards the held command, ``m += decay (cmd - m)`` per substep (they do
+        not depend on the state)."""
+        m, cmd = self._motors, self._cmd
+        out = []
+        for _ in range(n):
+            m = [a + decay * (c - a) for a, c in zip(m, cmd, strict=True)]
+            out.append((m, (*self._wrench_of(m), *d)))
+        return out
 
     def _constraint_forces(self) -> tuple[float, float]:
         _, T, N = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)
@@ -483,7 +523,7 @@ class SlungLoadPlant:
             body_rates=a[_OMEGA].copy(),
             load_position=a[_P].copy(),
             load_velocity=a[_V].copy(),
-            motors=self._motors.copy(),
+            motors=np.array(self._motors),
             cable_taut=self._taut,
             vehicle_landed=self._landed,
             load_grounded=self._grounded,

@@ -223,6 +223,8 @@ def settle_taut(s: Sequence[float], c: Constants, sqrt: Callable = math.sqrt) ->
 _CONST_FIELDS = ("m_q", "m_p", "L", "J1", "J2", "J3", "g", "drag_q", "drag_p")
 _N_IN = STATE_SIZE + 7 + 1 + len(_CONST_FIELDS)
 _PACK_SW = struct.Struct(f"{STATE_SIZE + 8}d")  # state, input w and h, packed into a buffer
+_PACK_W = struct.Struct("7d")  # input w alone
+_W_OFFSET = STATE_SIZE * 8  # its byte offset in the buffer
 _compiled: list[Any] = []  # the process-wide compiled function, once built
 
 
@@ -270,15 +272,19 @@ class CompiledTautStep:
         self._b = array.array("d", self._a)
 
     def run(self, s: Sequence[float], w: Sequence[float], h: float, n: int, z_legs: float,
-            z_load: float) -> tuple[int, list[float], float]:
+            z_load: float, inputs: Sequence[Sequence[float]] | None = None
+            ) -> tuple[int, list[float], float]:
         """Up to ``n`` substeps of ``h`` s from ``s`` under input ``w``, each accepted only if the
         tension at its start is >= 0 and it ends with the vehicle above ``z_legs`` and the load
-        above ``z_load`` (NED). Returns how many were accepted, the state after them (19) and
-        the tension at the start of the last one (0.0 when none)."""
+        above ``z_load`` (NED). ``inputs``: the input of each substep where it changes from one
+        to the next (motor lag; ``inputs[0]`` is ``w``). Returns how many were accepted, the
+        state after them (19) and the tension at the start of the last one (0.0 when none)."""
         a, b, fn = self._a, self._b, self._fn
         _PACK_SW.pack_into(a, 0, *s, *w, h)
         done, T = 0, 0.0
         while done < n:
+            if done and inputs is not None:
+                _PACK_W.pack_into(a, _W_OFFSET, *inputs[done])
             fn(a, b)
             t = b[_N_IN]
             if not (t >= 0.0 and b[2] < z_legs and b[15] < z_load):

@@ -91,8 +91,8 @@ class Snapshot:
 
 def _to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
     """``R(q)^T v``: an NED vector in the body FRD frame of the unit quaternion ``q``."""
-    w, x, y, z = (float(c) for c in q)
-    a, b, c = (float(e) for e in v)
+    w, x, y, z = map(float, q)
+    a, b, c = map(float, v)
     return (
         (1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
         2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
@@ -256,13 +256,19 @@ def stream_for(msg_id: int, compid: int) -> str | None:
 
 
 class StreamTable:
-    """Per-link message intervals in simulated time, never shorter than one tick."""
+    """Per-link message intervals in simulated time, never shorter than one tick.
+    :attr:`intervals` is read-only: change it with :meth:`set_interval`."""
 
     def __init__(self, kind: str, tick: float) -> None:
         self.tick = tick
         self._defaults = {k: self._interval(v) for k, v in DEFAULT_RATES[kind].items()}
         self.intervals: dict[str, float] = dict(self._defaults)
         self._next: dict[str, float] = dict.fromkeys(self.intervals, 0.0)
+        self._active = self._streams_on()
+
+    def _streams_on(self) -> list[tuple[str, float]]:
+        """``(name, interval)`` of the streams that are on, in :data:`ENCODERS` order."""
+        return [(name, iv) for name, iv in self.intervals.items() if iv > 0]
 
     def _interval(self, hz: float | None) -> float:
         if hz is None:
@@ -278,6 +284,7 @@ class StreamTable:
         else:
             self.intervals[name] = max(interval_us * 1e-6, self.tick)
         self._next[name] = now
+        self._active = self._streams_on()
         return self.intervals[name]
 
     def interval_us(self, name: str) -> int:
@@ -290,8 +297,8 @@ class StreamTable:
         t = now + 1e-9
         nxt = self._next
         out = []
-        for name, iv in self.intervals.items():
-            if iv > 0 and t >= nxt[name]:
+        for name, iv in self._active:
+            if t >= nxt[name]:
                 out.append(name)
                 n = nxt[name] + iv
                 nxt[name] = n if n > t else now + iv
