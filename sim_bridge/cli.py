@@ -135,6 +135,10 @@ class SimRunner:
         # lockstep with a core to spare: wait for the next tick message by polling, not
         # sleeping (the client on the other core answers sooner than a wake-up takes)
         self.spin_s = LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
+        self._poller = select.poll()  # for spinning: cheaper per call than select.select
+        self._by_fd = {ep.fileno(): ep for ep, _ in endpoints}
+        for fd in self._by_fd:
+            self._poller.register(fd, select.POLLIN)
 
     def _send_pending_text(self) -> None:
         for severity, text in self.ap.statustext:
@@ -182,13 +186,16 @@ class SimRunner:
                         self._send_pending_text()
         return ticked
 
-    def _spin(self, socks: list[Endpoint]) -> list[Endpoint]:
+    def _spin(self) -> list[Endpoint]:
         """Poll without sleeping for up to :attr:`spin_s` (wall); the links with data."""
-        end = time.perf_counter() + self.spin_s
+        poll, clock = self._poller.poll, time.perf_counter
+        end = clock() + self.spin_s
         while True:
-            ready, _, _ = select.select(socks, [], [], 0.0)
-            if ready or time.perf_counter() >= end:
-                return ready
+            events = poll(0)
+            if events:
+                return [self._by_fd[fd] for fd, _ in events]
+            if clock() >= end:
+                return []
 
     def run(self) -> int:
         """Serve until stopped (signal or ``duration``); the exit status."""
@@ -203,7 +210,7 @@ class SimRunner:
                 timeout = max(0.0, next_wall - now)
             else:
                 timeout = max(0.0, last_tick_msg + self.grace - now)
-            ready = self._spin(socks) if not free_run and self.spin_s > 0.0 else None
+            ready = self._spin() if not free_run and self.spin_s > 0.0 else None
             if not ready:
                 ready, _, _ = select.select(socks, [], [], timeout)
             if ready and self._service(ready):
