@@ -12,8 +12,10 @@ emulator's whole answer is measured: receive and apply the command, state machin
 RK4 substeps, STATUSTEXT and the telemetry due, encoded and sent. What the emulator sends is
 drained outside the timed region.
 
-Prints the median and mean wall time per tick (uninstrumented pass) and the split, from a second
-pass with timers around the parts: command handling (receive, parse, handle), tick (state
+Prints, from an uninstrumented pass, the critical path (from the tick message on the socket until
+the offboard link's telemetry batch has been sent: what the client waits for) and the whole answer
+(including what follows the send) per tick, then the split, from a second pass with timers around
+the parts: command handling (receive, parse, handle), tick (state
 machine, motors, physics) and telemetry (due streams, snapshot, encode, send).
 """
 
