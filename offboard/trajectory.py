@@ -79,8 +79,9 @@ def _blend_coefficients() -> list[np.ndarray]:
     return out
 
 
-# highest power first, as plain floats, for Horner's rule on floats
-_BLEND = [tuple(float(v) for v in c[::-1]) for c in _blend_coefficients()]
+# lowest power first, as plain floats
+_BLEND = [tuple(float(v) for v in c) for c in _blend_coefficients()]
+_DEGREE = len(_BLEND[0]) - 1
 _REST = (0.0,) * ORDER
 
 
@@ -91,12 +92,15 @@ def _blend_values(t: float, duration: float) -> list[float]:
         return [1.0, *_REST]
     if not s > 0.0:
         return [0.0, *_REST]
+    powers = [1.0]
+    for _ in range(_DEGREE):
+        powers.append(powers[-1] * s)
+    inv = 1.0 / duration
+    scale = 1.0
     out = []
-    for k, coeffs in enumerate(_BLEND):
-        acc = 0.0
-        for c in coeffs:
-            acc = acc * s + c
-        out.append(acc / duration**k)
+    for coeffs in _BLEND:  # map stops at each derivative's own degree
+        out.append(sum(map(mul, coeffs, powers)) * scale)
+        scale *= inv
     return out
 
 
