@@ -2,15 +2,17 @@
 over UDP loopback, one control step per simulator tick.
 
 Run:  .venv/bin/python benchmarks/bench_flight.py [--controller dea] [--rate 250] [--duration 10]
-      [--no-pin]
+      [--repeat 3] [--no-pin]
 
-Flies the whole plan (take-off, transfer, figure-8, land) and prints, for the OFFBOARD phase:
-simulated seconds per wall-clock second (the speed-up over real time) and the mean wall time per
-control cycle, split into the wait for the next sample (the simulator's own tick and the UDP
-hops: the client is blocked) and the client's own work — receive and parse the datagrams
-(pymavlink), telemetry bookkeeping and its log lines, estimation, law (including the
-trajectory), mixer, send (encode, UDP, command log line) and the rest (step log line,
-bookkeeping). Each timed call adds about half a microsecond of timer overhead.
+Flies the whole plan (take-off, transfer, figure-8, land) ``--repeat`` times as ``sls fly`` does
+and prints, for each OFFBOARD phase, simulated seconds per wall-clock second (the speed-up over
+real time), then their median and best. One more flight, with timers around the client's parts,
+gives the mean wall time per control cycle split into the wait for the next sample (the
+simulator's tick and the UDP hops while the client is idle) and the client's own work: receive
+and parse the datagrams (pymavlink), telemetry bookkeeping, estimation, law, mixer, send (encode,
+UDP, the log lines of the samples and the command) and the rest (the step's log line, the next
+step's reference, bookkeeping). The timers cost about a microsecond each, so that flight is
+slower than the others.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -25,15 +28,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mixer.airframe import load_airframe
+from mixer.airframe import Airframe, load_airframe
 from offboard import fly
 from offboard.flight_log import FlightLog
 from offboard.mavlink_client import ActuatorOutput, MavlinkClient, PositionTargetOutput, UdpLink
 
 NAMES = {"wait": "wait for the sample (simulator tick, UDP)",
-         "receive": "receive + parse (pymavlink)", "telemetry": "telemetry bookkeeping + log",
-         "estimate": "estimate x16", "law": "law (incl. trajectory)", "mixer": "mixer",
-         "send": "send (encode, UDP, log)", "other": "other (step log, bookkeeping)"}
+         "receive": "receive + parse (pymavlink)", "telemetry": "telemetry bookkeeping",
+         "estimate": "estimate x16", "law": "law", "mixer": "mixer",
+         "send": "send (encode, UDP, log lines)", "other": "other (step log, next reference)"}
+
+
+CPUS = frozenset(os.sched_getaffinity(0))  # the cores this benchmark may use
 
 
 class Timer:
@@ -63,61 +69,64 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Fly once and print the speed-up and the per-cycle split."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--controller", choices=("dea", "geometric", "cascaded"), default="dea")
-    ap.add_argument("--rate", type=float, default=250.0)
-    ap.add_argument("--duration", type=float, default=10.0, help="figure-8 seconds")
-    ap.add_argument("--no-pin", dest="pin", action="store_false",
-                    help="leave both processes to the scheduler (no core pinning)")
-    ns = ap.parse_args(argv)
-    airframe = load_airframe(None)
-    timer = Timer()
-    out = Path(tempfile.mkdtemp(prefix="bench-flight-"))
-    link = UdpLink(("127.0.0.1", 0), None)
-    proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
-    link.remote = ("127.0.0.1", port)
-    link.spin_s = fly.lockstep_spin(True)
-    if ns.pin and len(os.sched_getaffinity(0)) >= 2:  # one core each: the split shows who waits
-        cpus = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpus[0]})
-        os.sched_setaffinity(proc.pid, {cpus[1]})
-    log = FlightLog(out / "flight.jsonl")
-    client = MavlinkClient(link, log, airframe.body.L, ns.rate)
+def _instrument(timer: Timer, link: UdpLink, client: MavlinkClient, guidance: Any) -> None:
+    """Wrap the client's parts in ``timer``."""
     link.wait = timer.wrap("wait", link.wait)
     link.receive = timer.wrap("receive", link.receive)
     client._handle = timer.wrap("telemetry", client._handle)
     client.estimate = timer.wrap("estimate", client.estimate)
-    plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
-    if ns.controller == "cascaded":
-        guidance = fly.CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
-    else:
-        make = fly.controller_factory(ns.controller, airframe, ns.rate)
+    if isinstance(guidance, fly.MotorGuidance):
+        make = guidance._make
 
         def make_timed(traj: Any) -> Any:
             ctrl = make(traj)
             timed = timer.wrap("law", ctrl.__call__)
             return type("Timed", (), {"__call__": lambda self, t, x: timed(t, x),
                                       "reset": lambda self, t, x: ctrl.reset(t, x)})()
-        guidance = fly.MotorGuidance(make_timed, plan, airframe, ActuatorOutput(client))
+        guidance._make = make_timed
         guidance.mixer.inverse = timer.wrap("mixer", guidance.mixer.inverse)
     guidance.output.send = timer.wrap("send", guidance.output.send)
+
+
+def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) -> dict:
+    """One flight; the OFFBOARD phase's figures (and the timer's totals when given)."""
+    out = Path(tempfile.mkdtemp(prefix="bench-flight-"))
+    os.sched_setaffinity(0, CPUS)  # the simulator inherits it: both see every core at start
+    link = UdpLink(("127.0.0.1", 0), None)
+    proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
+    link.remote = ("127.0.0.1", port)
+    link.spin_s = fly.lockstep_spin(True)
+    if ns.pin and len(CPUS) >= 2:  # one core each: the split shows who waits
+        cpus = sorted(CPUS)
+        os.sched_setaffinity(0, {cpus[0]})
+        os.sched_setaffinity(proc.pid, {cpus[1]})
+    log = FlightLog(out / "flight.jsonl")
+    client = MavlinkClient(link, log, airframe.body.L, ns.rate)
+    plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
+    if ns.controller == "cascaded":
+        guidance = fly.CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
+    else:
+        make = fly.controller_factory(ns.controller, airframe, ns.rate)
+        guidance = fly.MotorGuidance(make, plan, airframe, ActuatorOutput(client))
+    if timer is not None:
+        _instrument(timer, link, client, guidance)
     marks: list[tuple[float, float]] = []
     cpu: list[tuple[float, float]] = []  # (client, simulator) CPU seconds at start and end
 
     def progress(t: float, mode: str, rec: dict) -> None:
         if client.phase == "offboard":
-            if not timer.active:
+            if not marks:
                 cpu.append((time.process_time(), _cpu_seconds(proc.pid)))
-            timer.active = True
+                if timer is not None:
+                    timer.active = True
             marks.append((t, time.perf_counter()))
 
     land = client.land
 
     def land_untimed() -> None:
         cpu.append((time.process_time(), _cpu_seconds(proc.pid)))
-        timer.active = False
+        if timer is not None:
+            timer.active = False
         land()
 
     client.land = land_untimed
@@ -132,25 +141,49 @@ def main(argv: list[str] | None = None) -> int:
         link.close()
         log.close()
     (t0, w0), (t1, w1) = marks[0], marks[-1]
+    (c0, s0), (c1, s1) = cpu[0], cpu[-1]
     n = len(marks) - 1
-    wall = w1 - w0
-    print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep, "
-          f"{t1 - t0:.2f} s simulated in {wall:.2f} s wall: {(t1 - t0) / wall:.1f}x real time")
+    return {"cycles": n, "sim_s": t1 - t0, "wall_s": w1 - w0, "speed": (t1 - t0) / (w1 - w0),
+            "client_cpu": (c1 - c0) / n, "sim_cpu": (s1 - s0) / n}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Fly ``--repeat`` times and print the speed-ups, then the per-cycle split of one more."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--controller", choices=("dea", "geometric", "cascaded"), default="dea")
+    ap.add_argument("--rate", type=float, default=250.0)
+    ap.add_argument("--duration", type=float, default=10.0, help="figure-8 seconds")
+    ap.add_argument("--repeat", type=int, default=3, help="uninstrumented flights (default 3)")
+    ap.add_argument("--no-pin", dest="pin", action="store_false",
+                    help="leave both processes to the scheduler (no core pinning)")
+    ns = ap.parse_args(argv)
+    airframe = load_airframe(None)
+    speeds = []
+    for i in range(max(1, ns.repeat)):
+        r = fly_once(ns, airframe, None)
+        speeds.append(r["speed"])
+        print(f"flight {i + 1}: {r['sim_s']:.2f} s simulated in {r['wall_s']:.2f} s wall: "
+              f"{r['speed']:.1f}x real time ({1e6 * r['wall_s'] / r['cycles']:.1f} us per cycle)",
+              flush=True)
+    print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep: median "
+          f"{statistics.median(speeds):.1f}x, best {max(speeds):.1f}x real time "
+          f"({len(speeds)} flights; 20x = {1e6 / ns.rate / 20:.0f} us per cycle)")
+    timer = Timer()
+    r = fly_once(ns, airframe, timer)
+    n, wall = r["cycles"], r["wall_s"]
     parts = dict(timer.total)
     parts["receive"] -= parts["wait"]  # receive's own work: recvfrom and pymavlink parsing
     parts["other"] = wall - sum(parts.values())
-    print(f"per cycle ({n} cycles), mean wall time:")
+    print(f"instrumented flight ({r['speed']:.1f}x), mean wall time per cycle ({n} cycles):")
     for name in NAMES:
         if name in parts:
             tot = parts[name]
             print(f"  {NAMES[name]:<42} {1e6 * tot / n:8.1f} us  ({100 * tot / wall:4.1f} %)")
     work = wall - parts["wait"]
     print(f"  {'client work (all but the wait)':<42} {1e6 * work / n:8.1f} us")
-    print(f"  {'total':<42} {1e6 * wall / n:8.1f} us  (real time: {1e6 / ns.rate:.0f} us; "
-          f"20x: {1e6 / ns.rate / 20:.0f} us)")
-    (c0, s0), (c1, s1) = cpu[0], cpu[-1]
-    print(f"CPU time per cycle (not counting time other processes took): client "
-          f"{1e6 * (c1 - c0) / n:.1f} us, simulator {1e6 * (s1 - s0) / n:.1f} us")
+    print(f"  {'total':<42} {1e6 * wall / n:8.1f} us")
+    print(f"CPU time per cycle: client {1e6 * r['client_cpu']:.1f} us, simulator "
+          f"{1e6 * r['sim_cpu']:.1f} us (both poll while they wait: CPU time includes the wait)")
     return 0
 
 
