@@ -22,7 +22,7 @@ from sympy.printing.pycode import PythonCodePrinter
 
 from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.dea import DEAResult, dynamic_extension, lie_derivative
-from offboard.law import GeneratedLaw, LawOutput, Layout
+from offboard.law import GeneratedLaw, LawOutput, Layout, StepLayout, TrackingStep
 
 FORMAT_VERSION = "1"
 BACKENDS = ("auto", "llvm", "python")
@@ -121,6 +121,72 @@ def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -
     return law
 
 
+def tracking_step_expressions(result: DEAResult, integral: Sequence[bool]
+                               ) -> tuple[list[Any], list[Any], StepLayout]:
+    """Symbolic inputs and outputs (symengine) of the tracking step of ``result``'s law with an
+    error integral on the outputs flagged in ``integral`` (see :class:`StepLayout`)."""
+    inputs, law_out, layout = law_expressions(result)
+    m, r = layout.m, layout.relative_degree
+    integral = tuple(bool(v) for v in integral)
+    if len(integral) != m:
+        raise ValueError(f"integral needs one flag per output ({m}), got {len(integral)}")
+    X, v_r = inputs[:layout.n_state], inputs[layout.n_state:]
+    sl = layout.slices
+    lie, u, xi_dot = law_out[sl["lie"]], law_out[sl["u"]], law_out[sl["xi_dot"]]
+    det = law_out[sl["det"]][0]
+    ref = [[se.Symbol(f"yd{i + 1}_{k}") for k in range(r[i] + 1)] for i in range(m)]
+    z = [se.Symbol(f"z{i + 1}") for i in range(m) if integral[i]]
+    gains = [[se.Symbol(f"k{i + 1}_{j}") for j in range(r[i] + int(integral[i]))]
+             for i in range(m)]
+    dt, h = se.Symbol("dt"), se.Symbol("h")
+    z_new, rate, start = [], {}, 0
+    zs = iter(z)
+    for i in range(m):
+        e = [lie[start + k] - ref[i][k] for k in range(r[i])]
+        start += r[i]
+        terms = e
+        if integral[i]:
+            zi = next(zs) + dt * e[0]
+            z_new.append(zi)
+            terms = [zi, *e]
+        rate[v_r[i]] = ref[i][r[i]] + sum((kk * t for kk, t in zip(gains[i], terms,
+                                                                   strict=True)), se.Integer(0))
+    # Heun with v_r held: the law's slope at the Euler guess, v_r still a symbol, then v_r
+    # replaced by its value at the start of the step
+    xi = X[result.n:]
+    guess = {s: s + h * d for s, d in zip(xi, xi_dot, strict=True)}
+    slope = [se.sympify(e).xreplace(guess).xreplace(rate) for e in xi_dot]
+    u = [se.sympify(e).xreplace(rate) for e in u]
+    xi_dot = [se.sympify(e).xreplace(rate) for e in xi_dot]
+    xi_new = [s + h / 2 * (a + b) for s, a, b in zip(xi, xi_dot, slope, strict=True)]
+    step_in = [*X, *(s for row in ref for s in row), *z, *(s for row in gains for s in row),
+               dt, h]
+    step = StepLayout(relative_degree=tuple(r), integral=integral, n_state=layout.n_state,
+                      m=m, n_xi=layout.n_xi)
+    return step_in, [*u, *xi_new, *z_new, det], step
+
+
+def generate_tracking_step(result: DEAResult, integral: Sequence[bool],
+                           cache: bool = True) -> TrackingStep | None:
+    """Compile the tracking step of ``result``'s law (LLVM; None where symengine has none),
+    cached on disk unless ``cache`` is False."""
+    if not _have_llvm():
+        return None
+    flags = tuple(bool(v) for v in integral)
+    key = hashlib.sha256((system_key(result, "llvm") + repr(flags)).encode()).hexdigest()[:20]
+    path = cache_dir() / f"step-{key}.pkl"
+    if cache:
+        step = load_pickle(path)
+        if isinstance(step, TrackingStep):
+            return step
+    inputs, outputs, layout = tracking_step_expressions(result, flags)
+    fn = se.Lambdify(inputs, outputs, backend="llvm", cse=True, opt_level=2)
+    step = TrackingStep(layout=layout, key=key, _fn=fn)
+    if cache:
+        store_pickle(path, step)
+    return step
+
+
 def input_key(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
               k: Any, s: Any, max_steps: int, backend: str) -> str | None:
     """Hash of a system as given to the DEA, or None when k/s hold callables (not hashable)."""
@@ -164,5 +230,6 @@ def compile_system(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symb
     return law
 
 
-__all__ = ["GeneratedLaw", "LawOutput", "Layout", "compile_system", "generate_law",
-           "law_expressions", "lie_derivative", "system_key"]
+__all__ = ["GeneratedLaw", "LawOutput", "Layout", "StepLayout", "TrackingStep", "compile_system",
+           "generate_law", "generate_tracking_step", "law_expressions", "lie_derivative",
+           "system_key", "tracking_step_expressions"]

@@ -120,3 +120,75 @@ class GeneratedLaw:
         return LawOutput(lie=flat[s["lie"]], b=flat[s["b"]], A=flat[s["A"]].reshape(m, m),
                          det=float(flat[s["det"]][0]), vbar=flat[s["vbar"]], u=flat[s["u"]],
                          xi_dot=flat[s["xi_dot"]])
+
+
+@dataclass(frozen=True)
+class StepLayout:
+    """Inputs and outputs of a generated tracking step (see :class:`TrackingStep`).
+
+    Inputs, in order: xbar (n_state), the reference y_d^(k) of each output for k = 0..r_i
+    (output by output), the error integrals of the channels with ``integral`` (n_int), the gains
+    (per channel: the integral gain first where there is one, then the gains of e_0..e_{r_i-1}),
+    ``dt`` (the integration step of the error integrals, s) and ``h`` (the step of the
+    compensator states, s). Outputs: u (m), xi after the step (n_xi), the integrals after the
+    step (n_int), det A.
+    """
+
+    relative_degree: tuple[int, ...]
+    integral: tuple[bool, ...]
+    n_state: int
+    m: int
+    n_xi: int
+
+    @property
+    def n_int(self) -> int:
+        """Number of error integrals."""
+        return sum(self.integral)
+
+    @property
+    def n_ref(self) -> int:
+        """Number of reference entries, sum(r_i + 1)."""
+        return sum(r + 1 for r in self.relative_degree)
+
+    @property
+    def n_gains(self) -> int:
+        """Number of gains, sum(r_i + integral_i)."""
+        return sum(r + int(i) for r, i in zip(self.relative_degree, self.integral, strict=True))
+
+    @property
+    def inputs(self) -> dict[str, slice]:
+        """Name -> slice of the input: xbar, ref, integral, gains, dt, h."""
+        sizes = [("xbar", self.n_state), ("ref", self.n_ref), ("integral", self.n_int),
+                 ("gains", self.n_gains), ("dt", 1), ("h", 1)]
+        out, start = {}, 0
+        for name, size in sizes:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def outputs(self) -> dict[str, slice]:
+        """Name -> slice of the output: u, xi, integral, det."""
+        sizes = [("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1)]
+        out, start = {}, 0
+        for name, size in sizes:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+
+@dataclass
+class TrackingStep:
+    """One compiled step of the tracking loop around a DEA law (thesis 3.12-3.14): errors
+    z-tilde = Lie derivatives - reference, error integrals, v_r = y_d^(r) + K z-tilde, the law's
+    u and xi_dot, and the compensator states after one step of Heun's rule with v_r held."""
+
+    layout: StepLayout
+    key: str
+    _fn: Any = field(repr=False)
+
+    def raw(self, inputs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Evaluate: ``inputs`` as :attr:`StepLayout.inputs` (contiguous float64), into ``out``
+        (:attr:`StepLayout.outputs`); nothing is checked."""
+        self._fn.unsafe_real(inputs, out)
+        return out

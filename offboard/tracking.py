@@ -29,7 +29,7 @@ from mixer.airframe import Airframe, Body
 from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.control import ControlOutput
 from offboard.gains import ChannelDesign, design_channel, lqr_channel
-from offboard.law import GeneratedLaw
+from offboard.law import GeneratedLaw, TrackingStep
 from offboard.trajectory import ORDER
 
 Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
@@ -71,6 +71,29 @@ def sls_law(body: Body) -> GeneratedLaw:
     law = compile_system(system.f, system.g, system.h, system.x, system.x0)
     store_pickle(path, law)
     return law
+
+
+#: Outputs (p1, p2, p3, psi) whose tracking error is integrated (thesis 3.12).
+INTEGRAL = (True, True, True, False)
+
+
+def sls_tracking_step(body: Body) -> TrackingStep | None:
+    """The compiled tracking step of the slung-load law for ``body`` (error integrals on the
+    load position), or None where symengine has no LLVM backend. Cached as :func:`sls_law`."""
+    path = cache_dir() / f"sls-step-{_law_key(body)}.pkl"
+    step = load_pickle(path)
+    if isinstance(step, TrackingStep):
+        return step
+    from offboard.codegen import generate_tracking_step
+    from offboard.dea import dynamic_extension
+    from offboard.systems import slung_load_system
+
+    system = slung_load_system(body)
+    result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
+    step = generate_tracking_step(result, INTEGRAL, cache=False)
+    if step is not None:
+        store_pickle(path, step)
+    return step
 
 
 @dataclass(frozen=True)
@@ -126,7 +149,10 @@ class DEAController:
 
     ``body``: vehicle parameters (the nominal model the law is generated for); ``trajectory``:
     y_d(t) as a (4, 7) array; ``rate_hz``: the rate at which it is called (its own states are
-    integrated with the measured time step); ``gains``: default :func:`spec_gains` ().
+    integrated with the measured time step); ``gains``: default :func:`spec_gains` ();
+    ``compiled_step``: run each step as one call of the generated tracking step
+    (:func:`sls_tracking_step`) where LLVM is available, else in Python around the generated
+    law (the two agree to rounding; the tests compare them).
     """
 
     body: Body | Airframe
@@ -134,6 +160,7 @@ class DEAController:
     rate_hz: float = 250.0
     gains: DEAGains | None = None
     min_thrust: float = 0.5  # N, below this the law is considered singular (3.18c)
+    compiled_step: bool = True  # one generated call per step where LLVM is available
     law: GeneratedLaw = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -158,6 +185,17 @@ class DEAController:
         self._yd_lie = itemgetter(*[i * cols + k for i in range(3) for k in range(6)],
                                   3 * cols, 3 * cols + 1)
         self._yd_top = itemgetter(6, cols + 6, 2 * cols + 6, 3 * cols + 2)  # y_d^(r)
+        self._step = sls_tracking_step(self.body) if self.compiled_step else None
+        if self._step is not None:
+            si, so = self._step.layout.inputs, self._step.layout.outputs
+            self._step_in = np.zeros(si["h"].stop)
+            self._step_in[si["gains"]] = [k for ks in self._K for k in ks]
+            self._step_in[si["h"]] = 1.0 / self.rate_hz
+            self._step_out = np.empty(so["det"].stop)
+            self._step_at = ((si["ref"], si["integral"], si["dt"].start),
+                             (so["u"], so["xi"], so["integral"], so["det"].start))
+            self._ref = itemgetter(*[i * cols + k for i, r in enumerate((6, 6, 6, 2))
+                                     for k in range(r + 1)])
         self.margins = Margins()
         hover = self.law.evaluate(np.zeros(layout.n_state))
         self._det_hover = abs(hover.det)  # scale for the det-Abar guard
@@ -194,14 +232,15 @@ class DEAController:
         if not _all_finite(xs):
             return self._fallback(x, "invalid state (non-finite or wrong shape)")
         yd = np.asarray(self.trajectory(t), dtype=float).ravel().tolist()
+        dt = dt if dt > 0 else 0.0
+        if self._step is not None:
+            return self._compiled(x, xs, yd, dt)
         self._in[:16] = x
         lie = self._evaluate(self.xi, _ZERO_V)[self._lie]
         e = list(map(sub, lie, self._yd_lie(yd)))
         # integral of the position errors (thesis 3.12)
         i1, i2, i3 = self.integral
-        if dt > 0:
-            i1, i2, i3 = i1 + dt * e[0], i2 + dt * e[6], i3 + dt * e[12]
-            self.integral = [i1, i2, i3]
+        i1, i2, i3 = i1 + dt * e[0], i2 + dt * e[6], i3 + dt * e[12]
         k1, k2, k3, k_yaw = self._K
         f1, f2, f3, f_yaw = self._yd_top(yd)
         v_r = [f1 + sum(map(mul, k1, (i1, *e[0:6]))),
@@ -209,31 +248,53 @@ class DEAController:
                f3 + sum(map(mul, k3, (i3, *e[12:18]))),
                f_yaw + sum(map(mul, k_yaw, e[18:20]))]
         flat = self._evaluate(self.xi, v_r)
-        reason = self._check(xs, flat)
+        return self._commit(x, xs, flat[self._u], self._heun_xi(flat[self._xi_dot], v_r),
+                            [i1, i2, i3], flat[self._det], flat)
+
+    def _compiled(self, x: np.ndarray, xs: list[float], yd: list[float],
+                  dt: float) -> ControlOutput:
+        """:meth:`__call__` by the generated tracking step: one compiled call."""
+        inp, (ref, integ, dt_at), (u, xi, integ_out, det) = self._step_in, *self._step_at
+        inp[:16] = x
+        inp[16:ref.start] = self.xi
+        inp[ref] = self._ref(yd)
+        inp[integ] = self.integral
+        inp[dt_at] = dt
+        vals = self._step.raw(inp, self._step_out).tolist()
+        return self._commit(x, xs, vals[u], vals[xi], vals[integ_out], vals[det], vals)
+
+    def _commit(self, x: np.ndarray, xs: list[float], u: list[float], xi: list[float],
+                integral: list[float], det: float, values: list[float]) -> ControlOutput:
+        """Keep the new error integrals (when finite) and compensator states (when the law
+        can be used at x), and return u or the fallback."""
+        if _all_finite(integral):
+            self.integral = integral
+        reason = self._check(xs, u[0], det, values)
         if reason:
             return self._fallback(x, reason)
-        self._advance_xi(flat[self._xi_dot], v_r)
-        return ControlOutput(u=np.array(flat[self._u]))
+        self.xi = xi
+        return ControlOutput(u=np.array(u))
 
-    def _advance_xi(self, xi_dot: list[float], v_r: list[float]) -> None:
-        """xi over one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
+    def _heun_xi(self, xi_dot: list[float], v_r: list[float]) -> list[float]:
+        """xi after one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
         dt = 1.0 / self.rate_hz
         xi = self.xi
         guess = [a + dt * b for a, b in zip(xi, xi_dot, strict=True)]
         slope = self._evaluate(guess, v_r)[self._xi_dot]
         h = 0.5 * dt
-        self.xi = [a + h * (b + c) for a, b, c in zip(xi, xi_dot, slope, strict=True)]
+        return [a + h * (b + c) for a, b, c in zip(xi, xi_dot, slope, strict=True)]
 
-    def _check(self, x: list[float], values: list[float]) -> str:
-        """Why the law cannot be used at x (empty when it can); updates :attr:`margins`."""
+    def _check(self, x: list[float], thrust: float, det: float, values: list[float]) -> str:
+        """Why the law cannot be used at x (empty when it can); updates :attr:`margins`.
+        ``values``: the law's outputs, all of which must be finite."""
         alpha, beta, phi, theta, psi = x[3:8]
         ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
         cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
         cy, sy = math.cos(psi), math.sin(psi)
         re3 = (cp * st * cy + sp_ * sy, cp * st * sy - sp_ * cy, cp * ct)
         m = self.margins
-        m.det = values[self._det]
-        m.thrust = values[self._u.start]
+        m.det = det
+        m.thrust = thrust
         m.cos_theta, m.cos_beta, m.cos_phi = ct, cb, cp
         m.cable_thrust = sb * re3[0] - sa * cb * re3[1] + ca * cb * re3[2]
         m.xi1_minus_g = self.body.g - self.xi[0]

@@ -76,6 +76,29 @@ def test_tracking_converges():
     assert log[:, -1].sum() == 0 and margins["min_thrust"] > 5.0
 
 
+def test_compiled_step_matches_the_python_step():
+    """The generated tracking step (one LLVM call) and the same step in Python around the
+    generated law agree along 20 noisy runs: u, compensator and integral states."""
+    from offboard.trajectory import thesis_tracking
+
+    fast = DEAController(AIRFRAME.body, thesis_tracking())
+    ref = DEAController(AIRFRAME.body, thesis_tracking(), compiled_step=False)
+    if fast._step is None:
+        pytest.skip("symengine has no LLVM backend here")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x0 = rng.normal(0.0, 0.1, 16) + np.r_[1.0, 0.0, -3.0, np.zeros(13)]
+        fast.reset(0.0, x0)
+        ref.reset(0.0, x0)
+        for k in range(50):
+            x = x0 + rng.normal(0.0, 0.02, 16)
+            a, b = fast(0.004 * k, x), ref(0.004 * k, x)
+            assert a.degraded == b.degraded
+            np.testing.assert_allclose(a.u, b.u, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(fast.xi, ref.xi, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(fast.integral, ref.integral, rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("bad", [
     np.full(16, np.nan),
     np.r_[np.zeros(6), np.pi / 2 - 1e-3, np.zeros(9)],  # theta near 90 deg
