@@ -14,8 +14,8 @@ form with the priorities thrust > roll/pitch > yaw, then takes W̃ = √y.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -61,8 +61,7 @@ def effectiveness_matrix(rotors: Rotors) -> np.ndarray:
     ])
 
 
-@dataclass(frozen=True, slots=True)
-class MixResult:
+class MixResult(NamedTuple):
     """What the mixer sends and what it achieves.
 
     W: normalized commands W̃ (4,), always finite and in [0, 1]. pwm_us: W_min + W̃ (W_max − W_min)

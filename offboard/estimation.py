@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,8 +30,7 @@ SLACK_RATIO = 0.98
 SINGULAR_COS = 1e-3
 
 
-@dataclass(frozen=True, slots=True)
-class Estimate:
+class Estimate(NamedTuple):
     """One state estimate.
 
     x: thesis state (16,). cable_ratio: measured vehicle–load distance / L. slack: the cable

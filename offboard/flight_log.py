@@ -1,29 +1,33 @@
-"""The flight log: JSON lines, one record per line, written incrementally.
+"""The flight log: JSON lines, one record per line, written incrementally, beside a ``.tlog``.
 
 Every line is one JSON object with a ``kind`` and the simulated/autopilot time ``t`` (s):
 
 - ``header``: what was flown (controller, trajectory, rate, cable length, command line).
-- ``tel``: one telemetry message as received: ``msg`` (MAVLink name), ``src`` (component id) and
-  its decoded fields in SI units (see :mod:`offboard.mavlink_client`).
-- ``cmd``: one command sent: ``msg`` and its fields (motor commands ``W``, position targets,
-  COMMAND_LONG ``command`` and ``params``).
+- ``tel``: one low-rate telemetry message as received, decoded (HEARTBEAT, EXTENDED_SYS_STATE,
+  HOME_POSITION, COMMAND_ACK, STATUSTEXT; see :mod:`offboard.mavlink_client`).
+- ``cmd``: one COMMAND_LONG sent: ``msg``, ``command`` and ``params``.
 - ``step``: one control step: ``phase``, thesis state ``x`` (16,), load reference ``ref``
   (p1, p2, p3, ψ), tracking error ``err`` (m), controller input ``u`` (4,) or vehicle setpoint,
   motor commands ``W`` (4,), ``sat``, ``degraded``, ``status``, ``cable_angle`` (rad).
 - ``event``: a phase change, a warning or an abort (``text``).
 - ``summary``: the flight's figures, written last.
 
-Non-finite numbers are written as ``null`` so that every line is strict JSON. The per-cycle
-records (telemetry samples, commands, steps) are formatted by the client's fast path
-(:meth:`FlightLog.line` with :func:`numbers`): numbers with 10 significant digits — the telemetry
-and the commands travel as float32 (about 7 digits) on the wire.
+Every MAVLink frame received and sent — each telemetry sample (vehicle and load ODOMETRY at the
+control rate) and each command (SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED) —
+goes raw into the ``.tlog`` of the same name (:mod:`offboard.tlog`), which MAVLink tools read.
 
-Durability: records are collected in memory and handed to the operating system (written and
-flushed) at least every :data:`FLUSH_S` of wall-clock time, at once for ``header``, ``event``
-and ``summary`` records (phase changes, aborts), and on :meth:`FlightLog.close`. An exception,
-Ctrl-C, an abort or a dead simulator therefore loses nothing; a hard kill of the client process
-itself (SIGKILL, SIGTERM without a handler, a power cut) loses at most the records of the last
-:data:`FLUSH_S` and can leave a torn last line, which :func:`read_log` skips.
+Non-finite numbers are written as ``null`` so that every line is strict JSON. The per-cycle
+``step`` records are formatted by the fast path (:meth:`FlightLog.record` with
+:func:`numbers`): numbers with 10 significant digits — the telemetry and the commands travel
+as float32 (about 7 digits) on the wire.
+
+Durability: records and frames are collected in memory and handed to the operating system
+(written and flushed) at least every :data:`FLUSH_S` of wall-clock time, at once for ``header``,
+``event`` and ``summary`` records (phase changes, aborts), and on :meth:`FlightLog.close`. An
+exception, Ctrl-C, an abort or a dead simulator therefore loses nothing; a hard kill of the
+client process itself (SIGKILL, SIGTERM without a handler, a power cut) loses at most the last
+:data:`FLUSH_S` and can leave a torn last line or frame, which :func:`read_log` and
+:func:`offboard.tlog.read_tlog` skip.
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from offboard.tlog import Tlog
 
 FORMAT = "sls-flight-log/1"
 FLUSH_S = 0.1  # wall-clock s: the longest a record waits in memory
@@ -116,6 +122,7 @@ class FlightLog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = self.path.open("w", encoding="utf-8")
+        self.tlog = Tlog(self.path.with_suffix(".tlog"))  # the raw frames, flushed with it
         self._pending: list[str] = []
         self._flush_s = float(flush_s)
         self._next_flush = time.monotonic() + self._flush_s
@@ -148,19 +155,21 @@ class FlightLog:
             self.flush()
 
     def flush(self) -> None:
-        """Write and flush the records collected so far."""
+        """Write and flush the records (and the tlog's frames) collected so far."""
         if self._pending and not self._f.closed:
             self._pending.append("")
             self._f.write("\n".join(self._pending))
             self._f.flush()
             self._pending.clear()
+        self.tlog.flush()
         self._next_flush = time.monotonic() + self._flush_s
 
     def close(self) -> None:
-        """Flush and close the file (further writes are ignored)."""
+        """Flush and close the files (further writes are ignored)."""
         if not self._f.closed:
             self.flush()
             self._f.close()
+        self.tlog.close()
 
     def __enter__(self) -> FlightLog:
         return self

@@ -1,9 +1,9 @@
 """PNG plots of a flight log (matplotlib, Agg): path, tracking error, motor commands, modes.
 
-All four come from the records of :mod:`offboard.flight_log`: the vehicle's and the load's
-positions from ``tel`` ODOMETRY records, errors, references and motor commands from ``step``
-records, the flight mode from HEARTBEAT records. Axes are in the autopilot's clock (s) and
-NED metres (plotted with "up" upwards).
+The vehicle's and the load's positions come from the ODOMETRY frames of the ``.tlog``
+(:mod:`offboard.tlog`); errors, references and motor commands from the ``step`` records of
+:mod:`offboard.flight_log`, the flight mode from its HEARTBEAT records. Axes are in the
+autopilot's clock (s) and NED metres (plotted with "up" upwards).
 """
 
 from __future__ import annotations
@@ -17,22 +17,29 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from offboard.flight_log import column  # noqa: E402
+from offboard.mavlink_client import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: E402
+from offboard.tlog import read_tlog  # noqa: E402
 
 
 def _tel(records: list[dict], msg: str) -> list[dict]:
     return [r for r in records if r["kind"] == "tel" and r["msg"] == msg]
 
 
-def _positions(recs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
-    t = np.array([r["t"] for r in recs], dtype=float)
-    p = np.array([[np.nan if v is None else v for v in r["p"]] for r in recs], dtype=float)
-    return t, p.reshape(-1, 3)
+def odometry_positions(tlog: Path) -> dict[int, np.ndarray]:
+    """Positions (N, 3), m NED, of the ODOMETRY frames in a ``.tlog``, per source component
+    (the autopilot's for the vehicle, the payload tracker's for the load)."""
+    out: dict[int, list[tuple[float, float, float]]] = {}
+    for _, msg in read_tlog(tlog):
+        if msg.get_type() == "ODOMETRY":
+            out.setdefault(msg.get_srcComponent(), []).append((msg.x, msg.y, msg.z))
+    return {c: np.array(p, dtype=float).reshape(-1, 3) for c, p in out.items()}
 
 
-def plot_path(records: list[dict], path: Path) -> Path:
+def plot_path(records: list[dict], tlog: Path, path: Path) -> Path:
     """3-D path of vehicle and load, with the load reference, NED shown as (N, E, up)."""
-    _, pv = _positions(_tel(records, "ODOMETRY"))
-    _, pl = _positions(_tel(records, "LOAD_ODOMETRY"))
+    pos = odometry_positions(tlog)
+    none = np.zeros((0, 3))
+    pv, pl = pos.get(AUTOPILOT_COMPID, none), pos.get(PAYLOAD_COMPID, none)
     ref = column(records, "step", "ref")
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
@@ -124,8 +131,10 @@ def plot_modes(records: list[dict], path: Path) -> Path:
     return path
 
 
-def plot_flight(records: list[dict], out: Path) -> list[Path]:
-    """All plots of a flight into folder ``out``; their paths."""
+def plot_flight(records: list[dict], tlog: Path, out: Path) -> list[Path]:
+    """All plots of a flight (its log records and its ``.tlog``) into folder ``out``; their
+    paths."""
     out = Path(out)
-    return [plot_path(records, out / "path3d.png"), plot_errors(records, out / "errors.png"),
+    return [plot_path(records, tlog, out / "path3d.png"),
+            plot_errors(records, out / "errors.png"),
             plot_motors(records, out / "motors.png"), plot_modes(records, out / "modes.png")]

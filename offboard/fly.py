@@ -12,7 +12,8 @@ that into motor commands W̃ sent as SET_ACTUATOR_CONTROL_TARGET. ``cascaded`` i
 way: the vehicle's position target a cable length above the load's reference, with velocity
 and acceleration feed-forward, flown by the autopilot's own controller.
 
-Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight_log`), ``summary.json``, PNG plots
+Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight_log`), ``flight.tlog`` (every MAVLink
+frame, :mod:`offboard.tlog`), ``summary.json``, PNG plots
 (:mod:`offboard.flight_plots`) and ``sim.log`` (the embedded simulator's messages).
 """
 
@@ -412,7 +413,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = 130
         client.abort("interrupted")
     finally:
-        client.log_telemetry()
         if proc is not None:
             stop_sim(proc)
         link.close()
@@ -440,7 +440,7 @@ def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidanc
     if not no_plots:
         from offboard.flight_plots import plot_flight
 
-        for path in plot_flight(records, out):
+        for path in plot_flight(records, log.tlog.path, out):
             print(f"wrote {path}")
-    print(f"log: {out / 'flight.jsonl'}")
+    print(f"log: {out / 'flight.jsonl'}, MAVLink frames: {log.tlog.path}")
     return status

@@ -43,7 +43,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from offboard.estimation import Estimate, estimate, rotate  # noqa: E402
-from offboard.flight_log import FlightLog, number, numbers  # noqa: E402
+from offboard.flight_log import FlightLog  # noqa: E402
+from offboard.tlog import Tlog  # noqa: E402
 
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # the payload tracker (197)
@@ -111,6 +112,7 @@ class UdpLink:
         self.remote = remote
         self._follow = remote is None
         self.spin_s = 0.0  # see wait()
+        self.tlog: Tlog | None = None  # where every valid frame received and sent goes
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=CLIENT_COMPID)
         self.mav.robust_parsing = True
         self._rx = mavlink.MAVLink(None)
@@ -137,6 +139,8 @@ class UdpLink:
         self.mav.seq = (self.mav.seq + 1) % 256
         with contextlib.suppress(OSError):  # peer gone or buffer full: UDP drops it
             self.sock.sendto(buf, self.remote)
+        if self.tlog is not None:
+            self.tlog.frame(buf)
 
     def wait(self, timeout: float) -> bool:
         """Block until a datagram is waiting or ``timeout`` s (wall) have passed; True if one
@@ -178,21 +182,31 @@ class UdpLink:
         pymavlink; anything else goes through pymavlink's byte-stream parser."""
         p = self._rx
         frames = _frames(data)
-        try:
-            if frames is None:
-                p.buf, p.buf_index = bytearray(), 0
-                p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        if frames is None:
+            p.buf, p.buf_index = bytearray(), 0
+            p.expected_length = mavlink.HEADER_LEN_V1 + 2
+            try:
                 msgs = p.parse_buffer(data) or []
-            else:
-                msgs = []
-                for a, b in frames:
-                    try:
-                        msgs.append(p.decode(bytearray(data[a:b])))
-                    except mavlink.MAVError:
-                        continue
-        except mavlink.MAVError:
-            return []
-        return [m for m in msgs if m.get_type() not in ("BAD_DATA", "UNKNOWN")]
+            except mavlink.MAVError:
+                return []
+            good = [m for m in msgs
+                    if m.get_type() != "BAD_DATA" and not isinstance(m, mavlink.MAVLink_unknown)]
+            if self.tlog is not None:
+                for m in good:
+                    self.tlog.frame(m.get_msgbuf())
+            return good
+        good, spans = [], []
+        for span in frames:
+            try:
+                m = p.decode(bytearray(data[span[0]:span[1]]))
+            except mavlink.MAVError:
+                continue
+            if not isinstance(m, mavlink.MAVLink_unknown):
+                good.append(m)
+                spans.append(span)
+        if self.tlog is not None:
+            self.tlog.frames(data, spans)
+        return good
 
     def close(self) -> None:
         """Release the socket."""
@@ -285,17 +299,13 @@ class ActuatorOutput:
     def send(self, command: np.ndarray) -> None:
         """Send W̃ (4,)."""
         W = np.asarray(command, dtype=float).reshape(4).tolist()
-        # NaN fails every comparison, so this also refuses non-finite commands
-        if not all(-1e-6 <= w <= 1 + 1e-6 for w in W):
+        if not (math.isfinite(sum(W)) and min(W) >= -1e-6 and max(W) <= 1 + 1e-6):
             raise FlightError(f"refusing to send motor commands {np.array(W)}")
         W = [min(max(w, 0.0), 1.0) for w in W]
         c = self.client
         msg = mavlink.MAVLink_set_actuator_control_target_message(
             c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, W + _UNUSED_CONTROLS)
         c.link.send(msg)
-        c.log_telemetry()
-        c.log.line(f'{{"kind":"cmd","t":{number(c.tel.t)},"msg":"{self.name}",'
-                   f'"W":{numbers(W)}}}')
 
 
 class PositionTargetOutput:
@@ -352,8 +362,7 @@ class MavlinkClient:
         self._resend: Callable[[], None] | None = None
         self.statustext: list[str] = []
         self.phase = "connect"
-        # ODOMETRY samples not yet in the log: (t, src, p, v, q or None, rates or None)
-        self._unlogged: list[tuple] = []
+        link.tlog = log.tlog
 
     # ------------------------------------------------------------------ wire
     def time_usec(self) -> int:
@@ -362,14 +371,11 @@ class MavlinkClient:
         return int(round(t * 1e6)) if math.isfinite(t) else 0
 
     def send(self, msg: mavlink.MAVLink_message, **logged: object) -> None:
-        """Send ``msg`` and log it (``logged`` replaces the decoded fields when given)."""
+        """Send ``msg`` (its frame goes into the tlog) and, when ``logged`` fields are given,
+        a ``cmd`` record of them into the JSON-lines log."""
         self.link.send(msg)
-        self.log_telemetry()
         if logged:
             self.log.record("cmd", self.tel.t, msg=msg.get_type(), **logged)
-        else:
-            self.log.write("cmd", self.tel.t, msg=msg.get_type(),
-                           **{k: getattr(msg, k) for k in msg.get_fieldnames()})
 
     def heartbeat(self) -> None:
         """Our HEARTBEAT (1 Hz wall clock, as a companion computer)."""
@@ -385,27 +391,12 @@ class MavlinkClient:
         self.send(mavlink.MAVLink_set_position_target_local_ned_message(
             int(self.time_usec() // 1000) & 0xFFFFFFFF, self.target_system, AUTOPILOT_COMPID,
             mavlink.MAV_FRAME_LOCAL_NED, type_mask, *(float(v) for v in s[:9]), float(s[9]),
-            0.0), p=s[:3], v=s[3:6], a=s[6:9], yaw=s[9])
+            0.0))
 
     def keepalive(self) -> None:
         """A SET_POSITION_TARGET_LOCAL_NED with everything ignored: no setpoint, but it keeps a
         lockstep simulator's clock moving while the autopilot flies (take-off, land)."""
         self.position_target(np.zeros(10), _IGNORE_ALL)
-
-    def log_telemetry(self) -> None:
-        """Write the log lines of the ODOMETRY samples received since the last call. The
-        control loop calls it after sending its command, so that formatting the log overlaps
-        the autopilot's work instead of delaying the command."""
-        line = self.log.line
-        for ts, src, pos, vel, q, rates in self._unlogged:
-            if q is None:
-                line(f'{{"kind":"tel","t":{number(ts)},"msg":"LOAD_ODOMETRY","src":{src},'
-                     f'"p":{numbers(pos)},"v":{numbers(vel)}}}')
-            else:
-                line(f'{{"kind":"tel","t":{number(ts)},"msg":"ODOMETRY","src":{src},'
-                     f'"p":{numbers(pos)},"v":{numbers(vel)},"q":{numbers(q)},'
-                     f'"w":{numbers(rates)}}}')
-        self._unlogged.clear()
 
     def _handle(self, msg: mavlink.MAVLink_message) -> bool:
         """Update the telemetry from one message and log it; True for a new load sample."""
@@ -421,7 +412,6 @@ class MavlinkClient:
                     return False
                 tel.t, tel.p_load, tel.v_load = ts, pos, vel
                 tel.load_samples += 1
-                self._unlogged.append((ts, src, pos, vel, None, None))
                 return True
             if src == AUTOPILOT_COMPID:
                 tel.autopilot_wall = time.monotonic()
@@ -431,7 +421,6 @@ class MavlinkClient:
                 rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
                 tel.t_vehicle, tel.p_vehicle, tel.v_vehicle = ts, pos, vel
                 tel.quat, tel.rates = q, rates
-                self._unlogged.append((ts, src, pos, vel, q, rates))
             return False
         if src != AUTOPILOT_COMPID and kind != "STATUSTEXT":
             return False
@@ -465,7 +454,6 @@ class MavlinkClient:
     def poll(self, timeout: float) -> bool:
         """Receive for up to ``timeout`` s (wall); True as soon as a new load sample came."""
         self.heartbeat()
-        self.log_telemetry()
         fresh = False
         deadline = time.monotonic() + timeout
         while True:

@@ -32,6 +32,7 @@ from offboard.mavlink_client import (
     mavlink,
     parse_url,
 )
+from offboard.tlog import read_tlog
 
 ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
 CASCADED_MAX_ERROR_M = 1.5  # documented bound for the stock cascaded flight
@@ -73,8 +74,15 @@ def test_dea_figure8_flight(tmp_path: Path) -> None:
     assert max(r[0] for r in refs) - min(r[0] for r in refs) > 2.5
     # motor commands: finite and within [0, 1] on every step
     assert all(all(0.0 <= w <= 1.0 for w in r["W"]) for r in steps)
-    cmds = [r for r in records if r["kind"] == "cmd" and r["msg"] == "SET_ACTUATOR_CONTROL_TARGET"]
-    assert all(all(0.0 <= w <= 1.0 for w in c["W"]) for c in cmds)
+    # the tlog holds every frame: each step's command and the samples it answered
+    frames = read_tlog(tmp_path / "flight.tlog")
+    sent = [m for _, m in frames if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET"]
+    assert len(sent) >= len(steps)
+    assert all(all(0.0 <= w <= 1.0 for w in m.controls[:4]) for m in sent)
+    load = [m for _, m in frames if m.get_type() == "ODOMETRY" and m.get_srcComponent() == 197]
+    assert len(load) >= len(steps)
+    stamps = [t for t, _ in frames]
+    assert stamps == sorted(stamps)
     for name in ("path3d", "errors", "motors", "modes"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert "load error RMS" in res.stdout
@@ -137,6 +145,7 @@ def test_autopilot_killed_mid_flight(tmp_path: Path) -> None:
     assert records[-1]["kind"] == "summary" and records[-1]["status"] == 1
     assert not records[-1]["complete"]
     assert sum(r["kind"] == "step" for r in records) > 0
+    assert any(m.get_type() == "ODOMETRY" for _, m in read_tlog(tmp_path / "flight.tlog"))
 
 
 def test_connect_urls() -> None:
@@ -167,8 +176,8 @@ def test_output_stages_never_send_bad_commands(tmp_path: Path) -> None:
         msg = parser.parse_char(rx.recv(1024))
         assert msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and msg.group_mlx == 0
         assert list(msg.controls[:4]) == pytest.approx([0.1, 0.2, 0.3, 1.0])
-        cmds = [r for r in read_log(tmp_path / "log.jsonl") if r["kind"] == "cmd"]
-        assert len(cmds) == 1 and cmds[0]["W"][3] == 1.0
+        sent = [m for _, m in read_tlog(tmp_path / "log.tlog")]
+        assert len(sent) == 1 and list(sent[0].controls[:4]) == pytest.approx([0.1, 0.2, 0.3, 1])
     finally:
         link.close()
         rx.close()

@@ -1,0 +1,82 @@
+"""The MAVLink telemetry log (``.tlog``): every frame the client received and sent, raw.
+
+The format QGroundControl and MAVProxy write: each frame preceded by the wall-clock time it was
+received or sent, microseconds since the Unix epoch as 8 bytes big-endian. pymavlink reads it
+(``mavutil.mavlink_connection("flight.tlog")``, :func:`read_tlog`), as do MAVExplorer and
+QGroundControl's log replay. The frames carry the autopilot's own clock (``time_usec``,
+``time_boot_ms``); in lockstep that is simulated time.
+
+Frames are collected in memory and written with the JSON-lines log (:class:`FlightLog` flushes
+both), so a control cycle only appends bytes to a list.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+_STAMP = struct.Struct(">Q")
+
+
+class Tlog:
+    """An open ``.tlog`` file; :meth:`flush` writes what was collected."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._f = self.path.open("wb")
+        self._pending: list[bytes] = []
+        self.frames_logged = 0
+
+    def frames(self, data: bytes, spans: list[tuple[int, int]]) -> None:
+        """Log the frames ``data[a:b]`` for each (a, b) in ``spans``, all stamped now."""
+        if self._f.closed:
+            return
+        stamp = _STAMP.pack(int(time.time() * 1e6))
+        pending = self._pending
+        for a, b in spans:
+            pending.append(stamp)
+            pending.append(data[a:b])
+        self.frames_logged += len(spans)
+
+    def frame(self, buf: bytes) -> None:
+        """Log one frame, stamped now."""
+        if self._f.closed:
+            return
+        self._pending.append(_STAMP.pack(int(time.time() * 1e6)))
+        self._pending.append(bytes(buf))
+        self.frames_logged += 1
+
+    def flush(self) -> None:
+        """Write and flush the frames collected so far."""
+        if self._pending and not self._f.closed:
+            self._f.write(b"".join(self._pending))
+            self._f.flush()
+            self._pending.clear()
+
+    def close(self) -> None:
+        """Flush and close the file (further frames are ignored)."""
+        if not self._f.closed:
+            self.flush()
+            self._f.close()
+
+
+def read_tlog(path: str | Path) -> list[tuple[float, object]]:
+    """Every message of a ``.tlog`` as (wall-clock time, s since the epoch; pymavlink message),
+    in file order. A torn last frame (the writer was killed mid-write) is skipped."""
+    conn = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
+    out = []
+    try:
+        while True:
+            msg = conn.recv_msg()
+            if msg is None:
+                return out
+            if msg.get_type() != "BAD_DATA":
+                out.append((float(getattr(msg, "_timestamp", 0.0)), msg))
+    finally:
+        conn.close()
