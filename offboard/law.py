@@ -14,6 +14,15 @@ from typing import Any
 import numpy as np
 
 
+def _slices(sizes: list[tuple[str, int]]) -> dict[str, slice]:
+    """Consecutive slices of the given sizes, by name."""
+    out, start = {}, 0
+    for name, size in sizes:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
 @dataclass(frozen=True)
 class Layout:
     """Where each quantity sits in the flat output of a generated law."""
@@ -31,13 +40,8 @@ class Layout:
     @property
     def slices(self) -> dict[str, slice]:
         """Name -> slice of the flat output: lie, b, A, det, vbar, u, xi_dot."""
-        sizes = [("lie", self.n_lie), ("b", self.m), ("A", self.m * self.m), ("det", 1),
-                 ("vbar", self.m), ("u", self.m), ("xi_dot", self.n_xi)]
-        out, start = {}, 0
-        for name, size in sizes:
-            out[name] = slice(start, start + size)
-            start += size
-        return out
+        return _slices([("lie", self.n_lie), ("b", self.m), ("A", self.m * self.m), ("det", 1),
+                        ("vbar", self.m), ("u", self.m), ("xi_dot", self.n_xi)])
 
     @property
     def size(self) -> int:
@@ -158,23 +162,13 @@ class StepLayout:
     @property
     def inputs(self) -> dict[str, slice]:
         """Name -> slice of the input: xbar, ref, integral, gains, dt, h."""
-        sizes = [("xbar", self.n_state), ("ref", self.n_ref), ("integral", self.n_int),
-                 ("gains", self.n_gains), ("dt", 1), ("h", 1)]
-        out, start = {}, 0
-        for name, size in sizes:
-            out[name] = slice(start, start + size)
-            start += size
-        return out
+        return _slices([("xbar", self.n_state), ("ref", self.n_ref), ("integral", self.n_int),
+                        ("gains", self.n_gains), ("dt", 1), ("h", 1)])
 
     @property
     def outputs(self) -> dict[str, slice]:
         """Name -> slice of the output: u, xi, integral, det."""
-        sizes = [("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1)]
-        out, start = {}, 0
-        for name, size in sizes:
-            out[name] = slice(start, start + size)
-            start += size
-        return out
+        return _slices([("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1)])
 
 
 @dataclass

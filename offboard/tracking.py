@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from operator import itemgetter, mul, sub
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,6 +54,18 @@ def _law_key(body: Body) -> str:
     return h.hexdigest()[:20]
 
 
+def _cached(name: str, body: Body, kind: type, build: Callable[[], Any]) -> Any:
+    """The ``kind`` object cached as ``name`` for ``body``, or ``build()`` stored there."""
+    path = cache_dir() / f"sls-{name}-{_law_key(body)}.pkl"
+    obj = load_pickle(path)
+    if isinstance(obj, kind):
+        return obj
+    obj = build()
+    if obj is not None:
+        store_pickle(path, obj)
+    return obj
+
+
 def sls_law(body: Body) -> GeneratedLaw:
     """The slung-load system's DEA law for ``body``.
 
@@ -60,17 +73,14 @@ def sls_law(body: Body) -> GeneratedLaw:
     values and the source of the modules that derive the law); a miss derives the model, runs
     the DEA and compiles the law (seconds; the model derivation once per machine).
     """
-    path = cache_dir() / f"sls-law-{_law_key(body)}.pkl"
-    law = load_pickle(path)
-    if isinstance(law, GeneratedLaw):
-        return law
-    from offboard.codegen import compile_system
-    from offboard.systems import slung_load_system
+    def build() -> GeneratedLaw:
+        from offboard.codegen import compile_system
+        from offboard.systems import slung_load_system
 
-    system = slung_load_system(body)
-    law = compile_system(system.f, system.g, system.h, system.x, system.x0)
-    store_pickle(path, law)
-    return law
+        system = slung_load_system(body)
+        return compile_system(system.f, system.g, system.h, system.x, system.x0)
+
+    return _cached("law", body, GeneratedLaw, build)
 
 
 #: Outputs (p1, p2, p3, psi) whose tracking error is integrated (thesis 3.12).
@@ -80,20 +90,16 @@ INTEGRAL = (True, True, True, False)
 def sls_tracking_step(body: Body) -> TrackingStep | None:
     """The compiled tracking step of the slung-load law for ``body`` (error integrals on the
     load position), or None where symengine has no LLVM backend. Cached as :func:`sls_law`."""
-    path = cache_dir() / f"sls-step-{_law_key(body)}.pkl"
-    step = load_pickle(path)
-    if isinstance(step, TrackingStep):
-        return step
-    from offboard.codegen import generate_tracking_step
-    from offboard.dea import dynamic_extension
-    from offboard.systems import slung_load_system
+    def build() -> TrackingStep | None:
+        from offboard.codegen import generate_tracking_step
+        from offboard.dea import dynamic_extension
+        from offboard.systems import slung_load_system
 
-    system = slung_load_system(body)
-    result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
-    step = generate_tracking_step(result, INTEGRAL, cache=False)
-    if step is not None:
-        store_pickle(path, step)
-    return step
+        system = slung_load_system(body)
+        result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
+        return generate_tracking_step(result, INTEGRAL, cache=False)
+
+    return _cached("step", body, TrackingStep, build)
 
 
 @dataclass(frozen=True)
