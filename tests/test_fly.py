@@ -32,7 +32,7 @@ from offboard.mavlink_client import (
     mavlink,
     parse_url,
 )
-from offboard.tlog import read_tlog
+from offboard.tlog import Tlog, read_tlog
 
 ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
 CASCADED_MAX_ERROR_M = 1.5  # documented bound for the stock cascaded flight
@@ -197,3 +197,18 @@ def test_log_is_strict_json_and_survives_a_torn_line(tmp_path: Path) -> None:
     path.write_text('{"kind": "step"}\nnot json\n{"kind": "event"}\n')
     with pytest.raises(ValueError, match="line 2"):
         read_log(path)
+
+
+def test_tlog_is_read_back_and_survives_a_torn_frame(tmp_path: Path) -> None:
+    tlog = Tlog(tmp_path / "a.tlog")
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    before = time.time()
+    for _ in range(3):
+        tlog.frame(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mav))
+    tlog.close()
+    tlog.frame(b"ignored after close")
+    frames = read_tlog(tmp_path / "a.tlog")
+    assert [m.get_type() for _, m in frames] == ["HEARTBEAT"] * 3
+    assert all(before - 1 <= t <= time.time() + 1 for t, _ in frames)
+    (tmp_path / "b.tlog").write_bytes((tmp_path / "a.tlog").read_bytes()[:-5])
+    assert len(read_tlog(tmp_path / "b.tlog")) == 2
