@@ -21,6 +21,14 @@ from offboard.mavlink_client import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: E4
 from offboard.tlog import read_tlog  # noqa: E402
 
 
+def _save(fig: plt.Figure, path: Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` and close it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _tel(records: list[dict], msg: str) -> list[dict]:
     return [r for r in records if r["kind"] == "tel" and r["msg"] == msg]
 
@@ -51,10 +59,7 @@ def plot_path(records: list[dict], tlog: Path, path: Path) -> Path:
     ax.set_ylabel("east (m)")
     ax.set_zlabel("up (m)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_errors(records: list[dict], path: Path) -> Path:
@@ -75,10 +80,7 @@ def plot_errors(records: list[dict], path: Path) -> Path:
     a2.set_ylabel("cable angle (deg)")
     a2.set_xlabel("t (s)")
     a2.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_motors(records: list[dict], path: Path) -> Path:
@@ -103,10 +105,7 @@ def plot_motors(records: list[dict], path: Path) -> Path:
     ax.set_xlabel("t (s)")
     ax.legend(ncol=3, fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_modes(records: list[dict], path: Path) -> Path:
@@ -125,10 +124,7 @@ def plot_modes(records: list[dict], path: Path) -> Path:
     aa.set_xlabel("t (s)")
     for a in (ax, aa):
         a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_flight(records: list[dict], tlog: Path, out: Path) -> list[Path]:
