@@ -96,10 +96,6 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) ->
     proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
     link.remote = ("127.0.0.1", port)
     link.spin_s = fly.lockstep_spin(True)
-    if ns.pin and len(CPUS) >= 2:  # one core each: the split shows who waits
-        cpus = sorted(CPUS)
-        os.sched_setaffinity(0, {cpus[0]})
-        os.sched_setaffinity(proc.pid, {cpus[1]})
     log = FlightLog(out / "flight.jsonl")
     client = MavlinkClient(link, log, airframe.body.L, ns.rate)
     plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
@@ -133,6 +129,12 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) ->
     gc.freeze()  # as sls fly does
     try:
         client.connect(fly.SIM_START_S)
+        if ns.pin and len(CPUS) >= 2:
+            # one core each, once both have started (and seen every core: the simulator
+            # polls its socket only when it has a core to itself, as under ``sls fly``)
+            cpus = sorted(CPUS)
+            os.sched_setaffinity(0, {cpus[0]})
+            os.sched_setaffinity(proc.pid, {cpus[1]})
         home = client.tel.home
         client.fly(guidance, takeoff_rel_alt=float(home[2]) + 3.0 + airframe.body.L,
                    progress=progress)

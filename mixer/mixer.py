@@ -167,25 +167,32 @@ class Mixer:
         c = self._rp_cap / n if n > self._rp_cap else 1.0
         t3 = min(max(u3, -self._yaw_cap), self._yaw_cap)
         cols = self._columns
-        y = [a_t * thrust for a_t, _, _, _ in cols]
-        d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]
-        e = [a_y * t3 for _, _, _, a_y in cols]
-        s, t = _desaturate(y, d, e)
-        y = [min(max(b + s * di + t * ei, 0.0), 1.0) for b, di, ei in zip(y, d, e, strict=True)]
-        W = list(map(math.sqrt, y))
-        pwm_min, span = self.pwm_min, self.pwm_span
+        y = [a_t * thrust + (a_r * u1 + a_p * u2) * c + a_y * t3 for a_t, a_r, a_p, a_y in cols]
+        if min(y) >= -_EPS and max(y) <= 1.0 + _EPS:  # reachable as requested
+            s = t = 1.0
+            y = [v if 0.0 <= v <= 1.0 else min(max(v, 0.0), 1.0) for v in y]
+        else:
+            base = [a_t * thrust for a_t, _, _, _ in cols]
+            d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]
+            e = [a_y * t3 for _, _, _, a_y in cols]
+            s, t = _desaturate(base, d, e)
+            y = [min(max(b + s * di + t * ei, 0.0), 1.0) for b, di, ei in zip(base, d, e,
+                                                                               strict=True)]
         y0, y1, y2, y3 = y
-        achieved = [r0 * y0 + r1 * y1 + r2 * y2 + r3 * y3 for r0, r1, r2, r3 in self._B_rows]
+        w0, w1, w2, w3 = W = list(map(math.sqrt, y))
+        (a0, a1, a2, a3) = achieved = [r0 * y0 + r1 * y1 + r2 * y2 + r3 * y3
+                                       for r0, r1, r2, r3 in self._B_rows]
+        pwm_min, span = self.pwm_min, self.pwm_span
+        # one array, four rows: W, pwm, achieved, deficit
+        rows = np.array([*W, pwm_min + w0 * span, pwm_min + w1 * span, pwm_min + w2 * span,
+                         pwm_min + w3 * span, *achieved, a0 - u0, a1 - u1, a2 - u2,
+                         a3 - u3]).reshape(4, 4)
         rp_scale = s * c
         yaw_scale = t * t3 / u3 if u3 != 0.0 else 1.0
         thrust_scale = thrust / u0 if u0 != 0.0 else 1.0
         saturated = thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0
-        return MixResult(np.array(W), np.array([pwm_min + w * span for w in W]),
-                         np.array(achieved),
-                         np.array([achieved[0] - u0, achieved[1] - u1, achieved[2] - u2,
-                                   achieved[3] - u3]),
-                         saturated, False, thrust_scale, rp_scale if n > 0.0 else 1.0,
-                         yaw_scale)
+        return MixResult(rows[0], rows[1], rows[2], rows[3], saturated, False, thrust_scale,
+                         rp_scale if n > 0.0 else 1.0, yaw_scale)
 
 
 @lru_cache(maxsize=32)

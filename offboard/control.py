@@ -32,7 +32,9 @@ class ControlOutput:
     status: str = ""
 
     def __post_init__(self) -> None:
-        u = np.array(self.u, dtype=float).reshape(4)
+        u = self.u
+        if type(u) is not np.ndarray or u.dtype != np.float64 or u.shape != (4,):
+            u = np.array(u, dtype=float).reshape(4)
         values = u.tolist()
         # a finite sum proves every entry finite; otherwise look at each (overflow)
         if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):

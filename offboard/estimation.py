@@ -68,7 +68,7 @@ def rotate(quat: Sequence[float], v: Sequence[float]) -> tuple[float, float, flo
 
 def euler_zyx(quat: Sequence[float]) -> tuple[float, float, float]:
     """ZYX Euler angles (φ, θ, ψ), rad, of a quaternion (w, x, y, z) (R = Rz(ψ) Ry(θ) Rx(φ))."""
-    w, x, y, z = (float(c) for c in quat)
+    w, x, y, z = map(float, quat)
     n = w * w + x * x + y * y + z * z
     phi = math.atan2(2 * (w * x + y * z), n - 2 * (x * x + y * y))
     theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x) / n)))

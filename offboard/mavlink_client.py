@@ -26,7 +26,6 @@ ActuatorMotors instead) and :class:`PositionTargetOutput` (SET_POSITION_TARGET_L
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import select
@@ -135,10 +134,13 @@ class UdpLink:
         """Encode and send (dropped while no peer is known)."""
         if self.remote is None:
             return
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        with contextlib.suppress(OSError):  # peer gone or buffer full: UDP drops it
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        try:  # noqa: SIM105 (per cycle: cheaper than contextlib.suppress)
             self.sock.sendto(buf, self.remote)
+        except OSError:  # peer gone or buffer full: UDP drops it
+            pass
         if self.tlog is not None:
             self.tlog.frame(buf)
 
@@ -163,7 +165,7 @@ class UdpLink:
         out: list[mavlink.MAVLink_message] = []
         if not self.wait(timeout):
             return out
-        recv = self.sock.recvfrom
+        recv, ready = self.sock.recvfrom, self._poller.poll
         while True:
             try:
                 data, addr = recv(65535)
@@ -175,6 +177,8 @@ class UdpLink:
             if good and self._follow:
                 self.remote = addr
             out += good
+            if not ready(0):  # cheaper than the exception of reading an empty socket
+                return out
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The valid messages of one datagram. A datagram of whole MAVLink 2 frames (what PX4
@@ -298,10 +302,12 @@ class ActuatorOutput:
 
     def send(self, command: np.ndarray) -> None:
         """Send W̃ (4,)."""
-        W = np.asarray(command, dtype=float).reshape(4).tolist()
+        W = (command if type(command) is np.ndarray else np.asarray(command, dtype=float))
+        W = W.reshape(4).tolist()
         if not (math.isfinite(sum(W)) and min(W) >= -1e-6 and max(W) <= 1 + 1e-6):
             raise FlightError(f"refusing to send motor commands {np.array(W)}")
-        W = [min(max(w, 0.0), 1.0) for w in W]
+        if min(W) < 0.0 or max(W) > 1.0:
+            W = [min(max(w, 0.0), 1.0) for w in W]
         c = self.client
         msg = mavlink.MAVLink_set_actuator_control_target_message(
             c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, W + _UNUSED_CONTROLS)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -198,8 +199,9 @@ class DEAController:
             self._step_in[si["gains"]] = [k for ks in self._K for k in ks]
             self._step_in[si["h"]] = 1.0 / self.rate_hz
             self._step_out = np.empty(so["det"].stop)
-            self._step_at = ((si["ref"], si["integral"], si["dt"].start),
-                             (so["u"], so["xi"], so["integral"], so["det"].start))
+            # the inputs that change each step, [x, xi, ref, integral], lie side by side
+            self._pack_varying = struct.Struct(f"{si['integral'].stop}d").pack_into
+            self._step_at = (si["dt"].start, so["u"], so["xi"], so["integral"], so["det"].start)
             self._ref = itemgetter(*[i * cols + k for i, r in enumerate((6, 6, 6, 2))
                                      for k in range(r + 1)])
         self.margins = Margins()
@@ -260,14 +262,12 @@ class DEAController:
     def _compiled(self, x: np.ndarray, xs: list[float], yd: list[float],
                   dt: float) -> ControlOutput:
         """:meth:`__call__` by the generated tracking step: one compiled call."""
-        inp, (ref, integ, dt_at), (u, xi, integ_out, det) = self._step_in, *self._step_at
-        inp[:16] = x
-        inp[16:ref.start] = self.xi
-        inp[ref] = self._ref(yd)
-        inp[integ] = self.integral
+        inp = self._step_in
+        dt_at, u, xi, integral, det = self._step_at
+        self._pack_varying(inp, 0, *xs, *self.xi, *self._ref(yd), *self.integral)
         inp[dt_at] = dt
         vals = self._step.raw(inp, self._step_out).tolist()
-        return self._commit(x, xs, vals[u], vals[xi], vals[integ_out], vals[det], vals)
+        return self._commit(x, xs, vals[u], vals[xi], vals[integral], vals[det], vals)
 
     def _commit(self, x: np.ndarray, xs: list[float], u: list[float], xi: list[float],
                 integral: list[float], det: float, values: list[float]) -> ControlOutput:

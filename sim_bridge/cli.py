@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from mixer.airframe import load_airframe
 from sim_bridge.autopilot import Autopilot, StartOptions
 from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan, mavlink
-from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, StreamTable
+from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, Snapshot, StreamTable
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
 LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
@@ -117,6 +117,21 @@ def _check(ns: argparse.Namespace) -> None:
         raise _ArgError("--grace and --altitude must be > 0; --duration and --gust >= 0")
 
 
+def _send_due(ep: Endpoint, due: list[str], snap: Snapshot) -> None:
+    """The streams ``due`` on one link, one datagram per component in :data:`ENCODERS` order:
+    the autopilot's batch, then the payload tracker's own (a device of its own on a real rig).
+    Each batch is encoded just before it goes out, so the client reads the first while the next
+    is built."""
+    batch: list[tuple[mavlink.MAVLink_message, int]] = []
+    for name in due:
+        _, comp, enc = ENCODERS[name]
+        if batch and comp != batch[-1][1]:
+            ep.send_batch(batch)
+            batch = []
+        batch.append((enc(snap), comp))
+    ep.send_batch(batch)
+
+
 class SimRunner:
     """The emulated autopilot on its links, with the real-time or lockstep clock."""
 
@@ -161,7 +176,7 @@ class SimRunner:
             if due:
                 if snap is None:
                     snap = ap.snapshot()
-                ep.send_batch([(enc(snap), comp) for _, comp, enc in map(ENCODERS.get, due)])
+                _send_due(ep, due, snap)
         self.ticks += 1
         if self.duration and t >= self.duration - 1e-9:
             self.stop = True

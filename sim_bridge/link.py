@@ -11,7 +11,6 @@ cannot spoil the next one. What cannot be used is counted in :class:`LinkCounter
 
 from __future__ import annotations
 
-import contextlib
 import os
 import socket
 import time
@@ -229,8 +228,10 @@ class Endpoint:
 
     def _sendto(self, data: bytes) -> None:
         # nobody listening yet (port unreachable) or a full buffer: UDP drops it
-        with contextlib.suppress(OSError):
+        try:  # noqa: SIM105 (per cycle: cheaper than contextlib.suppress)
             self.sock.sendto(data, self._remote)
+        except OSError:
+            pass
 
     def close(self) -> None:
         """Release the socket."""
