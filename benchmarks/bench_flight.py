@@ -12,7 +12,9 @@ simulator's tick and the UDP hops while the client is idle) and the client's own
 and parse the datagrams (pymavlink), telemetry bookkeeping, estimation, law, mixer, send (encode,
 UDP, the log lines of the samples and the command) and the rest (the step's log line, the next
 step's reference, bookkeeping). The timers cost about a microsecond each, so that flight is
-slower than the others.
+slower than the others. Both processes get a core each once they have started (``--no-pin``:
+left to the scheduler). The time of a fixed pure-Python loop before and after tells how fast the
+machine ran meanwhile: on a shared virtual machine it drifts, and the speed-up with it.
 """
 
 from __future__ import annotations
@@ -149,6 +151,17 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) ->
             "client_cpu": (c1 - c0) / n, "sim_cpu": (s1 - s0) / n}
 
 
+def python_speed() -> float:
+    """Seconds a fixed pure-Python loop takes now: how fast this machine runs Python at the
+    moment (a shared virtual machine drifts by a factor of two and more over minutes), to
+    read the speed-ups against."""
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(3_000_000):
+        s += i * i
+    return time.perf_counter() - t0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Fly ``--repeat`` times and print the speed-ups, then the per-cycle split of one more."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -160,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="leave both processes to the scheduler (no core pinning)")
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
+    before = python_speed()
     speeds = []
     for i in range(max(1, ns.repeat)):
         r = fly_once(ns, airframe, None)
@@ -170,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep: median "
           f"{statistics.median(speeds):.1f}x, best {max(speeds):.1f}x real time "
           f"({len(speeds)} flights; 20x = {1e6 / ns.rate / 20:.0f} us per cycle)")
+    print(f"machine speed: a fixed pure-Python loop took {before:.2f} s before the flights, "
+          f"{python_speed():.2f} s after")
     timer = Timer()
     r = fly_once(ns, airframe, timer)
     n, wall = r["cycles"], r["wall_s"]

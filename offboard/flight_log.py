@@ -35,7 +35,8 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -114,6 +115,73 @@ _ENCODERS = {float: number, bool: lambda v: "true" if v else "false", int: str, 
              np.ndarray: _array, list: _sequence, tuple: _sequence}
 
 
+_NUMBER, _BOOL, _TEXT, _NONE, _ARRAY, _SEQUENCE = range(6)
+
+
+@dataclass(frozen=True)
+class _Template:
+    """A record as one %-format: ``fmt`` with a slot for t and for each number, and per field
+    how its value fills the slots (``how``, and the length of arrays and sequences)."""
+
+    fmt: str
+    fields: tuple[tuple[int, int], ...]
+
+    def render(self, t: float, values: Iterable[Any]) -> str | None:
+        """The record's line, or None where the values do not fit (another length, an element
+        that is not a number) or a number is not finite (JSON wants ``null`` there)."""
+        flat: list[Any] = [t]
+        for (how, n), v in zip(self.fields, values):
+            if how == _NUMBER:
+                flat.append(v)
+            elif how in (_ARRAY, _SEQUENCE):
+                seq = v.tolist() if how == _ARRAY else v
+                if len(seq) != n:
+                    return None
+                flat += seq
+            elif how == _BOOL:
+                flat.append("true" if v else "false")
+            elif how == _TEXT:
+                flat.append(text(v))
+        try:
+            line = self.fmt % tuple(flat)
+        except TypeError:
+            return None
+        # non-finite numbers print as nan/inf (a text holding those letters only costs the
+        # slow path)
+        return None if "nan" in line or "inf" in line else line
+
+
+def _template(kind: str, fields: dict[str, Any]) -> _Template | None:
+    """The template for a record of ``kind`` with these fields, or None when one of them is
+    of a kind the template does not handle."""
+    def esc(v: str) -> str:
+        return v.replace("%", "%%")
+
+    parts = [esc(f'{{"kind":{text(kind)},"t":') + "%.10g"]
+    how: list[tuple[int, int]] = []
+    for key, v in fields.items():
+        name = esc(f'"{key}":')
+        t = type(v)
+        if t is float or t is int:
+            parts.append(name + ("%.10g" if t is float else "%d"))
+            how.append((_NUMBER, 1))
+        elif t is bool or t is str:
+            parts.append(name + "%s")
+            how.append((_BOOL if t is bool else _TEXT, 1))
+        elif v is None:
+            parts.append(name + "null")
+            how.append((_NONE, 0))
+        elif t is np.ndarray and v.ndim == 1 and v.dtype.kind == "f":
+            parts.append(name + _format(v.size))
+            how.append((_ARRAY, v.size))
+        elif (t is list or t is tuple) and all(type(x) is float for x in v):
+            parts.append(name + _format(len(v)))
+            how.append((_SEQUENCE, len(v)))
+        else:
+            return None
+    return _Template(",".join(parts) + "}", tuple(how))
+
+
 class FlightLog:
     """An open log file; records go to the OS at least every :data:`FLUSH_S` (see the module
     docstring for what that guarantees)."""
@@ -124,6 +192,7 @@ class FlightLog:
         self._f = self.path.open("w", encoding="utf-8")
         self.tlog = Tlog(self.path.with_suffix(".tlog"))  # the raw frames, flushed with it
         self._pending: list[str] = []
+        self._templates: dict[tuple, _Template | None] = {}  # see record()
         self._flush_s = float(flush_s)
         self._next_flush = time.monotonic() + self._flush_s
         self.records = 0
@@ -136,13 +205,26 @@ class FlightLog:
 
     def record(self, kind: str, t: float, **fields: Any) -> None:
         """:meth:`write` for the per-cycle records, without the generic JSON encoder: fields
-        are floats, ints, bools, strings or 1-D float arrays/lists/tuples (anything else goes
-        through the generic encoder)."""
+        are floats, ints, bools, strings, None or 1-D float arrays/lists/tuples (anything else
+        goes through the generic encoder). The record is one ``%`` format of a template made
+        once per kind, field names and types (see :func:`_template`)."""
+        values = fields.values()
+        key = (kind, *fields, *map(type, values))
+        tpl = self._templates.get(key)
+        if tpl is None:
+            tpl = self._templates[key] = _template(kind, fields)
+        line = tpl.render(t, values) if tpl is not None else None
+        if line is None:
+            line = self._format_record(kind, t, fields)
+        self.line(line, flush=kind in _FLUSH_KINDS)
+
+    def _format_record(self, kind: str, t: float, fields: dict[str, Any]) -> str:
+        """One record field by field (non-finite numbers, shapes the template does not fit)."""
         parts = [f'{{"kind":{text(kind)},"t":{number(t)}']
         for key, value in fields.items():
             encode = _ENCODERS.get(type(value), _generic)
             parts.append(f'"{key}":{encode(value)}')
-        self.line(",".join(parts) + "}", flush=kind in _FLUSH_KINDS)
+        return ",".join(parts) + "}"
 
     def line(self, line: str, flush: bool = False) -> None:
         """Append one record already formatted as a JSON object (no newline); ``flush``: hand
