@@ -2,7 +2,7 @@
 over UDP loopback, one control step per simulator tick.
 
 Run:  .venv/bin/python benchmarks/bench_flight.py [--controller dea] [--rate 250] [--duration 10]
-      [--repeat 3] [--no-pin]
+      [--repeat 3] [--no-pin | --one-core]
 
 Flies the whole plan (take-off, transfer, figure-8, land) ``--repeat`` times as ``sls fly`` does
 and prints, for each OFFBOARD phase, simulated seconds per wall-clock second (the speed-up over
@@ -13,7 +13,8 @@ and parse the datagrams (pymavlink), telemetry bookkeeping, estimation, law, mix
 UDP, the log lines of the samples and the command) and the rest (the step's log line, the next
 step's reference, bookkeeping). The timers cost about a microsecond each, so that flight is
 slower than the others. Both processes get a core each once they have started (``--no-pin``:
-left to the scheduler). The time of a fixed pure-Python loop before and after tells how fast the
+left to the scheduler; ``--one-core``: both on the same core, where their polling must give way
+to each other). The time of a fixed pure-Python loop before and after tells how fast the
 machine ran meanwhile: on a shared virtual machine it drifts, and the speed-up with it.
 """
 
@@ -131,12 +132,12 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) ->
     gc.freeze()  # as sls fly does
     try:
         client.connect(fly.SIM_START_S)
-        if ns.pin and len(CPUS) >= 2:
-            # one core each, once both have started (and seen every core: the simulator
-            # polls its socket only when it has a core to itself, as under ``sls fly``)
+        if ns.pin != "none" and len(CPUS) >= 2:
+            # once both have started and seen every core (so both poll, as under ``sls fly``):
+            # a core each, or both on one
             cpus = sorted(CPUS)
             os.sched_setaffinity(0, {cpus[0]})
-            os.sched_setaffinity(proc.pid, {cpus[1]})
+            os.sched_setaffinity(proc.pid, {cpus[1] if ns.pin == "cores" else cpus[0]})
         home = client.tel.home
         client.fly(guidance, takeoff_rel_alt=float(home[2]) + 3.0 + airframe.body.L,
                    progress=progress)
@@ -169,8 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=250.0)
     ap.add_argument("--duration", type=float, default=10.0, help="figure-8 seconds")
     ap.add_argument("--repeat", type=int, default=3, help="uninstrumented flights (default 3)")
-    ap.add_argument("--no-pin", dest="pin", action="store_false",
-                    help="leave both processes to the scheduler (no core pinning)")
+    pin = ap.add_mutually_exclusive_group()
+    pin.add_argument("--no-pin", dest="pin", action="store_const", const="none",
+                     default="cores", help="leave both processes to the scheduler")
+    pin.add_argument("--one-core", dest="pin", action="store_const", const="one",
+                     help="both processes on the same core")
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
     before = python_speed()

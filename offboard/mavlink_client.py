@@ -157,6 +157,7 @@ class UdpLink:
                     return True
                 if time.perf_counter() >= end:
                     break
+                os.sched_yield()  # a peer on this same core gets it (else this returns at once)
             timeout -= self.spin_s
         return bool(poll(max(0.0, timeout) * 1e3))
 

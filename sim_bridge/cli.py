@@ -211,6 +211,7 @@ class SimRunner:
                 return [self._by_fd[fd] for fd, _ in events]
             if clock() >= end:
                 return []
+            os.sched_yield()  # a peer on this same core gets it (else this returns at once)
 
     def run(self) -> int:
         """Serve until stopped (signal or ``duration``); the exit status."""
