@@ -14,8 +14,8 @@ UDP, the log lines of the samples and the command) and the rest (the step's log 
 step's reference, bookkeeping). The timers cost about a microsecond each, so that flight is
 slower than the others. Both processes get a core each once they have started (``--no-pin``:
 left to the scheduler; ``--one-core``: both on the same core, where their polling must give way
-to each other). The time of a fixed pure-Python loop before and after tells how fast the
-machine ran meanwhile: on a shared virtual machine it drifts, and the speed-up with it.
+to each other). After each flight, the time of a fixed pure-Python loop tells how fast the
+machine runs Python then: on a shared virtual machine it drifts, and the speed-up with it.
 """
 
 from __future__ import annotations
@@ -177,19 +177,16 @@ def main(argv: list[str] | None = None) -> int:
                      help="both processes on the same core")
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
-    before = python_speed()
     speeds = []
     for i in range(max(1, ns.repeat)):
         r = fly_once(ns, airframe, None)
         speeds.append(r["speed"])
         print(f"flight {i + 1}: {r['sim_s']:.2f} s simulated in {r['wall_s']:.2f} s wall: "
-              f"{r['speed']:.1f}x real time ({1e6 * r['wall_s'] / r['cycles']:.1f} us per cycle)",
-              flush=True)
+              f"{r['speed']:.1f}x real time ({1e6 * r['wall_s'] / r['cycles']:.1f} us per cycle); "
+              f"Python loop {python_speed():.2f} s", flush=True)
     print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep: median "
           f"{statistics.median(speeds):.1f}x, best {max(speeds):.1f}x real time "
           f"({len(speeds)} flights; 20x = {1e6 / ns.rate / 20:.0f} us per cycle)")
-    print(f"machine speed: a fixed pure-Python loop took {before:.2f} s before the flights, "
-          f"{python_speed():.2f} s after")
     timer = Timer()
     r = fly_once(ns, airframe, timer)
     n, wall = r["cycles"], r["wall_s"]
