@@ -200,6 +200,8 @@ class DEAController:
             self._step_in[si["h"]] = 1.0 / self.rate_hz
             self._step_out = np.empty(so["det"].stop)
             # the inputs that change each step, [x, xi, ref, integral], lie side by side
+            if not (si["ref"].start == layout.n_state and si["integral"].start == si["ref"].stop):
+                raise ValueError(f"unexpected tracking-step input layout {si}")
             self._pack_varying = struct.Struct(f"{si['integral'].stop}d").pack_into
             self._step_at = (si["dt"].start, so["u"], so["xi"], so["integral"], so["det"].start)
             self._ref = itemgetter(*[i * cols + k for i, r in enumerate((6, 6, 6, 2))
