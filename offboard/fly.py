@@ -19,11 +19,14 @@ frame, :mod:`offboard.tlog`), ``summary.json``, PNG plots
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import gc
 import importlib
 import json
 import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -260,8 +263,28 @@ def start_sim(client_port: int, rate: float, lockstep: bool, airframe: str | Non
     if airframe:
         cmd += ["--airframe", airframe]
     with log_path.open("w") as err:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err)
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err,
+                                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
     return proc, port
+
+
+def _die_with_parent() -> None:
+    """In the simulator's process, before it starts: have the kernel send it SIGTERM when
+    its parent dies (Linux ``PR_SET_PDEATHSIG``), so that a killed ``sls fly`` leaves none."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+
+
+class Signalled(BaseException):
+    """SIGTERM or SIGHUP during a flight: hand over to LAND and stop, as for Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_signalled(signum: int, frame: object) -> None:
+    raise Signalled(signum)
 
 
 def lockstep_spin(lockstep: bool) -> float:
@@ -387,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         guidance = MotorGuidance(make, plan_of, airframe, ActuatorOutput(client))
     progress = _Progress()
     status = 0
+    for signum in (signal.SIGTERM, signal.SIGHUP):  # as Ctrl-C: land, stop the simulator, report
+        signal.signal(signum, _raise_signalled)
     # everything built so far lives for the whole flight: keep it out of the garbage
     # collector's scans, which would otherwise stall the control loop now and then
     gc.freeze()
@@ -409,10 +434,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                   + (f": {lines[-1]}" if lines else ""), file=sys.stderr)
         if client.tel.sysid and client.abort(str(exc)):
             print("sls fly: the autopilot landed and disarmed", file=sys.stderr)
-    except KeyboardInterrupt:
-        status = 130
-        client.abort("interrupted")
+    except (KeyboardInterrupt, Signalled) as exc:
+        signum = exc.signum if isinstance(exc, Signalled) else signal.SIGINT
+        status = 128 + signum
+        if progress.shown:
+            sys.stderr.write("\n")
+        name = signal.Signals(signum).name
+        print(f"sls fly: stopped by {name}", file=sys.stderr)
+        if client.tel.sysid and client.abort("interrupted" if signum == signal.SIGINT else name):
+            print("sls fly: the autopilot landed and disarmed", file=sys.stderr)
     finally:
+        for signum in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(signum, signal.SIG_DFL)
         if proc is not None:
             stop_sim(proc)
         link.close()

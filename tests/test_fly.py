@@ -148,6 +148,56 @@ def test_autopilot_killed_mid_flight(tmp_path: Path) -> None:
     assert any(m.get_type() == "ODOMETRY" for _, m in read_tlog(tmp_path / "flight.tlog"))
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return not Path(f"/proc/{pid}/stat").exists() or Path(
+        f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_stopped_mid_flight_leaves_no_simulator(tmp_path: Path, how: str) -> None:
+    """SIGTERM to sls fly in OFFBOARD: it hands over to LAND, stops its simulator, writes the
+    summary and exits 143. SIGKILL: the simulator still goes (it dies with its parent)."""
+    log = tmp_path / "flight.jsonl"
+    cmd = [sys.executable, "-m", "offboard", "fly", "--out", str(tmp_path), "--controller",
+           "cascaded", "--duration", "60", "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sim_pid = None
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            recs = read_log(log) if log.exists() else []
+            if recs and sim_pid is None:
+                sim_pid = recs[0]["sim_pid"]
+            if any(r["kind"] == "step" and r["phase"] == "offboard" for r in recs):
+                break
+            time.sleep(0.2)
+        assert sim_pid is not None and proc.poll() is None, "never reached OFFBOARD"
+        proc.send_signal(getattr(signal, how))
+        _, err = proc.communicate(timeout=60)
+        deadline = time.monotonic() + 10
+        while _pid_alive(sim_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _pid_alive(sim_pid), "the simulator outlived sls fly"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if sim_pid is not None and _pid_alive(sim_pid):
+            os.kill(sim_pid, signal.SIGKILL)
+    if how == "SIGKILL":
+        return
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert "stopped by SIGTERM" in err and "Traceback" not in err, err
+    records = read_log(log)
+    assert any(r["kind"] == "event" and r["text"] == "abort: SIGTERM" for r in records)
+    assert any(r["kind"] == "event" and r["text"] == "phase done" for r in records)
+    assert records[-1]["kind"] == "summary" and records[-1]["status"] == 143
+
+
 def test_connect_urls() -> None:
     assert parse_url("udpin://0.0.0.0:14540") == ("in", "0.0.0.0", 14540)
     assert parse_url("udp://:14540") == ("in", "0.0.0.0", 14540)
