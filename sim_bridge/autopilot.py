@@ -26,7 +26,13 @@ from mixer.mixer import effectiveness_matrix
 from mixer.mixer import inverse as mix_inverse
 from sim_bridge.link import LinkCounters, mavlink
 from sim_bridge.physics import SlungLoadPlant, clamp_motor_list
-from sim_bridge.px4_control import DEFAULT_GAINS, CascadedController, Setpoint, VehicleState
+from sim_bridge.px4_control import (
+    DEFAULT_GAINS,
+    AttitudeSetpoint,
+    CascadedController,
+    Setpoint,
+    VehicleState,
+)
 from sim_bridge.telemetry import (
     AUTOPILOT_COMPID,
     ENCODERS,
@@ -41,6 +47,9 @@ from sim_bridge.telemetry import (
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
     1, 2, 3, 4, 5, 6, 7)
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+# AUTO sub modes PX4 1.14 flies that the emulator does not (0 selects Mission): mission, follow
+# target, precision land, VTOL take-off
+SUB_NOT_EMULATED = (0, SUB_MISSION, 8, 9, 10)
 HOLD = (MAIN_AUTO, SUB_LOITER)
 TAKEOFF = (MAIN_AUTO, SUB_TAKEOFF)
 LAND = (MAIN_AUTO, SUB_LAND)
@@ -63,8 +72,26 @@ BATTERY_ENDURANCE_S = 1200.0
 OBL_ACTIONS = {0: POSCTL, 1: ALTCTL, 2: POSCTL, 3: RTL, 4: LAND, 5: HOLD}
 OBL_TERMINATE, OBL_DISARM = 6, 7
 
-# type_mask bits of SET_POSITION_TARGET_LOCAL_NED
-_IGN_POS, _IGN_VEL, _IGN_ACC, _IGN_YAW, _IGN_YAW_RATE = 0x007, 0x038, 0x1C0, 0x400, 0x800
+# type_mask bits of SET_POSITION_TARGET_LOCAL_NED (bits 0..8: x y z vx vy vz afx afy afz)
+_IGN_VEL, _IGN_ACC, _IGN_YAW, _IGN_YAW_RATE = 0x038, 0x1C0, 0x400, 0x800
+_FORCE_SET = mavlink.POSITION_TARGET_TYPEMASK_FORCE_SET
+_NAN3 = (math.nan, math.nan, math.nan)
+# type_mask bits of SET_ATTITUDE_TARGET
+_ATT_IGN_ROLL_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+_ATT_IGN_PITCH_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+_ATT_IGN_YAW_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+_ATT_IGN_THROTTLE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+_ATT_IGN_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+# commands PX4's evaluate_target_ok takes for any component and from target system 0 too
+_BROADCAST_COMMANDS = (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                       mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
+MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
+# legacy requests PX4 answers as MAV_CMD_REQUEST_MESSAGE of this message
+_REQUEST_COMMANDS = {
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION: MAVLINK_MSG_ID_PROTOCOL_VERSION,
+    mavlink.MAV_CMD_GET_HOME_POSITION: mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+}
 
 _R = mavlink.MAV_PARAM_TYPE_REAL32
 _I = mavlink.MAV_PARAM_TYPE_INT32
@@ -95,6 +122,31 @@ def param_float_to_int(f: float) -> int:
     return struct.unpack("<i", struct.pack("<f", f))[0]
 
 
+class ProtocolVersionMessage(mavlink.MAVLink_message):
+    """PROTOCOL_VERSION (300), which pymavlink's common dialect lacks: sent only, as PX4's
+    ``send_protocol_version`` fills it (version 200 on a MAVLink 2 link, 100..200, no hashes)."""
+
+    id = MAVLINK_MSG_ID_PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash",
+                  "library_version_hash"]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+
+    def __init__(self, version: int = 200, min_version: int = 100,
+                 max_version: int = 200) -> None:
+        super().__init__(self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash = self.library_version_hash = bytes(8)
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        """The MAVLink 2 frame."""
+        payload = self.unpacker.pack(self.version, self.min_version, self.max_version,
+                                     *self.spec_version_hash, *self.library_version_hash)
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
 @dataclass
 class Param:
     """One parameter: value, MAVLink type, whether PARAM_SET may change it, allowed range."""
@@ -112,6 +164,8 @@ class StartOptions:
 
     start: str = "landed"  # "landed" or "airborne"
     load_altitude: float = 1.5  # airborne start: load height above ground, m
+    position: tuple[float, float] = (0.0, 0.0)  # vehicle (and home) north, east of the origin, m
+    yaw: float = 0.0  # heading, rad (0 north, positive east)
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)  # steady force on the vehicle, N, NED
     gust: float = 0.0  # gust force std dev, N (first-order Gauss-Markov)
     gust_time: float = 2.0  # gust correlation time, s
@@ -149,6 +203,7 @@ class Autopilot:
         self.armed = False
         self.mode = HOLD
         self.failsafe = False
+        self.terminated = False  # flight termination latched until the next arming
         self._armed_time = 0.0
         self._land_timer = 0.0
         self._landed_since: float | None = None
@@ -156,7 +211,7 @@ class Autopilot:
         self._takeoff_z = 0.0
         self._sp_last_t: float | None = None
         self._sp_stream_start = 0.0
-        self._offboard_sp: Setpoint | None = None
+        self._offboard_sp: Setpoint | AttitudeSetpoint | None = None
         self._offboard_motors: list[float] | None = None
         self._motors: Sequence[float] = np.zeros(4)
         # the plant's raw state before and after the last tick (the controller's acceleration
@@ -167,15 +222,23 @@ class Autopilot:
 
     # ------------------------------------------------------------------ set-up
     def _start(self) -> None:
-        if self.opts.start == "airborne":
-            alt = self.opts.load_altitude
+        """Place the vehicle as the start options say; home is where it starts, on the ground."""
+        o = self.opts
+        north, east = (float(v) for v in o.position)
+        if not all(math.isfinite(v) for v in (north, east, o.yaw)):
+            raise ValueError(f"start position and heading must be finite, got {o.position}, "
+                             f"{o.yaw}")
+        if o.start == "airborne":
+            alt = o.load_altitude
             if not alt > 0:
                 raise ValueError(f"--altitude must be > 0 m, got {alt}")
-            self.plant.reset_hover((0.0, 0.0, -alt))
+            self.plant.reset_hover((north, east, -alt), o.yaw)
             self.armed = True
             self._motors = self.plant.state.motors.copy()
             self._enter(HOLD)
-        self.home = np.array([0.0, 0.0, float(self.plant.vehicle_position()[2])])
+        else:
+            self.plant.reset_landed((north, east), o.yaw)
+        self.home = np.array([north, east, float(self.plant.vehicle_position()[2])])
         if self.plant.ground_z is not None:
             self.home[2] = self.plant.ground_z - self.plant.leg_height
 
@@ -239,23 +302,28 @@ class Autopilot:
         return pack_custom_mode(*self.mode)
 
     def base_mode(self) -> int:
-        """HEARTBEAT ``base_mode`` as PX4 sets it."""
-        m = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        """HEARTBEAT ``base_mode`` as PX4 sets it (``get_mavlink_navigation_mode``): AUTO,
+        STABILIZE and GUIDED in the AUTO modes and OFFBOARD; MANUAL_INPUT and STABILIZE in
+        Altitude, and GUIDED too in Position."""
+        C = mavlink
+        auto = (C.MAV_MODE_FLAG_AUTO_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
+                | C.MAV_MODE_FLAG_GUIDED_ENABLED)
+        manual = C.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
+        flags = {MAIN_AUTO: auto, MAIN_OFFBOARD: auto, MAIN_ALTCTL: manual,
+                 MAIN_POSCTL: manual | C.MAV_MODE_FLAG_GUIDED_ENABLED}
+        m = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | flags[self.mode[0]]
         if self.armed:
-            m |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode[0] in (MAIN_AUTO, MAIN_OFFBOARD):
-            m |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-                  | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
-        else:
-            m |= (mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-                  | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
+            m |= C.MAV_MODE_FLAG_SAFETY_ARMED
         return m
 
     def system_status(self) -> int:
-        """HEARTBEAT ``system_status``."""
-        if self.failsafe:
-            return mavlink.MAV_STATE_CRITICAL
-        return mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        """HEARTBEAT ``system_status`` as PX4's: FLIGHT_TERMINATION after a termination,
+        CRITICAL while armed in a failsafe, ACTIVE armed, STANDBY disarmed."""
+        if self.terminated:
+            return mavlink.MAV_STATE_FLIGHT_TERMINATION
+        if not self.armed:
+            return mavlink.MAV_STATE_STANDBY
+        return mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
 
     def landed_state(self) -> int:
         """EXTENDED_SYS_STATE ``landed_state``."""
@@ -270,7 +338,7 @@ class Autopilot:
     def _status_fields(self) -> tuple[int, int, int, int]:
         """HEARTBEAT base mode, custom mode, system status and the landed state, recomputed
         only when what they depend on changed."""
-        key = (self.armed, self.mode, self.failsafe, self.plant.vehicle_landed)
+        key = (self.armed, self.mode, self.failsafe, self.terminated, self.plant.vehicle_landed)
         cached_key, fields = self._status
         if key != cached_key:
             fields = (self.base_mode(), self.custom_mode(), self.system_status(),
@@ -286,7 +354,8 @@ class Autopilot:
         return Snapshot(
             plant.t, s[0:3], s[3:6], s[6:10], s[10:13], _SpecificForce(plant), s[13:16],
             s[16:19], self.armed, base, custom, status, landed,
-            max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S), self.home)
+            max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S), self.home, self.opts.yaw,
+            self.prearm_failure)
 
     def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT for every link."""
@@ -356,7 +425,7 @@ class Autopilot:
             self.say(why, mavlink.MAV_SEVERITY_CRITICAL)
             return REJECTED
         self.armed = True
-        self.failsafe = False
+        self.failsafe = self.terminated = False
         self.ctrl.reset()
         if self.mode in (HOLD, POSCTL):
             self._enter(HOLD)
@@ -364,37 +433,42 @@ class Autopilot:
         return ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "") -> int:
-        """Disarm; refused in the air unless forced; the MAV_RESULT."""
+        """Disarm (refused in the air unless forced) and clear the failsafe, as PX4 does on
+        disarming; the MAV_RESULT."""
         if not self.armed:
             return ACCEPTED
         if not force and not self.landed:
             self.say("Disarming denied: not landed", mavlink.MAV_SEVERITY_CRITICAL)
             return REJECTED
         self.armed = False
+        self.failsafe = False
         self._motors = np.zeros(4)
         self.ctrl.reset()
         self.say("Disarmed" + (f" ({reason})" if reason else ""))
         return ACCEPTED
 
     def set_mode(self, main: int, sub: int) -> int:
-        """DO_SET_MODE with a PX4 custom mode; the MAV_RESULT."""
-        if main == MAIN_AUTO:
-            target = (MAIN_AUTO, sub or SUB_LOITER)
-        elif main in (MAIN_POSCTL, MAIN_ALTCTL, MAIN_OFFBOARD):
-            target = (main, 0)
-        elif main in (MAIN_MANUAL, MAIN_ACRO, MAIN_STABILIZED):
+        """DO_SET_MODE with a PX4 custom mode (AUTO sub mode 0 is Mission, as in PX4's
+        commander); the MAV_RESULT."""
+        if (main in (MAIN_MANUAL, MAIN_ACRO, MAIN_STABILIZED)
+                or (main == MAIN_AUTO and sub in SUB_NOT_EMULATED)):
             self.say("Mode not supported by the emulator", mavlink.MAV_SEVERITY_WARNING)
             return UNSUPPORTED
+        if main == MAIN_AUTO:
+            target = (MAIN_AUTO, sub)
+        elif main in (MAIN_POSCTL, MAIN_ALTCTL, MAIN_OFFBOARD):
+            target = (main, 0)
         else:
             return DENIED
+        if target not in MODE_NAMES:
+            self.say("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
         if target == OFFBOARD and not self.offboard_available():
             self.say("Switching to Offboard is currently not possible",
                      mavlink.MAV_SEVERITY_CRITICAL)
             return REJECTED
         if target == TAKEOFF:
             return self.takeoff(math.nan)
-        if target not in MODE_NAMES:
-            return DENIED
         self._enter(target)
         self.failsafe = False
         return ACCEPTED
@@ -439,15 +513,18 @@ class Autopilot:
         return kind == "SET_POSITION_TARGET_LOCAL_NED"
 
     def _on_command(self, msg: mavlink.MAVLink_message, streams: StreamTable) -> list[Reply]:
+        """COMMAND_LONG / COMMAND_INT for the autopilot or the payload tracker: executed and
+        acknowledged. Any other target is answered FAILED and counted, as PX4 1.14 does for a
+        target it has not seen."""
         comp = msg.target_component
-        if comp not in (0, AUTOPILOT_COMPID, PAYLOAD_COMPID):
-            return []
-        src = AUTOPILOT_COMPID if comp in (0, AUTOPILOT_COMPID) else PAYLOAD_COMPID
-        if msg.get_type() == "COMMAND_INT":
-            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        if comp == PAYLOAD_COMPID and msg.target_system == self.sysid:
+            src = PAYLOAD_COMPID
+        elif self._command_for_autopilot(msg.command, msg.target_system, comp):
+            src = AUTOPILOT_COMPID
         else:
-            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-                      msg.param7]
+            self.counters["wrong_target"] += 1
+            return [(_command_ack(msg, FAILED), AUTOPILOT_COMPID)]
+        params = _command_params(msg)
         extra: list[Reply] = []
         try:
             if src == PAYLOAD_COMPID:
@@ -456,19 +533,30 @@ class Autopilot:
                 result = self._command(msg.command, params, streams, extra)
         except (ValueError, OverflowError):  # NaN or inf where an integer is meant
             result, extra = DENIED, []
-        ack = mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0,
-                                                  msg.get_srcSystem(), msg.get_srcComponent())
-        return [(ack, src), *extra]
+        return [(_command_ack(msg, result), src), *extra]
+
+    def _command_for_autopilot(self, cmd: int, target_system: int, target_component: int) -> bool:
+        """PX4's ``evaluate_target_ok``: this system id and component 0 or 1; the capability
+        and protocol-version requests from any component and to target system 0 too."""
+        if cmd in _BROADCAST_COMMANDS:
+            return target_system in (0, self.sysid)
+        return target_system == self.sysid and target_component in (0, AUTOPILOT_COMPID)
 
     def _interval_command(self, cmd: int, p: list[float], compid: int, streams: StreamTable,
                           extra: list[Reply]) -> int:
-        name = stream_for(int(p[0]), compid)
-        if name is None:
-            return DENIED
+        """SET/GET_MESSAGE_INTERVAL as PX4's: GET answers interval 0 for a message it does not
+        stream; SET is FAILED for an unknown message or the autopilot's HEARTBEAT; a NaN
+        interval is DENIED and changes nothing."""
+        msg_id = int(p[0])
+        name = stream_for(msg_id, compid)
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if name is None or name == "HEARTBEAT":
+                return FAILED
+            if math.isnan(p[1]):
+                return DENIED
             streams.set_interval(name, p[1], self.t)
-        extra.append((mavlink.MAVLink_message_interval_message(int(p[0]),
-                                                               streams.interval_us(name)), compid))
+        interval = 0 if name is None else streams.interval_us(name)
+        extra.append((mavlink.MAVLink_message_interval_message(msg_id, interval), compid))
         return ACCEPTED
 
     def _payload_command(self, cmd: int, p: list[float], streams: StreamTable,
@@ -485,8 +573,7 @@ class Autopilot:
                  extra: list[Reply]) -> int:
         C = mavlink
         if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = p[1] == FORCE_MAGIC
-            return self.arm(force) if p[0] > 0.5 else self.disarm(force)
+            return self._arm_command(p)
         if cmd == C.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return DENIED
@@ -508,32 +595,45 @@ class Autopilot:
             return ACCEPTED
         if cmd in (C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAV_CMD_GET_MESSAGE_INTERVAL):
             return self._interval_command(cmd, p, AUTOPILOT_COMPID, streams, extra)
-        if cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            extra.append((self.autopilot_version(), AUTOPILOT_COMPID))
-            return ACCEPTED
-        if cmd == C.MAV_CMD_GET_HOME_POSITION:
-            extra.append((ENCODERS["HOME_POSITION"][2](self.snapshot()), AUTOPILOT_COMPID))
-            return ACCEPTED
+        requested = _REQUEST_COMMANDS.get(cmd)
+        if requested is not None:
+            return self._request_message(requested, extra)
         if cmd == C.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(int(p[0]), extra)
         return UNSUPPORTED
 
+    def _arm_command(self, p: list[float]) -> int:
+        """COMPONENT_ARM_DISARM as PX4's commander: param1 rounding to 1 arms, to 0 disarms,
+        anything else is UNSUPPORTED (NaN: DENIED); param2 21196 forces."""
+        action = _lround(p[0])
+        if action not in (0, 1):
+            self.say(f"Unsupported ARM_DISARM param: {p[0]:.3f}", mavlink.MAV_SEVERITY_CRITICAL)
+            return UNSUPPORTED
+        force = p[1] == FORCE_MAGIC
+        return self.arm(force) if action == 1 else self.disarm(force)
+
     def _request_message(self, msg_id: int, extra: list[Reply]) -> int:
+        """MAV_CMD_REQUEST_MESSAGE as PX4's: the message once, ACCEPTED; DENIED for a message
+        it cannot send."""
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             extra.append((self.autopilot_version(), AUTOPILOT_COMPID))
-            return ACCEPTED
-        name = stream_for(msg_id, AUTOPILOT_COMPID)
-        if name is None:
-            return UNSUPPORTED
-        _, comp, enc = ENCODERS[name]
-        extra.append((enc(self.snapshot()), comp))
+        elif msg_id == MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            extra.append((ProtocolVersionMessage(), AUTOPILOT_COMPID))
+        else:
+            name = stream_for(msg_id, AUTOPILOT_COMPID)
+            if name is None:
+                return DENIED
+            _, comp, enc = ENCODERS[name]
+            extra.append((enc(self.snapshot()), comp))
         return ACCEPTED
 
     def autopilot_version(self) -> mavlink.MAVLink_message:
-        """AUTOPILOT_VERSION: MAVLink 2, COMMAND_INT, local-NED offboard, byte-wise params."""
+        """AUTOPILOT_VERSION: MAVLink 2, COMMAND_INT, local-NED and attitude offboard, flight
+        termination, byte-wise params."""
         C = mavlink
         caps = (C.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | C.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | C.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | C.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | C.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
                 | C.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
         version = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF  # reports PX4 v1.14.0 behaviour
@@ -558,9 +658,11 @@ class Autopilot:
         return [(self._param_value(name, names.index(name), len(names)), AUTOPILOT_COMPID)]
 
     def _on_param_set(self, msg, streams) -> list[Reply]:
+        """PARAM_SET as PX4's: unknown names and a ``param_type`` other than the parameter's
+        are dropped unanswered; otherwise the (possibly unchanged) value is echoed."""
         name = _param_name(msg.param_id)
         par = self.params.get(name)
-        if par is None:
+        if par is None or msg.param_type != par.ptype:
             return []
         if par.ptype == _I:
             new = float(param_float_to_int(msg.param_value))
@@ -589,23 +691,50 @@ class Autopilot:
         return mavlink.MAVLink_param_value_message(name.encode(), wire, par.ptype, count, index)
 
     def _on_position_target(self, msg, streams) -> list[Reply]:
-        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+        """SET_POSITION_TARGET_LOCAL_NED: an offboard setpoint unless every component is
+        ignored; dropped and counted in an unsupported frame or with FORCE."""
+        sp = self._position_setpoint(msg)
+        if sp is None:
             self.counters["act_ignored"] += 1
             return []
-        m = msg.type_mask
+        if not any(math.isfinite(x) for v in (sp.position, sp.velocity, sp.acceleration)
+                   for x in v):
+            return []
+        self._setpoint_received()
+        self._offboard_sp = sp
+        self._offboard_motors = None
+        return []
 
-        def vec(bits: int, v: tuple[float, float, float]) -> tuple[float, float, float]:
-            return (math.nan,) * 3 if m & bits == bits else tuple(float(x) for x in v)
+    def _position_setpoint(self, msg: mavlink.MAVLink_message) -> Setpoint | None:
+        """The setpoint as PX4 1.14's receiver makes it: in LOCAL_NED each component whose
+        type_mask bit is set is NaN; in BODY_NED the position is ignored, the velocity (rotated
+        by the heading) and the acceleration (rotated by the attitude) are taken only when none
+        of their bits is set; any other frame, or FORCE, gives None and a STATUSTEXT."""
+        m, frame = msg.type_mask, msg.coordinate_frame
+        vel, acc = (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz)
+        if frame == mavlink.MAV_FRAME_LOCAL_NED:
+            pos, vel, acc = (_masked(m, i, v) for i, v in ((0, (msg.x, msg.y, msg.z)), (3, vel),
+                                                           (6, acc)))
+        elif frame == mavlink.MAV_FRAME_BODY_NED:
+            pos = _NAN3
+            vel = _NAN3 if m & _IGN_VEL else _yaw_to_ned(self._yaw(), vel)
+            acc = _NAN3 if m & _IGN_ACC else _body_to_ned(self.plant.quaternion(), acc)
+        else:
+            self.say(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported",
+                     mavlink.MAV_SEVERITY_CRITICAL)
+            return None
+        if m & _FORCE_SET and any(math.isfinite(a) for a in acc):
+            self.say("SET_POSITION_TARGET_LOCAL_NED force not supported",
+                     mavlink.MAV_SEVERITY_CRITICAL)
+            return None
+        return Setpoint(position=pos, velocity=vel, acceleration=acc,
+                        yaw=math.nan if m & _IGN_YAW else float(msg.yaw),
+                        yaw_rate=math.nan if m & _IGN_YAW_RATE else float(msg.yaw_rate))
 
-        sp = Setpoint(
-            position=vec(_IGN_POS, (msg.x, msg.y, msg.z)),
-            velocity=vec(_IGN_VEL, (msg.vx, msg.vy, msg.vz)),
-            acceleration=vec(_IGN_ACC, (msg.afx, msg.afy, msg.afz)),
-            yaw=math.nan if m & _IGN_YAW else float(msg.yaw),
-            yaw_rate=math.nan if m & _IGN_YAW_RATE else float(msg.yaw_rate),
-        )
-        finite = [np.all(np.isfinite(v)) for v in (sp.position, sp.velocity, sp.acceleration)]
-        if not any(finite):
+    def _on_attitude_target(self, msg, streams) -> list[Reply]:
+        """SET_ATTITUDE_TARGET: an offboard setpoint when it sets an attitude or body rates."""
+        sp = _attitude_setpoint(msg)
+        if sp is None:
             return []
         self._setpoint_received()
         self._offboard_sp = sp
@@ -639,18 +768,21 @@ class Autopilot:
         "PARAM_REQUEST_READ": _on_param_request_read,
         "PARAM_SET": _on_param_set,
         "SET_POSITION_TARGET_LOCAL_NED": _on_position_target,
+        "SET_ATTITUDE_TARGET": _on_attitude_target,
         "SET_ACTUATOR_CONTROL_TARGET": _on_actuator_target,
         "TIMESYNC": _on_timesync,
     }
 
     # ------------------------------------------------------------------ simulation
     def _terminate(self) -> None:
+        """Flight termination: motors off, disarmed, latched (PX4 keeps the mode)."""
         self.armed = False
         self._motors = np.zeros(4)
-        self.failsafe = True
+        self.failsafe = self.terminated = True
         self.say("Flight termination", mavlink.MAV_SEVERITY_EMERGENCY)
 
     def _offboard_lost(self) -> None:
+        """Offboard signal lost: STATUSTEXT, failsafe flag and the COM_OBL_RC_ACT action."""
         action = int(self.params["COM_OBL_RC_ACT"].value)
         self.say("Failsafe: offboard signal lost", mavlink.MAV_SEVERITY_CRITICAL)
         self.failsafe = True
@@ -663,12 +795,14 @@ class Autopilot:
             self._enter(OBL_ACTIONS[action])
 
     def _state_machine(self) -> None:
+        """Offboard loss, take-off and return progress, land detection; nothing while
+        disarmed (PX4 takes no failsafe action then)."""
+        if not self.armed:
+            return
         t = self.t
         if (self.mode == OFFBOARD and self._sp_last_t is not None
                 and t - self._sp_last_t >= self.params["COM_OF_LOSS_T"].value - 1e-9):
             self._offboard_lost()
-        if not self.armed:
-            return
         mode = self.mode
         if mode in (TAKEOFF, RTL):
             pos = self.plant.vehicle_position()
@@ -690,7 +824,7 @@ class Autopilot:
             else:
                 self._landed_since = None
 
-    def _setpoint(self) -> Setpoint | None:
+    def _setpoint(self) -> Setpoint | AttitudeSetpoint | None:
         """The cascaded controller's setpoint, or None when the motors idle."""
         mode = self.mode
         if mode == OFFBOARD:
@@ -730,8 +864,10 @@ class Autopilot:
             return np.asarray(o.wind, float) + self._gust
         return o.wind
 
-    def tick(self) -> None:
-        """Advance one control period: state machine, controller or offboard motors, physics."""
+    def tick(self, on_substep: Callable[[], None] | None = None) -> None:
+        """Advance one control period: state machine, controller or offboard motors, physics;
+        ``on_substep`` is called at each physics substep within it (telemetry faster than the
+        tick, see :meth:`SlungLoadPlant.step`)."""
         dt = self.tick_s
         self._state_machine()
         if not self.armed:
@@ -748,7 +884,7 @@ class Autopilot:
                 self._motors = mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W
         plant = self.plant
         s0 = plant.raw_state()
-        plant.step(dt, motors=self._motors, d_q=self._disturbance())
+        plant.step(dt, motors=self._motors, d_q=self._disturbance(), on_substep=on_substep)
         self._kinematics = (s0, plant.raw_state())
         if self.armed:
             self._armed_time += dt
@@ -781,3 +917,68 @@ def _param_name(raw: bytes | str) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00", 1)[0]
+
+
+def _lround(x: float) -> int:
+    """C's ``lroundf``: the nearest integer, halves away from zero (ValueError for NaN)."""
+    return int(math.copysign(math.floor(abs(x) + 0.5), x))
+
+
+def _command_params(msg: mavlink.MAVLink_message) -> list[float]:
+    """param1..param7 of a COMMAND_LONG, or of a COMMAND_INT (x, y, z as params 5..7)."""
+    if msg.get_type() == "COMMAND_INT":
+        return [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+    return [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+
+
+def _command_ack(msg: mavlink.MAVLink_message, result: int) -> mavlink.MAVLink_message:
+    """COMMAND_ACK of command ``msg`` with ``result``, addressed to its sender."""
+    return mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                               msg.get_srcComponent())
+
+
+def _masked(mask: int, first_bit: int, v: Sequence[float]) -> tuple[float, float, float]:
+    """The three components of ``v``, NaN where their type_mask bit (from ``first_bit``) is set."""
+    x, y, z = (math.nan if mask & (1 << (first_bit + i)) else float(c) for i, c in enumerate(v))
+    return x, y, z
+
+
+def _yaw_to_ned(yaw: float, v: Sequence[float]) -> tuple[float, float, float]:
+    """A BODY_NED velocity in NED as PX4 takes it: x, y turned by the heading, z as is."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
+
+
+def _body_to_ned(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """``R(q) v``: a body FRD vector in NED for the unit attitude quaternion ``q``."""
+    w, x, y, z = map(float, q)
+    a, b, c = map(float, v)
+    return (
+        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+        2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+        2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c,
+    )
+
+
+def _attitude_setpoint(msg: mavlink.MAVLink_message) -> AttitudeSetpoint | None:
+    """The setpoint of a SET_ATTITUDE_TARGET as PX4 1.14's receiver reads it: the attitude
+    unless ignored, else body rates when roll and pitch rate are both set; thrust 0 when the
+    throttle is ignored. None when it sets neither, or its quaternion has no direction."""
+    m = msg.type_mask
+    thrust = 0.0 if m & _ATT_IGN_THROTTLE else _unit_interval(msg.thrust)
+    yaw_rate = math.nan if m & _ATT_IGN_YAW_RATE else float(msg.body_yaw_rate)
+    if not m & _ATT_IGN_ATTITUDE:
+        q = np.array(msg.q, float)
+        norm = float(np.linalg.norm(q))
+        if not (math.isfinite(norm) and norm > 1e-6):
+            return None
+        return AttitudeSetpoint(thrust, quat=tuple(q / norm), yaw_rate=yaw_rate)
+    if m & (_ATT_IGN_ROLL_RATE | _ATT_IGN_PITCH_RATE):
+        return None
+    return AttitudeSetpoint(thrust, body_rates=(float(msg.body_roll_rate),
+                                                float(msg.body_pitch_rate), yaw_rate))
+
+
+def _unit_interval(x: float) -> float:
+    """``x`` clamped to [0, 1]; NaN becomes 0."""
+    return min(max(float(x), 0.0), 1.0) if math.isfinite(x) else 0.0

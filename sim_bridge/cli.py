@@ -14,12 +14,13 @@ failsafes still trigger. ``docs/sim.md`` states the protocol in full.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from mixer.airframe import load_airframe
 from sim_bridge.autopilot import Autopilot, StartOptions
@@ -28,6 +29,7 @@ from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, Snapshot, StreamTab
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
 LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
+MAX_OFFSET_M = 10000.0  # --position, --altitude: how far from the origin a start may be, m
 
 
 class _ArgError(Exception):
@@ -39,14 +41,34 @@ class _Parser(argparse.ArgumentParser):
         raise _ArgError(message)
 
 
-def _vec3(text: str) -> tuple[float, float, float]:
+def _number(text: str) -> float:
+    """An option's finite number: NaN and infinities are refused at parsing, the option named."""
     try:
-        parts = tuple(float(v) for v in text.split(","))
+        value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected FX,FY,FZ numbers, got {text!r}") from None
-    if len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"expected 3 comma-separated numbers, got {text!r}")
-    return parts  # type: ignore[return-value]
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _numbers(names: str) -> Callable[[str], tuple[float, ...]]:
+    """An option's comma-separated finite numbers, as many as ``names`` (e.g. ``"N,E"``) has."""
+    count = len(names.split(","))
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            parts = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {names} numbers, got {text!r}") from None
+        if len(parts) != count:
+            raise argparse.ArgumentTypeError(
+                f"expected {count} comma-separated numbers, got {text!r}")
+        if not all(math.isfinite(v) for v in parts):
+            raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
+        return parts
+
+    return parse
 
 
 def _key(text: str) -> bytes:
@@ -75,22 +97,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=("landed", "airborne"), default="landed",
                    help="landed (load on the ground beneath) or airborne (armed hover, taut "
                    "cable, Hold mode)")
-    p.add_argument("--altitude", type=float, default=1.5,
+    p.add_argument("--altitude", type=_number, default=1.5,
                    help="airborne start: load height above ground, m (default 1.5)")
-    p.add_argument("--wind", type=_vec3, default=(0.0, 0.0, 0.0), metavar="FX,FY,FZ",
+    p.add_argument("--position", type=_numbers("N,E"), default=(0.0, 0.0), metavar="N,E",
+                   help="where the vehicle (and home) starts, m north and east of the local "
+                   "origin (default 0,0)")
+    p.add_argument("--heading", type=_number, default=0.0, metavar="DEG",
+                   help="start heading, degrees from north, positive east (default 0)")
+    p.add_argument("--wind", type=_numbers("FX,FY,FZ"), default=(0.0, 0.0, 0.0),
+                   metavar="FX,FY,FZ",
                    help="steady wind force on the vehicle, N, NED (default 0,0,0)")
-    p.add_argument("--gust", type=float, default=0.0, metavar="SIGMA",
+    p.add_argument("--gust", type=_number, default=0.0, metavar="SIGMA",
                    help="gust force standard deviation, N (Gauss-Markov, 2 s; default 0)")
     p.add_argument("--seed", type=int, default=0, help="random seed (gusts; default 0)")
-    p.add_argument("--rate", type=float, default=250.0,
+    p.add_argument("--rate", type=_number, default=250.0,
                    help="control rate = tick rate, Hz (default 250; lockstep period 1/rate)")
-    p.add_argument("--physics-rate", type=float, default=1000.0,
+    p.add_argument("--physics-rate", type=_number, default=1000.0,
                    help="physics integration rate, Hz (default 1000)")
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time advances one tick per offboard command (docs/sim.md)")
-    p.add_argument("--grace", type=float, default=0.2,
+    p.add_argument("--grace", type=_number, default=0.2,
                    help="lockstep: wall-clock silence (s) after which time free-runs (0.2)")
-    p.add_argument("--duration", type=float, default=0.0,
+    p.add_argument("--duration", type=_number, default=0.0,
                    help="stop after this much simulated time, s (default: run until stopped)")
     p.add_argument("--signing-key", type=_key, metavar="HEX",
                    help="MAVLink 2 signing key (64 hex digits): sign all, accept only signed")
@@ -109,12 +137,20 @@ def _check(ns: argparse.Namespace) -> None:
             raise _ArgError(f"--{name.replace('_', '-')} must be a UDP port, got {v}")
     if ns.sysid is not None and not 1 <= ns.sysid <= 255:
         raise _ArgError(f"--sysid must be in 1..255, got {ns.sysid}")
-    if not 10.0 <= ns.rate <= ns.physics_rate:
-        raise _ArgError(f"--rate must be in [10, physics rate {ns.physics_rate}] Hz, got {ns.rate}")
     if not ns.physics_rate >= 1000.0:
         raise _ArgError(f"--physics-rate must be >= 1000 Hz, got {ns.physics_rate}")
-    if not ns.grace > 0 or not ns.duration >= 0 or not ns.gust >= 0 or not ns.altitude > 0:
-        raise _ArgError("--grace and --altitude must be > 0; --duration and --gust >= 0")
+    if not 10.0 <= ns.rate <= ns.physics_rate:
+        raise _ArgError(f"--rate must be in [10, physics rate {ns.physics_rate}] Hz, got {ns.rate}")
+    if not all(abs(v) <= MAX_OFFSET_M for v in ns.position):
+        raise _ArgError(f"--position must be within {MAX_OFFSET_M:g} m of the origin, "
+                        f"got {ns.position[0]:g},{ns.position[1]:g}")
+    if not ns.altitude <= MAX_OFFSET_M:
+        raise _ArgError(f"--altitude must be <= {MAX_OFFSET_M:g} m, got {ns.altitude:g}")
+    for name, positive in (("grace", True), ("altitude", True), ("duration", False),
+                           ("gust", False)):
+        value = getattr(ns, name)
+        if not (value > 0 if positive else value >= 0):
+            raise _ArgError(f"--{name} must be {'>' if positive else '>='} 0, got {value}")
 
 
 def _send_due(ep: Endpoint, due: list[str], snap: Snapshot) -> None:
@@ -130,6 +166,12 @@ def _send_due(ep: Endpoint, due: list[str], snap: Snapshot) -> None:
             batch = []
         batch.append((enc(snap), comp))
     ep.send_batch(batch)
+
+
+def _start_options(ns: argparse.Namespace) -> StartOptions:
+    """The start options of the command line (the heading turned into radians)."""
+    return StartOptions(start=ns.start, load_altitude=ns.altitude, position=ns.position,
+                        yaw=math.radians(ns.heading), wind=ns.wind, gust=ns.gust, seed=ns.seed)
 
 
 class SimRunner:
@@ -163,10 +205,27 @@ class SimRunner:
         self.ap.statustext.clear()
 
     def _tick(self) -> None:
-        """Advance one tick and send the telemetry due, the offboard link's first; the
-        bookkeeping comes after the sends."""
+        """Advance one tick and send what is due at its end; while some stream is faster than
+        the tick, also what is due at each physics substep within it, with that substep's
+        state. The bookkeeping comes after the sends."""
         ap = self.ap
-        ap.tick()
+        ap.tick(self._publish if self._fine() else None)
+        self._publish()
+        self.ticks += 1
+        if self.duration and ap.t >= self.duration - 1e-9:
+            self.stop = True
+
+    def _fine(self) -> bool:
+        """Some link has a stream due more often than once a tick."""
+        for _, streams in self.links:  # noqa: SIM110 (per tick: a third of any()'s cost)
+            if streams.fine:
+                return True
+        return False
+
+    def _publish(self) -> None:
+        """Pending STATUSTEXT, then the telemetry due now on each link, the offboard link's
+        first, from one snapshot of the vehicle now."""
+        ap = self.ap
         if ap.statustext:
             self._send_pending_text()
         t = ap.t
@@ -177,9 +236,6 @@ class SimRunner:
                 if snap is None:
                     snap = ap.snapshot()
                 _send_due(ep, due, snap)
-        self.ticks += 1
-        if self.duration and t >= self.duration - 1e-9:
-            self.stop = True
 
     def _service(self, ready: Sequence[Endpoint]) -> bool:
         """Handle what arrived, datagram by datagram; True if a lockstep tick message was among
@@ -248,9 +304,7 @@ def _run_sitl(ns: argparse.Namespace, airframe) -> int:
     from sim_bridge.sitl import SitlSimulator
 
     sim = SitlSimulator(airframe, port=SIMULATOR_PORT + ns.instance, rate_hz=ns.rate,
-                        physics_rate_hz=ns.physics_rate,
-                        options=StartOptions(start=ns.start, load_altitude=ns.altitude,
-                                             wind=ns.wind, gust=ns.gust, seed=ns.seed))
+                        physics_rate_hz=ns.physics_rate, options=_start_options(ns))
     def _stop(signum: int, frame: object) -> None:
         sim.stop = True
 
@@ -279,15 +333,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         sysid = ns.sysid or ns.instance + 1
         tick = 1.0 / ns.rate
         ap = Autopilot(airframe, sysid=sysid, tick=tick, physics_rate_hz=ns.physics_rate,
-                       options=StartOptions(start=ns.start, load_altitude=ns.altitude,
-                                            wind=ns.wind, gust=ns.gust, seed=ns.seed))
+                       options=_start_options(ns))
+        substep = ap.plant.substep(tick)
         links.append((Endpoint("offboard", ns.offboard_port or ports.offboard_bind,
                                ns.offboard_remote or ports.offboard_remote, sysid,
-                               signing_key=ns.signing_key), StreamTable("offboard", tick)))
+                               signing_key=ns.signing_key),
+                      StreamTable("offboard", tick, substep)))
         if not ns.no_gcs:
             links.append((Endpoint("gcs", ns.gcs_port or ports.gcs_bind,
                                    ns.gcs_remote or ports.gcs_remote, sysid,
-                                   signing_key=ns.signing_key), StreamTable("gcs", tick)))
+                                   signing_key=ns.signing_key), StreamTable("gcs", tick, substep)))
     except (ValueError, OSError) as exc:
         print(f"sls sim: error: {exc}", file=sys.stderr)
         for ep, _ in links:

@@ -15,7 +15,7 @@ that the controller's model can be checked against it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,6 +81,11 @@ def clamp_motor_list(W: Sequence[float] | np.ndarray) -> tuple[list[float], int]
     safe = [0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v for v in vals]
     changed = 0 if safe == vals else sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
     return safe, changed
+
+
+def _substeps(dt: float, rate_hz: float) -> int:
+    """How many equal RK4 substeps no longer than ``1 / rate_hz`` make up ``dt``."""
+    return max(1, math.ceil(dt * rate_hz - 1e-9))
 
 
 def _constants(body: Body, *, drag: bool, friction: float, slip_speed: float) -> Constants:
@@ -331,6 +336,7 @@ class SlungLoadPlant:
         motors: Sequence[float] | np.ndarray | None = None,
         wrench: Sequence[float] | np.ndarray | None = None,
         d_q: Sequence[float] | np.ndarray | None = None,
+        on_substep: Callable[[], None] | None = None,
     ) -> None:
         """Advance by ``dt`` (s) in equal RK4 substeps no longer than 1 / physics_rate_hz.
 
@@ -339,6 +345,9 @@ class SlungLoadPlant:
         ``wrench = [ubar (N), tau1, tau2, tau3 (N m, FRD)]`` applied as is; with neither, the
         previous input is held (motor commands keep going through the lag).
         ``d_q`` (3,): disturbance force on the vehicle (N, NED).
+        ``on_substep``: called after each substep but the last, with :attr:`t` and the state at
+        that substep (telemetry faster than ``dt``); the substeps are then taken one at a time,
+        with the same result.
         """
         if motors is not None and wrench is not None:
             raise ValueError("give motors or wrench, not both")
@@ -363,7 +372,7 @@ class SlungLoadPlant:
             self._w = (*self._wrench_of(self._motors), *d)
         elif not self._motor_input:
             self._w = (*self._w[:4], *d)
-        n = max(1, math.ceil(dt * self.physics_rate_hz - 1e-9))
+        n = _substeps(dt, self.physics_rate_hz)
         h = dt / n
         lag = self._lagged_inputs(n, 1.0 - math.exp(-h / self._tau_motor), d) if lagging else []
         inputs = [w for _, w in lag]
@@ -371,28 +380,34 @@ class SlungLoadPlant:
         zg = self.ground_z
         z_legs = math.inf if zg is None else zg - self.leg_height
         z_load = math.inf if zg is None else zg
+        t0 = self._t
         i = 0
         while i < n:
             if lagging:
                 self._motors, self._w = lag[i]
+            done = 0
             if fast is not None and self._taut and not (self._landed or self._grounded):
-                # the common case compiled, the remaining substeps in one call; at an event
-                # the general path below takes over from that state
-                done, s, T = fast.run(self._s, self._w, h, n - i, z_legs, z_load,
-                                      inputs[i:] if lagging else None)
+                # the common case compiled, the remaining substeps in one call (one, when each
+                # substep is observed); at an event the general path below takes over
+                m = n - i if on_substep is None else 1
+                done, s, T = fast.run(self._s, self._w, h, m, z_legs, z_load,
+                                      inputs[i:i + m] if lagging else None)
                 if done:
                     self._s = s
                     self._tension = T
-                    i += done
-                    continue
-            k1 = self._select_constraints()
-            self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
-                               self._grounded, k1)  # fmt: skip
-            self._resolve_events()
-            i += 1
+            if not done:
+                k1 = self._select_constraints()
+                self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
+                                   self._grounded, k1)  # fmt: skip
+                self._resolve_events()
+                done = 1
+            i += done
+            if on_substep is not None and i < n:
+                self._t = t0 + i * h
+                on_substep()
         if lagging:
             self._motors, self._w = lag[-1]
-        self._t += dt
+        self._t = t0 + dt
 
     def _mixer_rows(self) -> list[list[float]]:
         """The mixer's effectiveness matrix (thesis eq. 2.4) as rows of floats, on first use."""
@@ -504,6 +519,11 @@ class SlungLoadPlant:
     def vehicle_landed(self) -> bool:
         """The vehicle stands on its legs."""
         return self._landed
+
+    def substep(self, dt: float) -> float:
+        """The RK4 substep (s) :meth:`step` takes for ``dt``: how finely the state can be
+        observed within it."""
+        return dt / _substeps(dt, self.physics_rate_hz)
 
     def raw_state(self) -> list[float]:
         """The integrated state as 19 floats (a copy): vehicle position, velocity, quaternion

@@ -13,6 +13,13 @@ torque of ±1 on an axis is full differential authority on that axis.
 :meth:`CascadedController.wrench` turns them into newtons and newton-metres for the airframe,
 and the mixer turns those into motor commands. Simplification: the attitude loop uses one
 quaternion error for all axes (no separate yaw weighting).
+
+NaN components are handled as PX4's ``PositionControl``: a position term is added to the velocity
+setpoint only where it is finite, the velocity loop acts only on axes with a finite velocity
+setpoint (elsewhere the acceleration feed-forward alone drives the axis and the integrator is
+held), and a setpoint that leaves an axis without any value, or sets x and y unpaired, is
+replaced by PX4's failsafe setpoint (stop: zero velocity). An :class:`AttitudeSetpoint`
+(SET_ATTITUDE_TARGET) skips the position and velocity loops.
 """
 
 from __future__ import annotations
@@ -65,10 +72,11 @@ _NAN3 = (math.nan, math.nan, math.nan)
 class Setpoint:
     """A trajectory setpoint as PX4's ``trajectory_setpoint``: NaN components are unset.
 
-    Position, velocity and acceleration are NED (m, m/s, m/s²); a finite position component is
-    tracked with the velocity component as feed-forward; where the position is NaN the velocity
-    is tracked; the acceleration is added as feed-forward where finite. ``max_up``/``max_down``
-    further limit the vertical speed (m/s, e.g. take-off and landing speeds).
+    Position, velocity and acceleration are NED (m, m/s, m/s²), each component on its own: a
+    finite position component is tracked with the velocity component as feed-forward; where the
+    position is NaN a finite velocity is tracked; the acceleration is added as feed-forward
+    where finite, and alone drives an axis with neither position nor velocity.
+    ``max_up``/``max_down`` further limit the vertical speed (m/s, e.g. take-off and landing).
     """
 
     position: tuple[float, float, float] = _NAN3
@@ -78,6 +86,26 @@ class Setpoint:
     yaw_rate: float = math.nan
     max_up: float = math.inf
     max_down: float = math.inf
+
+
+# PX4's generateFailsafeSetpoint with a valid velocity estimate: stop and hold the heading.
+FAILSAFE_SETPOINT = Setpoint(velocity=(0.0, 0.0, 0.0))
+
+
+@dataclass
+class AttitudeSetpoint:
+    """An attitude or body-rate setpoint as PX4 takes SET_ATTITUDE_TARGET.
+
+    ``quat`` (w, x, y, z, body FRD → NED, unit) is tracked by the attitude loop, with
+    ``yaw_rate`` (rad/s, NaN: none) as feed-forward; without ``quat`` the rate loop tracks
+    ``body_rates`` (rad/s; a NaN axis holds its current rate). ``thrust`` is PX4's normalized
+    collective thrust in [0, 1] (1: all motors at full command), passed to the mixer as is.
+    """
+
+    thrust: float
+    quat: tuple[float, float, float, float] | None = None
+    body_rates: tuple[float, float, float] = _NAN3
+    yaw_rate: float = math.nan
 
 
 @dataclass
@@ -141,6 +169,21 @@ def _yaw_of(quat: np.ndarray) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def _add_if_finite(base: np.ndarray, term: np.ndarray) -> np.ndarray:
+    """PX4's ``addIfNotNanVector3f``: ``base + term`` where ``term`` is finite (a NaN ``base``
+    counts as 0 there), ``base`` elsewhere."""
+    finite = np.isfinite(term)
+    return np.where(finite, term + np.where(np.isfinite(base), base, 0.0), base)
+
+
+def input_valid(sp: Setpoint) -> bool:
+    """PX4's ``PositionControl::_inputValid``: every axis has a position, velocity or
+    acceleration setpoint, and x and y are set in pairs."""
+    pos, vel, acc = (np.isfinite(np.asarray(v, float))
+                     for v in (sp.position, sp.velocity, sp.acceleration))
+    return bool(np.all(pos | vel | acc)) and all(v[0] == v[1] for v in (pos, vel, acc))
+
+
 class CascadedController:
     """PX4's position → velocity → attitude → rate cascade for one vehicle.
 
@@ -164,39 +207,66 @@ class CascadedController:
         self.thrust_norm = 0.0
         self.torque_norm = np.zeros(3)
 
-    def update(self, dt: float, state: VehicleState, sp: Setpoint) -> tuple[float, np.ndarray]:
+    def update(self, dt: float, state: VehicleState,
+               sp: Setpoint | AttitudeSetpoint) -> tuple[float, np.ndarray]:
         """One control period: normalized collective thrust in [0, 1] and torque in [-1, 1]³."""
-        p = self.p
-        pos, vel = state.position, state.velocity
-        pos_sp = np.array(sp.position, float)
-        vel_ff = np.array(sp.velocity, float)
-        acc_ff = np.array(sp.acceleration, float)
+        if isinstance(sp, AttitudeSetpoint):
+            return self._attitude_target(dt, state, sp)
+        if not input_valid(sp):
+            sp = FAILSAFE_SETPOINT
+        body_z, collective = self._position_velocity(dt, state, sp)
+        yaw_sp = sp.yaw if math.isfinite(sp.yaw) else _yaw_of(state.quat)
+        rate_sp = self.attitude_control(state, _quat_from_body_z_yaw(body_z, yaw_sp), sp.yaw_rate)
+        torque = self.rate_control(dt, state, rate_sp)
+        self.thrust_norm = collective
+        return collective, torque
 
-        # 1. position loop
+    def _attitude_target(self, dt: float, state: VehicleState,
+                         sp: AttitudeSetpoint) -> tuple[float, np.ndarray]:
+        """SET_ATTITUDE_TARGET: attitude loop (or body rates directly), the thrust as given."""
+        if sp.quat is not None:
+            rate_sp = self.attitude_control(state, np.array(sp.quat, float), sp.yaw_rate)
+        else:
+            rates = np.array(sp.body_rates, float)
+            rate_sp = np.where(np.isfinite(rates), rates, state.rates)
+        torque = self.rate_control(dt, state, rate_sp)
+        self.thrust_norm = sp.thrust
+        return sp.thrust, torque
+
+    def _velocity_setpoint(self, state: VehicleState, sp: Setpoint) -> np.ndarray:
+        """PX4's ``_positionControl``: P on the finite position components plus the velocity
+        feed-forward, limited; NaN where neither is set."""
+        p = self.p
         kp = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
-        vel_sp = np.where(np.isfinite(pos_sp), kp * (pos_sp - pos), 0.0)
-        vel_sp = vel_sp + np.where(np.isfinite(vel_ff), vel_ff, 0.0)
+        vel_sp = _add_if_finite(np.array(sp.velocity, float),
+                                kp * (np.array(sp.position, float) - state.position))
         vxy = math.hypot(vel_sp[0], vel_sp[1])
         if vxy > p["MPC_XY_VEL_MAX"]:
             vel_sp[:2] *= p["MPC_XY_VEL_MAX"] / vxy
-        up = min(p["MPC_Z_VEL_MAX_UP"], sp.max_up)
-        down = min(p["MPC_Z_VEL_MAX_DN"], sp.max_down)
-        vel_sp[2] = min(max(vel_sp[2], -up), down)
+        if math.isfinite(vel_sp[2]):
+            up = min(p["MPC_Z_VEL_MAX_UP"], sp.max_up)
+            down = min(p["MPC_Z_VEL_MAX_DN"], sp.max_down)
+            vel_sp[2] = min(max(vel_sp[2], -up), down)
+        return vel_sp
 
-        # 2. velocity loop → acceleration → thrust vector
+    def _position_velocity(self, dt: float, state: VehicleState,
+                           sp: Setpoint) -> tuple[np.ndarray, float]:
+        """Position and velocity loops (PX4's ``_velocityControl``, velocity PID only on the axes
+        with a velocity setpoint) → thrust direction (unit, NED) and collective thrust."""
+        p = self.p
+        vel_err = self._velocity_setpoint(state, sp) - state.velocity
         kv = np.array([p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"]])
         ki = np.array([p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"]])
         kd = np.array([p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"]])
-        vel_err = vel_sp - vel
-        acc_sp = kv * vel_err + self._vel_int - kd * state.acceleration
-        acc_sp = acc_sp + np.where(np.isfinite(acc_ff), acc_ff, 0.0)
+        acc_pid = kv * vel_err + self._vel_int - kd * state.acceleration
+        acc_sp = _add_if_finite(np.array(sp.acceleration, float), acc_pid)
         body_z = np.array([-acc_sp[0], -acc_sp[1], self.g])
         body_z /= np.linalg.norm(body_z)
         body_z = self._limit_tilt(body_z, math.radians(p["MPC_TILTMAX_AIR"]))
         thr_z = (acc_sp[2] - self.g) * (self.hover_thrust / self.g)  # negative: up
         collective = -thr_z / max(body_z[2], 1e-3)
         thr_min, thr_max = p["MPC_THR_MIN"], p["MPC_THR_MAX"]
-        int_rate = ki * vel_err
+        int_rate = np.where(np.isfinite(vel_err), ki * vel_err, 0.0)
         # anti-windup as PX4: no vertical integration further into a thrust limit
         if ((collective >= thr_max and int_rate[2] < 0)
                 or (collective <= thr_min and int_rate[2] > 0)):
@@ -204,24 +274,22 @@ class CascadedController:
         collective = min(max(collective, thr_min), thr_max)
         self._vel_int = self._vel_int + int_rate * dt
         self._vel_int[2] = min(max(self._vel_int[2], -self.g), self.g)
+        return body_z, collective
 
-        # 3. attitude setpoint and attitude loop
-        yaw_sp = sp.yaw if math.isfinite(sp.yaw) else _yaw_of(state.quat)
-        q_sp = _quat_from_body_z_yaw(body_z, yaw_sp)
+    def attitude_control(self, state: VehicleState, q_sp: np.ndarray,
+                         yaw_rate_ff: float) -> np.ndarray:
+        """Quaternion attitude P loop: body-rate setpoint (rad/s) for attitude ``q_sp``, plus the
+        yaw-rate feed-forward where finite, limited to the MC_*RATE_MAX rates."""
+        p = self.p
         q = state.quat
         q_err = _quat_mul(np.array([q[0], -q[1], -q[2], -q[3]]), q_sp)
         e = 2.0 * math.copysign(1.0, q_err[0]) * q_err[1:]
         ka = np.array([p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]])
         rate_sp = ka * e
-        if math.isfinite(sp.yaw_rate):
-            rate_sp[2] += sp.yaw_rate
+        if math.isfinite(yaw_rate_ff):
+            rate_sp[2] += yaw_rate_ff
         rmax = np.radians([p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"]])
-        rate_sp = np.clip(rate_sp, -rmax, rmax)
-
-        # 4. rate loop
-        torque = self.rate_control(dt, state, rate_sp)
-        self.thrust_norm = collective
-        return collective, torque
+        return np.clip(rate_sp, -rmax, rmax)
 
     def rate_control(self, dt: float, state: VehicleState, rate_sp: np.ndarray) -> np.ndarray:
         """PX4's rate PID: normalized torque in [-1, 1]³ for a body-rate setpoint (rad/s)."""

@@ -3,11 +3,12 @@
 A :class:`Snapshot` is the vehicle as the autopilot reports it after a simulation tick (SI units,
 NED world, FRD body, simulated time since boot). :data:`ENCODERS` turns a snapshot into each
 supported MAVLink message; a :class:`StreamTable` per link decides which messages are due at a
-given simulated time (PX4-like default rates, changed with MAV_CMD_SET_MESSAGE_INTERVAL).
+given simulated time (PX4-like default rates, changed with MAV_CMD_SET_MESSAGE_INTERVAL down to one
+physics step).
 
 The load's position and velocity come from a separate component, the *payload tracker*
-(:data:`PAYLOAD_COMPID`), as ODOMETRY in the local NED frame — as a motion-capture system or a
-load-angle sensor on a real rig would report them.
+(:data:`PAYLOAD_COMPID`, with a HEARTBEAT of its own), as ODOMETRY in the local NED frame — as a
+motion-capture system or a load-angle sensor on a real rig would report them.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from sim_bridge.link import mavlink
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 PAYLOAD_STREAM = "PAYLOAD_ODOMETRY"
+PAYLOAD_HEARTBEAT = "PAYLOAD_HEARTBEAT"
 
 # PX4 SITL's default home (Zurich), used for the geodetic messages.
 HOME_LAT_DEG = 47.397742
@@ -34,10 +36,15 @@ _CELLS = 4
 _CELL_FULL_V = 4.2
 
 
+def _no_prearm_failure() -> str | None:
+    """The pre-arm check of a snapshot that has none: nothing refuses arming."""
+    return None
+
+
 @dataclass
 class Snapshot:
-    """The vehicle after a tick, as reported on the wire. Vectors are any float sequences
-    (plain lists or tuples on the hot path; numpy arrays work too)."""
+    """The vehicle after a tick or physics substep, as reported on the wire. Vectors are any
+    float sequences (plain lists or tuples on the hot path; numpy arrays work too)."""
 
     t: float
     position: Sequence[float]
@@ -54,6 +61,8 @@ class Snapshot:
     landed_state: int
     battery_remaining: float = 1.0  # fraction
     home: Sequence[float] = (0.0, 0.0, 0.0)
+    home_yaw: float = 0.0  # heading at home, rad
+    prearm_check: Callable[[], str | None] = _no_prearm_failure  # why arming is refused now
 
     @property
     def time_boot_ms(self) -> int:
@@ -104,11 +113,23 @@ def _f(v: float) -> float:
     return float(v)
 
 
+def _mm(metres: float) -> int:
+    """Metres as whole millimetres, to the nearest (not truncated towards zero)."""
+    return int(round(metres * 1000.0))
+
+
 def heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
     """HEARTBEAT: PX4 autopilot, quadrotor, custom mode, armed bit, system status."""
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode,
         s.system_status, 3)
+
+
+def payload_heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
+    """The payload tracker's HEARTBEAT: a component that is no flight controller (GENERIC,
+    AUTOPILOT_INVALID, no mode flags), so that no client takes it for the vehicle."""
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
 
 
 def attitude(s: Snapshot) -> mavlink.MAVLink_message:
@@ -163,15 +184,19 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
+_PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def sys_status(s: Snapshot) -> mavlink.MAVLink_message:
-    """SYS_STATUS: all sensors present, enabled and healthy; battery."""
+    """SYS_STATUS: all sensors present, enabled and healthy; the pre-arm check healthy when
+    armed or when arming would pass (MAVSDK's ``health.is_armable`` reads it); battery."""
+    ok = s.armed or s.prearm_check() is None
     return mavlink.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, _SENSORS, 100, int(s.battery_voltage() * 1000), -1,
-        int(round(s.battery_remaining * 100)), 0, 0, 0, 0, 0, 0)
+        _SENSORS, _SENSORS, _SENSORS if ok else _SENSORS & ~_PREARM, 100,
+        int(s.battery_voltage() * 1000), -1, int(round(s.battery_remaining * 100)),
+        0, 0, 0, 0, 0, 0)
 
 
 def extended_sys_state(s: Snapshot) -> mavlink.MAVLink_message:
@@ -181,11 +206,12 @@ def extended_sys_state(s: Snapshot) -> mavlink.MAVLink_message:
 
 
 def home_position(s: Snapshot) -> mavlink.MAVLink_message:
-    """HOME_POSITION: the geodetic home and its local position."""
+    """HOME_POSITION: the geodetic home, its local position and heading."""
     lat, lon, alt = s.geodetic(s.home)
+    half = 0.5 * s.home_yaw
     return mavlink.MAVLink_home_position_message(
-        lat, lon, int(alt * 1000), *map(_f, s.home), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-        s.time_usec)
+        lat, lon, _mm(alt), *map(_f, s.home), [math.cos(half), 0.0, 0.0, math.sin(half)],
+        0.0, 0.0, 0.0, s.time_usec)
 
 
 def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
@@ -195,7 +221,7 @@ def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
     hdg = int(round(math.degrees(s.euler()[2]) % 360.0 * 100)) % 36000
     vx, vy, vz = (int(round(v * 100)) for v in s.velocity)
     return mavlink.MAVLink_global_position_int_message(
-        s.time_boot_ms, lat, lon, int(alt * 1000), int(rel * 1000), vx, vy, vz, hdg)
+        s.time_boot_ms, lat, lon, _mm(alt), _mm(rel), vx, vy, vz, hdg)
 
 
 def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
@@ -225,6 +251,7 @@ ENCODERS: dict[str, tuple[int, int, Encoder]] = {
                             attitude_quaternion),
     "HIGHRES_IMU": (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, AUTOPILOT_COMPID, highres_imu),
     "ODOMETRY": (mavlink.MAVLINK_MSG_ID_ODOMETRY, AUTOPILOT_COMPID, odometry),
+    PAYLOAD_HEARTBEAT: (mavlink.MAVLINK_MSG_ID_HEARTBEAT, PAYLOAD_COMPID, payload_heartbeat),
     # last on purpose: in lockstep the payload ODOMETRY closes every tick's batch
     PAYLOAD_STREAM: (mavlink.MAVLINK_MSG_ID_ODOMETRY, PAYLOAD_COMPID, payload_odometry),
 }
@@ -235,13 +262,13 @@ DEFAULT_RATES: dict[str, dict[str, float | None]] = {
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
         "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "LOCAL_POSITION_NED": 30.0,
         "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0,
-        PAYLOAD_STREAM: None,
+        PAYLOAD_HEARTBEAT: 1.0, PAYLOAD_STREAM: None,
     },
     "gcs": {
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
         "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 5.0, "LOCAL_POSITION_NED": 5.0,
         "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0,
-        PAYLOAD_STREAM: 10.0,
+        PAYLOAD_HEARTBEAT: 1.0, PAYLOAD_STREAM: 10.0,
     },
 }
 
@@ -256,35 +283,43 @@ def stream_for(msg_id: int, compid: int) -> str | None:
 
 
 class StreamTable:
-    """Per-link message intervals in simulated time, never shorter than one tick.
-    :attr:`intervals` is read-only: change it with :meth:`set_interval`."""
+    """Per-link message intervals in simulated time, never shorter than one physics substep
+    (``substep``; one tick when not given). :attr:`intervals` is read-only: change it with
+    :meth:`set_interval`; :attr:`fine` is True while some stream is due more often than a tick
+    (then the tick's substeps are observed too)."""
 
-    def __init__(self, kind: str, tick: float) -> None:
+    def __init__(self, kind: str, tick: float, substep: float | None = None) -> None:
         self.tick = tick
+        self.substep = tick if substep is None else substep
         self._defaults = {k: self._interval(v) for k, v in DEFAULT_RATES[kind].items()}
         self.intervals: dict[str, float] = dict(self._defaults)
         self._next: dict[str, float] = dict.fromkeys(self.intervals, 0.0)
-        self._active = self._streams_on()
+        self._streams_on()
 
-    def _streams_on(self) -> list[tuple[str, float]]:
-        """``(name, interval)`` of the streams that are on, in :data:`ENCODERS` order."""
-        return [(name, iv) for name, iv in self.intervals.items() if iv > 0]
+    def _streams_on(self) -> None:
+        """Note the streams that are on, ``(name, interval)`` in :data:`ENCODERS` order, and
+        whether one of them is faster than the tick."""
+        self._active = [(name, iv) for name, iv in self.intervals.items() if iv > 0]
+        self.fine = any(iv < self.tick * (1.0 - 1e-9) for _, iv in self._active)
 
     def _interval(self, hz: float | None) -> float:
         if hz is None:
             return self.tick
-        return 0.0 if hz <= 0 else max(1.0 / hz, self.tick)
+        return 0.0 if hz <= 0 else max(1.0 / hz, self.substep)
 
     def set_interval(self, name: str, interval_us: float, now: float) -> float:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (-1 off, 0 default); returns the interval set (s)."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL (-1 off, 0 default); returns the interval set (s).
+        A ValueError for NaN or an infinity, leaving the stream as it was."""
+        if not math.isfinite(interval_us):
+            raise ValueError(f"message interval must be finite, got {interval_us}")
         if interval_us < 0:
             self.intervals[name] = 0.0
         elif interval_us == 0:
             self.intervals[name] = self._defaults[name]
         else:
-            self.intervals[name] = max(interval_us * 1e-6, self.tick)
+            self.intervals[name] = max(interval_us * 1e-6, self.substep)
         self._next[name] = now
-        self._active = self._streams_on()
+        self._streams_on()
         return self.intervals[name]
 
     def interval_us(self, name: str) -> int:

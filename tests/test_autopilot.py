@@ -128,6 +128,11 @@ class Client:
         self.conn.close()
 
 
+def autopilot_heartbeat(m) -> bool:
+    """The autopilot's HEARTBEAT (component 1), not the payload tracker's."""
+    return m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+
+
 def free_udp_port() -> int:
     """A UDP port on the loopback that nobody uses right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -155,7 +160,7 @@ def sim(sysid: int, *args: str) -> Iterator[Client]:
 
 def test_heartbeat_fields() -> None:
     with sim(41) as c:
-        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat")
+        hb = c.wait(autopilot_heartbeat, what="heartbeat")
         assert hb.get_srcSystem() == 41 and hb.get_srcComponent() == 1
         assert hb.autopilot == mav.MAV_AUTOPILOT_PX4 and hb.type == mav.MAV_TYPE_QUADROTOR
         assert hb.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -166,7 +171,7 @@ def test_heartbeat_fields() -> None:
         # 1 Hz: two more heartbeats take about two seconds
         t0 = time.monotonic()
         for _ in range(2):
-            c.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat")
+            c.wait(autopilot_heartbeat, what="heartbeat")
         assert 1.2 < time.monotonic() - t0 < 3.5
 
 
@@ -266,7 +271,7 @@ def test_arming_rejected_by_prearm_then_accepted() -> None:
                what="pre-arm STATUSTEXT")
         assert c.set_mode(MAIN_AUTO, SUB_LOITER) == mav.MAV_RESULT_ACCEPTED
         assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
-        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat")
+        hb = c.wait(autopilot_heartbeat, what="heartbeat")
         assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.system_status == mav.MAV_STATE_ACTIVE
         assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_ACCEPTED
@@ -284,7 +289,7 @@ def test_offboard_entry_needs_a_stream() -> None:
         for k in range(150):  # 10 Hz for 1.1 s in all: enough
             c.tick(HOLD_POS_MASK, z=-0.1) if k % 25 == 0 else c.tick()
         assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_ACCEPTED
-        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT", what="heartbeat")
+        hb = c.wait(autopilot_heartbeat, what="heartbeat")
         assert unpack_custom_mode(hb.custom_mode) == OFFBOARD
 
 
@@ -320,7 +325,7 @@ def test_offboard_loss_failsafe_lands_with_the_load() -> None:
     with sim(47, "--lockstep") as c:
         c.tick()
         _takeoff(c)
-        for name in ("HEARTBEAT", "ODOMETRY"):
+        for name in ("EXTENDED_SYS_STATE", "ODOMETRY"):  # HEARTBEAT's interval is fixed (PX4)
             msg_id = getattr(mav, f"MAVLINK_MSG_ID_{name}")
             assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 4000) == \
                 mav.MAV_RESULT_ACCEPTED
@@ -328,12 +333,13 @@ def test_offboard_loss_failsafe_lands_with_the_load() -> None:
         for _ in range(300):  # 1.2 s of position setpoints, then OFFBOARD
             c.tick(HOLD_POS_MASK, x=hold.x, y=hold.y, z=hold.z)
         assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_ACCEPTED
-        for _ in range(125):
-            c.tick(HOLD_POS_MASK, x=hold.x, y=hold.y, z=hold.z)
-        assert c.mode == OFFBOARD
+        c.ticks_until(lambda: c.mode == OFFBOARD, 1.5, mask=HOLD_POS_MASK, x=hold.x, y=hold.y,
+                      z=hold.z)  # until a heartbeat shows it
         t_last = c.t_usec  # the batch of the last setpoint's tick
-        # silence: the emulator free-runs after the grace period and must leave OFFBOARD
-        c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode != OFFBOARD, timeout=5,
+        # silence: the emulator free-runs after the grace period and must leave OFFBOARD for
+        # Land, which EXTENDED_SYS_STATE shows in the batch of the switch
+        c.wait(lambda m: m.get_type() == "EXTENDED_SYS_STATE"
+               and m.landed_state == mav.MAV_LANDED_STATE_LANDING, timeout=5,
                what="failsafe mode change")
         c.wait(lambda m: m.get_type() == "ODOMETRY" and m.get_srcComponent() == 1,
                what="the ODOMETRY of the mode change's batch")
@@ -341,9 +347,10 @@ def test_offboard_loss_failsafe_lands_with_the_load() -> None:
         print(f"\nfailsafe: OFFBOARD left {delay:.4f} s (simulated) after the last setpoint; "
               f"COM_OF_LOSS_T 1.0 s, error {1e3 * (delay - 1.0):+.1f} ms")
         assert delay == pytest.approx(1.0, abs=0.05)
-        assert c.mode == LAND
-        assert any("offboard" in t.lower() for t in c.texts)
         assert c.last["PAYLOAD"].z < -1.0  # the load still hangs when the landing begins
+        assert any("offboard" in t.lower() for t in c.texts)
+        c.wait(lambda m: autopilot_heartbeat(m) and c.mode != OFFBOARD, what="Land heartbeat")
+        assert c.mode == LAND
         c.ticks_until(lambda: not c.armed, 15.0)  # pure ticks: not setpoints, time moves fast
         veh, load = c.last["ODOMETRY"], c.last["PAYLOAD"]
         assert veh.z == pytest.approx(-0.1, abs=0.02) and load.z == pytest.approx(0.0, abs=0.01)

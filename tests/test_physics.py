@@ -293,3 +293,35 @@ def test_motor_commands_act_through_the_mixers_forward_map() -> None:
         W = rng.uniform(-0.2, 1.2, 4)
         np.testing.assert_allclose(plant._wrench_of(W), forward(W, AF.rotors), rtol=0,
                                    atol=1e-12)
+
+
+def test_observed_substeps_are_the_single_steps_and_change_nothing() -> None:
+    """``step(dt, on_substep=...)`` reports the state after each substep but the last exactly as
+    steps of one substep each give it, and ends exactly where ``step(dt)`` does (take-off from
+    the ground and taut flight, with and without motor lag: general and compiled paths)."""
+    lagged = dataclasses.replace(AF, rotors=dataclasses.replace(AF.rotors, time_constant=0.02))
+    W_up = math.sqrt(1.25 * (M_Q + M_P) * G / (4 * AF.rotors.k_u))
+    dt = 0.004
+    for af in (AF, lagged):
+        observed, whole, single = SlungLoadPlant(af), SlungLoadPlant(af), SlungLoadPlant(af)
+        h = observed.substep(dt)
+        assert h == dt / 4
+        seen: list[tuple[float, list[float]]] = []
+
+        def note(p: SlungLoadPlant = observed, out: list = seen) -> None:
+            out.append((p.t, p.raw_state()))
+
+        for _ in range(300):
+            t0 = observed.t
+            seen.clear()
+            observed.step(dt, motors=[W_up] * 4, d_q=(0.3, -0.2, 0.0), on_substep=note)
+            whole.step(dt, motors=[W_up] * 4, d_q=(0.3, -0.2, 0.0))
+            assert [t for t, _ in seen] == pytest.approx([t0 + k * h for k in (1, 2, 3)],
+                                                         abs=1e-12)
+            for _, s in seen:
+                single.step(h, motors=[W_up] * 4, d_q=(0.3, -0.2, 0.0))
+                assert s == single.raw_state()
+            single.step(h, motors=[W_up] * 4, d_q=(0.3, -0.2, 0.0))
+            assert observed.raw_state() == whole.raw_state() == single.raw_state()
+            assert observed.t == whole.t
+        assert not whole.vehicle_landed and whole.state.cable_taut  # flew, load lifted

@@ -1,0 +1,356 @@
+"""The emulated autopilot's PX4 1.14 semantics, driven in-process through :meth:`Autopilot.handle`
+and :meth:`Autopilot.tick`: setpoint type masks and frames, attitude setpoints, the offboard-loss
+failsafe, parameter types and command results.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from pymavlink.generator.mavcrc import x25crc
+
+from mixer.airframe import load_airframe
+from sim_bridge.autopilot import (
+    LAND,
+    MAIN_AUTO,
+    MAIN_OFFBOARD,
+    OFFBOARD,
+    SUB_LOITER,
+    Autopilot,
+    StartOptions,
+    int_to_param_float,
+    param_float_to_int,
+)
+from sim_bridge.link import mavlink as mav
+from sim_bridge.px4_control import Setpoint, input_valid
+from sim_bridge.telemetry import StreamTable
+
+AF = load_airframe(None)
+SYSID = 7
+TICK = 1 / 250
+NAN3 = (math.nan, math.nan, math.nan)
+
+# SET_POSITION_TARGET_LOCAL_NED type masks (set bit = ignore)
+IGN_X, IGN_Y, IGN_Z, IGN_VX, IGN_VY, IGN_VZ = 0x001, 0x002, 0x004, 0x008, 0x010, 0x020
+IGN_POS, IGN_VEL, IGN_ACC, IGN_YAW, IGN_YAW_RATE = 0x007, 0x038, 0x1C0, 0x400, 0x800
+IGN_AFZ, FORCE = 0x100, 0x200
+PURE_TICK = 0x0DFF
+
+
+class Vehicle:
+    """An :class:`Autopilot` and the stream table of the link its messages come on."""
+
+    def __init__(self, altitude: float | None = 2.0) -> None:
+        opts = StartOptions() if altitude is None else StartOptions("airborne", altitude)
+        self.ap = Autopilot(AF, sysid=SYSID, tick=TICK, options=opts)
+        self.streams = StreamTable("offboard", TICK)
+
+    def send(self, msg: mav.MAVLink_message) -> list[mav.MAVLink_message]:
+        """Hand one message to the autopilot; its replies."""
+        return [m for m, _ in self.ap.handle(msg, self.streams)]
+
+    def command(self, cmd: int, *params: float, target_system: int = SYSID,
+                target_component: int = 1) -> tuple[int, list[mav.MAVLink_message]]:
+        """COMMAND_LONG; the ACK's result and the other replies."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        replies = self.send(mav.MAVLink_command_long_message(
+            target_system, target_component, cmd, 0, *p))
+        acks = [m for m in replies if m.get_type() == "COMMAND_ACK"]
+        assert len(acks) == 1 and acks[0].command == cmd
+        return acks[0].result, [m for m in replies if m.get_type() != "COMMAND_ACK"]
+
+    def fly(self, seconds: float, msg: mav.MAVLink_message | None = None) -> None:
+        """Tick for ``seconds`` of simulated time, handing ``msg`` over before each tick."""
+        for _ in range(round(seconds / TICK)):
+            if msg is not None:
+                self.send(msg)
+            self.ap.tick()
+
+    def enter_offboard(self, msg: mav.MAVLink_message) -> None:
+        """Stream ``msg`` for 1 s, switch to OFFBOARD."""
+        self.fly(1.0, msg)
+        assert self.command(mav.MAV_CMD_DO_SET_MODE, 1, MAIN_OFFBOARD)[0] == mav.MAV_RESULT_ACCEPTED
+        assert self.ap.mode == OFFBOARD
+
+    def set_param(self, name: str, value: float, ptype: int) -> list[mav.MAVLink_message]:
+        """PARAM_SET, INT32 values byte-wise; the replies."""
+        wire = int_to_param_float(int(value)) if ptype == mav.MAV_PARAM_TYPE_INT32 else value
+        return self.send(mav.MAVLink_param_set_message(SYSID, 1, name.encode(), wire, ptype))
+
+    def texts(self, part: str) -> int:
+        """How many queued STATUSTEXTs contain ``part``."""
+        return sum(part in text for _, text in self.ap.statustext)
+
+    @property
+    def velocity(self) -> list[float]:
+        return [float(v) for v in self.ap.plant.vehicle_velocity()]
+
+    @property
+    def position(self) -> list[float]:
+        return [float(v) for v in self.ap.plant.vehicle_position()]
+
+    @property
+    def yaw(self) -> float:
+        w, x, y, z = self.ap.plant.quaternion()
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def position_target(mask: int, *, frame: int = mav.MAV_FRAME_LOCAL_NED,
+                    pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                    vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                    acc: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw: float = 0.0,
+                    yaw_rate: float = 0.0) -> mav.MAVLink_message:
+    return mav.MAVLink_set_position_target_local_ned_message(
+        0, SYSID, 1, frame, mask, *pos, *vel, *acc, yaw, yaw_rate)
+
+
+def attitude_target(mask: int, q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+                    rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                    thrust: float = 0.5) -> mav.MAVLink_message:
+    return mav.MAVLink_set_attitude_target_message(0, SYSID, 1, mask, q, *rates, thrust)
+
+
+def yawed(v: Vehicle, yaw: float) -> None:
+    """Put the hovering vehicle on heading ``yaw`` and re-enter Hold there."""
+    x, y, z = v.ap.plant.load_position()
+    v.ap.plant.reset_hover((float(x), float(y), float(z)), yaw)
+    assert v.command(mav.MAV_CMD_DO_SET_MODE, 1, MAIN_AUTO, SUB_LOITER)[0] == \
+        mav.MAV_RESULT_ACCEPTED
+
+
+# ---------------------------------------------------------------- type_mask, frames, controller
+def test_type_mask_ignores_each_component_on_its_own() -> None:
+    v = Vehicle()
+    x0, y0, z0 = v.position
+    climb = position_target(IGN_Z | IGN_VX | IGN_VY | IGN_ACC | IGN_YAW_RATE,
+                            pos=(x0, y0, 0.0), vel=(0.0, 0.0, -1.0))
+    v.enter_offboard(climb)
+    v.fly(2.0, climb)
+    x, y, z = v.position
+    assert v.velocity[2] == pytest.approx(-1.0, abs=0.1)  # climbs by vz, not to z = 0
+    assert z < z0 - 1.3
+    assert math.hypot(x - x0, y - y0) < 0.1  # x, y held by position
+
+
+def test_yaw_and_yaw_rate_bits() -> None:
+    turned = []
+    for mask in (IGN_YAW, IGN_YAW | IGN_YAW_RATE):
+        v = Vehicle()
+        turn = position_target(IGN_VEL | IGN_ACC | mask, pos=tuple(v.position), yaw=1.0,
+                               yaw_rate=0.5)
+        v.enter_offboard(turn)
+        yaw0 = v.yaw
+        v.fly(2.0, turn)
+        turned.append(v.yaw - yaw0)
+    assert 0.4 < turned[0] < 1.0  # yaw ignored, the yaw rate is followed
+    assert abs(turned[1]) < 0.01  # both ignored: the heading is held
+
+
+def test_acceleration_drives_an_axis_without_position_or_velocity() -> None:
+    v = Vehicle()
+    x0, y0, z0 = v.position
+    north = position_target(IGN_X | IGN_Y | IGN_VEL | IGN_AFZ | IGN_YAW_RATE,
+                            pos=(0.0, 0.0, z0), acc=(1.0, 0.0, 0.0))
+    v.enter_offboard(north)
+    v.fly(2.0, north)
+    vn, ve, vd = v.velocity
+    assert vn == pytest.approx(2.0, abs=0.3)  # 1 m/s² for 2 s, the velocity loop not holding 0
+    assert abs(ve) < 0.1 and abs(vd) < 0.1
+
+
+def test_setpoint_leaving_an_axis_unset_or_unpaired_fails_safe() -> None:
+    assert input_valid(Setpoint(position=(0.0, 0.0, math.nan), velocity=(math.nan, math.nan, 1.0)))
+    assert input_valid(Setpoint(acceleration=(1.0, 0.0, 0.0)))
+    assert not input_valid(Setpoint(position=(0.0, 0.0, math.nan)))  # z: nothing
+    assert not input_valid(Setpoint(position=(0.0, math.nan, 0.0), velocity=(math.nan, 0.0, 0.0)))
+    v = Vehicle()
+    x0, y0, z0 = v.position
+    no_z = position_target(IGN_Z | IGN_VEL | IGN_ACC | IGN_YAW_RATE, pos=(x0 + 5.0, y0, 0.0))
+    v.enter_offboard(no_z)
+    v.fly(1.5, no_z)
+    assert max(abs(c) for c in v.velocity) < 0.1  # PX4's failsafe setpoint: stop
+    assert v.position[2] == pytest.approx(z0, abs=0.1)
+
+
+def test_body_ned_velocity_turns_with_the_heading() -> None:
+    v = Vehicle()
+    yawed(v, math.pi / 2)  # facing east
+    forward = position_target(IGN_POS | IGN_ACC | IGN_YAW_RATE, frame=mav.MAV_FRAME_BODY_NED,
+                              pos=(9.0, 9.0, 9.0), vel=(1.0, 0.0, 0.0), yaw=math.pi / 2)
+    v.enter_offboard(forward)  # BODY_NED setpoints are an offboard stream
+    v.fly(2.0, forward)
+    vn, ve, vd = v.velocity
+    assert ve == pytest.approx(1.0, abs=0.2)  # the load's swing shows as ±0.15 m/s
+    assert abs(vn) < 0.05 and abs(vd) < 0.05
+    assert v.ap.mode == OFFBOARD and not v.ap.failsafe
+    assert v.ap.counters["act_ignored"] == 0
+
+
+def test_body_ned_acceleration_turns_with_the_attitude() -> None:
+    v = Vehicle()
+    yawed(v, math.pi / 2)
+    push = position_target(IGN_POS | IGN_VEL | IGN_YAW_RATE, frame=mav.MAV_FRAME_BODY_NED,
+                           acc=(1.0, 0.0, 0.0), yaw=math.pi / 2)
+    v.enter_offboard(push)
+    v.fly(1.5, push)
+    vn, ve, _ = v.velocity
+    assert ve == pytest.approx(1.5, abs=0.3) and abs(vn) < 0.2
+
+
+def test_unsupported_frame_and_force_are_dropped_with_a_statustext() -> None:
+    v = Vehicle()
+    offset = position_target(IGN_VEL | IGN_ACC, frame=mav.MAV_FRAME_LOCAL_OFFSET_NED)
+    force = position_target(IGN_POS | IGN_VEL | FORCE, acc=(0.0, 0.0, 1.0))
+    v.fly(1.2, offset)
+    v.fly(0.1, force)
+    assert v.texts("SET_POSITION_TARGET_LOCAL_NED frame 7 unsupported") == 300
+    assert v.texts("SET_POSITION_TARGET_LOCAL_NED force not supported") == 25
+    assert v.ap.counters["act_ignored"] == 325
+    assert v.ap.last_setpoint_time is None  # no setpoint: no offboard stream
+    assert v.command(mav.MAV_CMD_DO_SET_MODE, 1, MAIN_OFFBOARD)[0] == \
+        mav.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+# ---------------------------------------------------------------- SET_ATTITUDE_TARGET
+def test_attitude_target_flies_offboard_and_counts_for_the_loss_timer() -> None:
+    v = Vehicle()
+    roll = 0.1
+    q = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
+    hover = v.ap.params["MPC_THR_HOVER"].value
+    tilt = attitude_target(mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, q=q,
+                           thrust=hover / math.cos(roll))
+    v.enter_offboard(tilt)
+    v.fly(1.0, tilt)
+    w, x, _, _ = v.ap.plant.quaternion()
+    assert 2 * math.atan2(x, w) == pytest.approx(roll, abs=0.02)
+    assert v.velocity[1] > 0.4  # rolled right: accelerates east
+    t_last = v.ap.last_setpoint_time
+    v.fly(1.1)  # silence: the attitude stream is lost after COM_OF_LOSS_T
+    assert v.ap.mode == LAND and v.texts("offboard signal lost") == 1
+    assert v.ap.last_setpoint_time == t_last
+
+
+def test_attitude_target_body_rates_and_what_is_no_setpoint() -> None:
+    v = Vehicle()
+    ign = mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+    hover = v.ap.params["MPC_THR_HOVER"].value
+    v.send(attitude_target(ign | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE))
+    v.send(attitude_target(0, q=(0.0, 0.0, 0.0, 0.0)))
+    assert v.ap.last_setpoint_time is None  # neither attitude nor roll and pitch rates
+    spin = attitude_target(ign, rates=(0.0, 0.0, 0.5), thrust=hover)
+    v.enter_offboard(spin)
+    yaw0 = v.yaw
+    v.fly(2.0, spin)
+    assert 0.4 < v.yaw - yaw0 < 1.0
+
+
+# ---------------------------------------------------------------- failsafe
+def test_terminate_fires_once_and_keeps_offboard() -> None:
+    v = Vehicle()
+    assert v.set_param("COM_OBL_RC_ACT", 6, mav.MAV_PARAM_TYPE_INT32)
+    hold = position_target(IGN_VEL | IGN_ACC, pos=tuple(v.position))
+    v.enter_offboard(hold)
+    v.fly(3.0)
+    assert v.texts("offboard signal lost") == 1 and v.texts("Flight termination") == 1
+    assert v.ap.mode == OFFBOARD and not v.ap.armed
+    assert v.ap.system_status() == mav.MAV_STATE_FLIGHT_TERMINATION
+
+
+def test_failsafe_clears_on_disarm() -> None:
+    v = Vehicle(altitude=0.5)
+    hold = position_target(IGN_VEL | IGN_ACC, pos=tuple(v.position))
+    v.enter_offboard(hold)
+    v.fly(1.1)
+    assert v.ap.mode == LAND and v.ap.system_status() == mav.MAV_STATE_CRITICAL
+    v.fly(8.0)  # lands, disarms after COM_DISARM_LAND
+    assert not v.ap.armed and v.texts("Disarmed") == 1
+    assert v.ap.system_status() == mav.MAV_STATE_STANDBY
+
+
+def test_no_offboard_loss_while_disarmed() -> None:
+    v = Vehicle(altitude=None)  # on the ground, disarmed
+    v.enter_offboard(position_target(IGN_VEL | IGN_ACC, pos=tuple(v.position)))
+    v.fly(2.0)
+    assert v.texts("offboard signal lost") == 0
+    assert v.ap.mode == OFFBOARD and not v.ap.failsafe
+    assert v.ap.system_status() == mav.MAV_STATE_STANDBY
+
+
+# ---------------------------------------------------------------- parameters
+def test_param_set_with_another_type_is_dropped() -> None:
+    v = Vehicle()
+    assert v.set_param("COM_OF_LOSS_T", 2, mav.MAV_PARAM_TYPE_INT32) == []
+    assert v.ap.params["COM_OF_LOSS_T"].value == 1.0
+    assert v.set_param("COM_OBL_RC_ACT", 5.0, mav.MAV_PARAM_TYPE_REAL32) == []
+    assert v.ap.params["COM_OBL_RC_ACT"].value == 4
+    (echo,) = v.set_param("COM_OBL_RC_ACT", 5, mav.MAV_PARAM_TYPE_INT32)
+    assert param_float_to_int(echo.param_value) == 5
+
+
+# ---------------------------------------------------------------- commands
+def test_message_requests_and_intervals_answer_as_px4() -> None:
+    v = Vehicle()
+    C = mav
+    assert v.command(C.MAV_CMD_REQUEST_MESSAGE, 9999) == (C.MAV_RESULT_DENIED, [])
+    assert v.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) == (C.MAV_RESULT_FAILED, [])
+    hb_us = v.streams.interval_us("HEARTBEAT")
+    assert v.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAVLINK_MSG_ID_HEARTBEAT, 4000)[0] == \
+        C.MAV_RESULT_FAILED
+    att_us = v.streams.interval_us("ATTITUDE")
+    assert v.command(C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAVLINK_MSG_ID_ATTITUDE, math.nan)[0] == \
+        C.MAV_RESULT_DENIED
+    assert (v.streams.interval_us("HEARTBEAT"), v.streams.interval_us("ATTITUDE")) == \
+        (hb_us, att_us)
+    result, (reply,) = v.command(C.MAV_CMD_GET_MESSAGE_INTERVAL, 9999)
+    assert result == C.MAV_RESULT_ACCEPTED and (reply.message_id, reply.interval_us) == (9999, 0)
+
+
+def test_protocol_version_is_answered_with_a_valid_frame() -> None:
+    v = Vehicle()
+    result, (reply,) = v.command(mav.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1, target_system=0)
+    assert result == mav.MAV_RESULT_ACCEPTED
+    assert (reply.version, reply.min_version, reply.max_version) == (200, 100, 200)
+    frame = reply.pack(mav.MAVLink(None, srcSystem=SYSID, srcComponent=1))
+    assert frame[0] == mav.PROTOCOL_MARKER_V2
+    assert int.from_bytes(frame[7:10], "little") == 300
+    crc = x25crc(frame[1:-2])
+    crc.accumulate(struct.pack("B", 217))
+    assert struct.unpack("<H", frame[-2:])[0] == crc.crc
+    payload = frame[10:10 + frame[1]].ljust(22, b"\0")  # MAVLink 2 drops trailing zeros
+    assert struct.unpack("<HHH16B", payload) == (200, 100, 200, *[0] * 16)
+
+
+def test_command_targets_as_px4_evaluate_target_ok() -> None:
+    v = Vehicle(altitude=None)
+    C = mav
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1, target_system=0) == \
+        (C.MAV_RESULT_FAILED, [])
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1, target_component=50) == \
+        (C.MAV_RESULT_FAILED, [])
+    assert not v.ap.armed
+    assert v.ap.counters["wrong_target"] == 2
+    result, (version,) = v.command(C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, target_system=0,
+                                   target_component=50)
+    assert result == C.MAV_RESULT_ACCEPTED and version.get_type() == "AUTOPILOT_VERSION"
+    assert version.capabilities & C.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    assert v.send(mav.MAVLink_command_long_message(
+        SYSID + 1, 1, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)) == []
+    assert v.ap.counters["wrong_target"] == 3
+
+
+def test_arm_parameter_and_auto_sub_mode_as_px4_commander() -> None:
+    v = Vehicle(altitude=None)
+    C = mav
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, math.nan)[0] == C.MAV_RESULT_DENIED
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 2)[0] == C.MAV_RESULT_UNSUPPORTED
+    assert v.texts("Unsupported ARM_DISARM param: 2.000") == 1
+    assert not v.ap.armed
+    mode = v.ap.mode
+    assert v.command(C.MAV_CMD_DO_SET_MODE, 1, MAIN_AUTO, 0)[0] == C.MAV_RESULT_UNSUPPORTED
+    assert v.command(C.MAV_CMD_DO_SET_MODE, 1, MAIN_AUTO, 1)[0] == \
+        C.MAV_RESULT_TEMPORARILY_REJECTED
+    assert v.texts("Unsupported auto mode") == 1
+    assert v.ap.mode == mode
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_ACCEPTED
