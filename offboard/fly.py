@@ -237,9 +237,13 @@ def format_summary(s: dict) -> str:
         return f"{100 * v:.2f} cm" if math.isfinite(v) else "n/a"
 
     thrust = f"{s['min_thrust_n']:.2f} N" if math.isfinite(s["min_thrust_n"]) else "n/a"
+    if s["offboard_s"] < s["metrics_from_s"]:
+        window = "none after the transient (OFFBOARD ended first)"
+    else:
+        window = f"RMS {cm(s['rms_error_m'])}, max {cm(s['max_error_m'])}"
     return (f"OFFBOARD {s['offboard_s']:.1f} s, {s['steps']} steps; from "
-            f"{s['metrics_from_s']:.1f} s on: load error RMS {cm(s['rms_error_m'])}, "
-            f"max {cm(s['max_error_m'])} (whole OFFBOARD: {cm(s['max_error_all_m'])})\n"
+            f"{s['metrics_from_s']:.1f} s on: load error {window} "
+            f"(whole OFFBOARD: max {cm(s['max_error_all_m'])})\n"
             f"max cable angle {s['max_cable_angle_deg']:.1f} deg, motor saturation "
             f"{s['saturated_pct']:.1f} % of steps, min thrust {thrust}, "
             f"degraded steps {s['degraded_steps']}, singular steps {s['singular_steps']}")

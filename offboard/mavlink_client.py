@@ -518,11 +518,7 @@ class MavlinkClient:
         while self.tel.sysid == 0:
             if time.monotonic() > deadline:
                 raise FlightError(f"no autopilot heartbeat within {timeout:.0f} s")
-            # ask for one at once (a simulator paused in lockstep would send it only later)
-            self.link.send(mavlink.MAVLink_command_long_message(
-                0, AUTOPILOT_COMPID, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
-            self.poll(0.2)
+            self.poll(0.2)  # sends our own heartbeat; the autopilot's comes at 1 Hz
         self.target_system = self.tel.sysid
         self.link.mav.srcSystem = self.tel.sysid
         self.log.write("event", self.tel.t, text=f"autopilot system {self.tel.sysid} found")

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from offboard.flight_log import FlightLog, read_log
+from offboard.fly import format_summary, summarize
 from offboard.mavlink_client import (
     ActuatorOutput,
     FlightError,
@@ -196,6 +197,17 @@ def test_stopped_mid_flight_leaves_no_simulator(tmp_path: Path, how: str) -> Non
     assert any(r["kind"] == "event" and r["text"] == "abort: SIGTERM" for r in records)
     assert any(r["kind"] == "event" and r["text"] == "phase done" for r in records)
     assert records[-1]["kind"] == "summary" and records[-1]["status"] == 143
+
+
+def test_summary_of_a_flight_shorter_than_the_transient_says_so() -> None:
+    steps = [{"kind": "step", "phase": "offboard", "tau": 0.004 * k, "err": 1e-4 * k,
+              "u": [17.0, 0, 0, 0], "x": [0.0] * 16, "cable_angle": 0.0, "sat": False,
+              "degraded": False, "singular": False} for k in range(250)]
+    text = format_summary(summarize(steps, metrics_from=3.0))
+    assert "none after the transient (OFFBOARD ended first)" in text
+    assert "max 2.49 cm" in text and "RMS" not in text
+    text = format_summary(summarize(steps, metrics_from=0.5))
+    assert "RMS" in text and "none after" not in text
 
 
 def test_connect_urls() -> None:
