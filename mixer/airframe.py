@@ -62,6 +62,9 @@ class Airframe:
     body: Body = field(default_factory=Body)
     rotors: Rotors = field(default_factory=Rotors)
     source: str = "<defaults>"
+    # PX4 parameter defaults of this airframe, as a PX4 airframe file's ``param set-default``
+    # lines (the simulator's autopilot checks the names): (name, value) pairs
+    px4_params: tuple[tuple[str, float], ...] = ()
 
 
 # (section, key) -> (target, attribute, kind); kind: "pos" > 0, "nonneg" >= 0, "vec3pos", "str"
@@ -125,9 +128,13 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe
     name = data.get("name", "unnamed")
     if not isinstance(name, str):
         raise AirframeError(f"name: expected a string, got {name!r}")
-    sections = {s for s, _ in _SCHEMA}
+    sections = {s for s, _ in _SCHEMA} | {"px4"}
+    px4_params: tuple[tuple[str, float], ...] = ()
     for section, content in data.items():
         if section == "name":
+            continue
+        if section == "px4" and isinstance(content, dict):
+            px4_params = _px4_params(content)
             continue
         if section not in sections:
             known = ", ".join(sorted(sections))
@@ -145,7 +152,19 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe
     if r.pwm_max <= r.pwm_min:
         raise AirframeError(
             f"rotors.pwm_max: must exceed rotors.pwm_min ({r.pwm_min}), got {r.pwm_max}")
-    return Airframe(name=name, body=Body(**body), rotors=r, source=source)
+    return Airframe(name=name, body=Body(**body), rotors=r, source=source,
+                    px4_params=px4_params)
+
+
+def _px4_params(table: dict[str, Any]) -> tuple[tuple[str, float], ...]:
+    """The ``[px4]`` table: PX4 parameter names (at most 16 characters, upper case) to finite
+    numbers."""
+    out = []
+    for key, value in table.items():
+        if not (0 < len(key) <= 16 and key == key.upper() and key.replace("_", "").isalnum()):
+            raise AirframeError(f"px4.{key}: not a PX4 parameter name (upper case, <= 16 chars)")
+        out.append((key, _number(f"px4.{key}", value)))
+    return tuple(out)
 
 
 def load_airframe(path: str | Path | None = None) -> Airframe:

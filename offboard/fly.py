@@ -419,8 +419,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     # everything built so far lives for the whole flight: keep it out of the garbage
     # collector's scans, which would otherwise stall the control loop now and then
     gc.freeze()
+
+    def sim_running() -> None:
+        if proc is not None and proc.poll() is not None:
+            raise FlightError(_sim_exit(proc, out / "sim.log"))
+
     try:
-        client.connect(SIM_START_S)
+        client.connect(SIM_START_S, sim_running)
         start = start_point(kind, target)
         home = client.tel.home
         load_z = float(start[2]) if start is not None else float(home[2]) - 1.5
@@ -432,10 +437,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if progress.shown:
             sys.stderr.write("\n")
         print(f"sls fly: aborted: {exc}", file=sys.stderr)
-        if proc is not None and proc.poll() is not None:
-            lines = (out / "sim.log").read_text(errors="replace").strip().splitlines()
-            print(f"sls fly: the simulator exited ({proc.returncode})"
-                  + (f": {lines[-1]}" if lines else ""), file=sys.stderr)
+        if proc is not None and proc.poll() is not None and not str(exc).startswith("the sim"):
+            print(f"sls fly: {_sim_exit(proc, out / 'sim.log')}", file=sys.stderr)
         if client.tel.sysid and client.abort(str(exc)):
             print("sls fly: the autopilot landed and disarmed", file=sys.stderr)
     except (KeyboardInterrupt, Signalled) as exc:
@@ -459,6 +462,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _report(out, log, guidance, status, ns.no_plots)
     finally:
         log.close()
+
+
+def _sim_exit(proc: subprocess.Popen, log_path: Path) -> str:
+    """How the embedded simulator ended: its exit status and the last line it wrote."""
+    lines = log_path.read_text(errors="replace").strip().splitlines()
+    return f"the simulator exited ({proc.returncode})" + (f": {lines[-1]}" if lines else "")
 
 
 def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidance,

@@ -511,11 +511,15 @@ class MavlinkClient:
             raise FlightError(f"{what} refused: MAV_RESULT {result}{why}")
 
     # ------------------------------------------------------------------ set-up
-    def connect(self, timeout: float = 15.0) -> None:
+    def connect(self, timeout: float = 15.0, check: Callable[[], None] | None = None) -> None:
         """Wait for the autopilot's heartbeat, set the message intervals, get the home
-        position and a first state (kicking a lockstep clock with keep-alives)."""
+        position and a first state (kicking a lockstep clock with keep-alives). ``check`` is
+        called while waiting for the heartbeat and may raise :class:`FlightError` (e.g. when
+        the simulator's process has exited)."""
         deadline = time.monotonic() + timeout
         while self.tel.sysid == 0:
+            if check is not None:
+                check()
             if time.monotonic() > deadline:
                 raise FlightError(f"no autopilot heartbeat within {timeout:.0f} s")
             self.poll(0.2)  # sends our own heartbeat; the autopilot's comes at 1 Hz

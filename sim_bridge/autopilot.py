@@ -272,6 +272,15 @@ class Autopilot:
         })
         for name in self._counter_values():
             p[name] = Param(0, _I, writable=False)
+        for name, value in self.airframe.px4_params:  # the airframe's own defaults, as in PX4
+            param = p.get(name)
+            if param is None or not param.writable:
+                raise ValueError(f"{self.airframe.source}: px4.{name}: not a settable parameter "
+                                 "of the emulated autopilot (PARAM_REQUEST_LIST lists them)")
+            if not param.lo <= value <= param.hi:
+                raise ValueError(f"{self.airframe.source}: px4.{name}: {value:g} is outside "
+                                 f"[{param.lo:g}, {param.hi:g}]")
+            param.value = int(value) if param.ptype == _I else value
         return p
 
     def _counter_values(self) -> dict[str, int]:

@@ -110,6 +110,19 @@ def test_bad_argument_is_one_line(tmp_path: Path, args: list[str]) -> None:
     assert not (tmp_path / "flight.jsonl").exists() or read_log(tmp_path / "flight.jsonl")
 
 
+def test_simulator_refusing_the_airframe_is_one_line_at_once(tmp_path: Path) -> None:
+    """The embedded simulator exits on a [px4] parameter it does not have: sls fly says why
+    in one line, without waiting out the connect timeout."""
+    airframe = tmp_path / "af.toml"
+    airframe.write_text("[px4]\nNO_SUCH_PARAM = 1.0\n")
+    start = time.monotonic()
+    res = _fly(tmp_path, "--airframe", str(airframe), "--no-plots", timeout=60)
+    assert time.monotonic() - start < 15.0
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "px4.NO_SUCH_PARAM" in lines[0], res.stderr
+
+
 def test_autopilot_killed_mid_flight(tmp_path: Path) -> None:
     """The simulator dies in OFFBOARD: the client aborts, exits 1, and the log parses."""
     log = tmp_path / "flight.jsonl"

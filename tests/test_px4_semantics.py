@@ -354,3 +354,54 @@ def test_arm_parameter_and_auto_sub_mode_as_px4_commander() -> None:
     assert v.texts("Unsupported auto mode") == 1
     assert v.ap.mode == mode
     assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_ACCEPTED
+
+
+def _yaw(q) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@pytest.mark.parametrize("packaged_gains", [True, False])
+def test_heading_step_settles_without_large_overshoot(packaged_gains: bool) -> None:
+    """A 0.5 rad heading step in OFFBOARD overshoots by under 15 % with the packaged airframe's
+    yaw-rate gains; PX4's defaults on this airframe overshoot by over 40 %."""
+    v = Vehicle()
+    if not packaged_gains:
+        for name, value in (("MC_YAWRATE_P", 0.2), ("MC_YAWRATE_I", 0.1)):
+            v.set_param(name, value, mav.MAV_PARAM_TYPE_REAL32)
+    p = [float(c) for c in v.ap.plant.vehicle_position()]
+    hold_at = lambda yaw: mav.MAVLink_set_position_target_local_ned_message(  # noqa: E731
+        0, SYSID, 1, mav.MAV_FRAME_LOCAL_NED, IGN_VEL | IGN_ACC | IGN_YAW_RATE, *p,
+        0, 0, 0, 0, 0, 0, yaw, 0)
+    v.enter_offboard(hold_at(0.0))
+    step = hold_at(0.5)
+    yaws = []
+    for _ in range(round(4.0 / TICK)):
+        v.send(step)
+        v.ap.tick()
+        yaws.append(_yaw(v.ap.plant.state.quaternion))
+    overshoot = (max(yaws) - 0.5) / 0.5
+    if packaged_gains:
+        assert overshoot < 0.15 and abs(yaws[-1] - 0.5) < 0.01
+    else:
+        assert overshoot > 0.4
+
+
+def test_airframe_px4_table_sets_parameter_defaults(tmp_path) -> None:
+    """An airframe's [px4] table sets the autopilot's parameter defaults; a name the emulator
+    does not know, a read-only one or a value out of range is refused naming it."""
+    from mixer.airframe import AirframeError, airframe_from_dict
+
+    ap = Autopilot(airframe_from_dict({"px4": {"MC_YAWRATE_P": 0.7, "COM_OBL_RC_ACT": 5}}))
+    assert ap.params["MC_YAWRATE_P"].value == 0.7 and ap.params["COM_OBL_RC_ACT"].value == 5
+    assert Autopilot(AF).params["MC_YAWRATE_P"].value == dict(AF.px4_params)["MC_YAWRATE_P"]
+    for table, part in (({"NO_SUCH_PARAM": 1.0}, "px4.NO_SUCH_PARAM"),
+                        ({"SLS_MASS_Q": 2.0}, "px4.SLS_MASS_Q"),
+                        ({"COM_OBL_RC_ACT": 9}, "outside")):
+        with pytest.raises(ValueError, match=part):
+            Autopilot(airframe_from_dict({"px4": table}))
+    for table, part in (({"mc_yawrate_p": 1.0}, "px4.mc_yawrate_p"),
+                        ({"MC_YAWRATE_P": "fast"}, "px4.MC_YAWRATE_P"),
+                        ({"MC_YAWRATE_P": math.inf}, "px4.MC_YAWRATE_P")):
+        with pytest.raises(AirframeError, match=part):
+            airframe_from_dict({"px4": table})
