@@ -40,8 +40,12 @@ class SitlSimulator:
     def __init__(self, airframe: Airframe, *, port: int, rate_hz: float = 250.0,
                  physics_rate_hz: float = 1000.0, options=None, host: str = LOCALHOST) -> None:
         self.plant = SlungLoadPlant(airframe, physics_rate_hz=physics_rate_hz)
-        if options is not None and options.start == "airborne":
-            self.plant.reset_hover((0.0, 0.0, -options.load_altitude))
+        if options is not None:  # where the vehicle starts (PX4 takes home from its GPS there)
+            north, east = options.position
+            if options.start == "airborne":
+                self.plant.reset_hover((north, east, -options.load_altitude), options.yaw)
+            else:
+                self.plant.reset_landed((north, east), options.yaw)
         self.wind = np.zeros(3) if options is None else np.asarray(options.wind, float)
         self.dt = 1.0 / rate_hz
         self.motors = np.zeros(4)

@@ -71,3 +71,23 @@ def test_sitl_cli_binds_the_instance_port_and_stops_on_sigterm() -> None:
     finally:
         proc.terminate()
         assert proc.wait(10) == 0
+
+
+def test_start_position_and_heading_place_the_vehicle() -> None:
+    """--position/--heading under --sitl: the plant starts there, landed or airborne."""
+    import math
+
+    from sim_bridge.autopilot import StartOptions
+
+    for start in ("landed", "airborne"):
+        opts = StartOptions(start=start, position=(5.0, -3.0), yaw=math.radians(90.0))
+        sim = SitlSimulator(load_airframe(), port=0, options=opts)
+        try:
+            s = sim.plant.state
+            assert s.vehicle_position[:2] == pytest.approx([5.0, -3.0])
+            w, x, y, z = s.quaternion
+            assert math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) == pytest.approx(
+                math.pi / 2)
+        finally:
+            sim.stop = True
+            sim.serve()  # returns at once, closing the listening socket
