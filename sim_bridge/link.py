@@ -187,6 +187,8 @@ class Endpoint:
                 c.bad_data += 1
                 return []
             c.bad_signature += p.signing.badsig_count + p.signing.reject_count - sig_before
+            if len(p.buf) > p.buf_index:  # a frame torn at the datagram's end: never completed
+                c.bad_data += 1
         good = []
         for m in parsed:
             kind = m.get_type()

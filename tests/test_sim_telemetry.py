@@ -305,3 +305,27 @@ def test_a_non_finite_message_interval_is_denied_and_changes_nothing() -> None:
         ack = ap.handle(cmd, streams)[0][0]
         assert ack.result == mav.MAV_RESULT_DENIED
         assert streams.interval_us("ATTITUDE") == 50_000
+
+
+def test_a_frame_torn_at_the_datagram_end_is_counted() -> None:
+    """A datagram of one whole frame and the start of another: the whole one is taken, the torn
+    one counted as bad data (UDP never completes it)."""
+    import socket
+
+    from sim_bridge.link import Endpoint, mavlink
+
+    ep = Endpoint("test", 0, 9, 1)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        enc = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+        whole = bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(enc))
+        torn = bytes(mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_XY_P", -1).pack(enc))
+        tx.sendto(whole + torn[:9], ep.sock.getsockname())
+        ep.sock.settimeout(2.0)
+        ep.sock.setblocking(True)
+        msgs = ep.receive_datagram()
+        assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+        assert ep.counters.bad_data == 1 and ep.counters.messages == 1
+    finally:
+        tx.close()
+        ep.close()
