@@ -14,8 +14,8 @@ UDP, the log lines of the samples and the command) and the rest (the step's log 
 step's reference, bookkeeping). The timers cost about a microsecond each, so that flight is
 slower than the others. Both processes get a core each once they have started (``--no-pin``:
 left to the scheduler; ``--one-core``: both on the same core, where their polling must give way
-to each other). After each flight, the time of a fixed pure-Python loop tells how fast the
-machine runs Python then: on a shared virtual machine it drifts, and the speed-up with it.
+to each other). On a shared virtual machine the speed drifts by a factor of two and more over
+minutes, every part of the split with it: compare splits, not single speed-ups.
 """
 
 from __future__ import annotations
@@ -152,17 +152,6 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) ->
             "client_cpu": (c1 - c0) / n, "sim_cpu": (s1 - s0) / n}
 
 
-def python_speed() -> float:
-    """Seconds a fixed pure-Python loop takes now: how fast this machine runs Python at the
-    moment (a shared virtual machine drifts by a factor of two and more over minutes), to
-    read the speed-ups against."""
-    t0 = time.perf_counter()
-    s = 0
-    for i in range(3_000_000):
-        s += i * i
-    return time.perf_counter() - t0
-
-
 def main(argv: list[str] | None = None) -> int:
     """Fly ``--repeat`` times and print the speed-ups, then the per-cycle split of one more."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -182,8 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         r = fly_once(ns, airframe, None)
         speeds.append(r["speed"])
         print(f"flight {i + 1}: {r['sim_s']:.2f} s simulated in {r['wall_s']:.2f} s wall: "
-              f"{r['speed']:.1f}x real time ({1e6 * r['wall_s'] / r['cycles']:.1f} us per cycle); "
-              f"Python loop {python_speed():.2f} s", flush=True)
+              f"{r['speed']:.1f}x real time ({1e6 * r['wall_s'] / r['cycles']:.1f} us per cycle)",
+              flush=True)
     print(f"controller {ns.controller}, control rate {ns.rate:g} Hz, lockstep: median "
           f"{statistics.median(speeds):.1f}x, best {max(speeds):.1f}x real time "
           f"({len(speeds)} flights; 20x = {1e6 / ns.rate / 20:.0f} us per cycle)")
