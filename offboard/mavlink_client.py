@@ -259,24 +259,22 @@ class Telemetry:
     sysid: int = 0
     autopilot_wall: float = -math.inf  # wall clock of the latest autopilot message, s
     heartbeat_t: float = math.nan  # autopilot clock (latest load sample) at the heartbeat, s
-    custom_mode: int = 0
+    custom_mode: int = 0  # of the latest heartbeat; set with set_custom_mode
+    mode: tuple[int, int] = (0, 0)  # PX4 (main, sub) mode of custom_mode
+    mode_name: str = "mode(0, 0)"  # readable flight mode
     armed: bool = False
     landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
     home: np.ndarray | None = None
     home_amsl: float = math.nan
     acks: dict[int, int] = field(default_factory=dict)
 
-    @property
-    def mode(self) -> tuple[int, int]:
-        """PX4 (main, sub) mode of the latest heartbeat."""
-        main = (self.custom_mode >> 16) & 0xFF
-        sub = (self.custom_mode >> 24) & 0xFF if main == MAIN_AUTO else 0
-        return main, sub
-
-    @property
-    def mode_name(self) -> str:
-        """Readable flight mode."""
-        return MODE_NAMES.get(self.mode, f"mode{self.mode}")
+    def set_custom_mode(self, custom_mode: int) -> None:
+        """Take a heartbeat's PX4 custom mode, with its (main, sub) mode and name (read on
+        every control step, so worked out once here)."""
+        main = (custom_mode >> 16) & 0xFF
+        sub = (custom_mode >> 24) & 0xFF if main == MAIN_AUTO else 0
+        self.custom_mode, self.mode = custom_mode, (main, sub)
+        self.mode_name = MODE_NAMES.get(self.mode, f"mode{self.mode}")
 
     def has_state(self) -> bool:
         """A load sample and a vehicle sample have both arrived."""
@@ -437,7 +435,7 @@ class MavlinkClient:
                 return False
             tel.sysid = msg.get_srcSystem()
             tel.heartbeat_t = t
-            tel.custom_mode = msg.custom_mode
+            tel.set_custom_mode(msg.custom_mode)
             tel.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.log.write("tel", t, msg=kind, mode=tel.mode_name, armed=tel.armed,
                            custom_mode=msg.custom_mode, system_status=msg.system_status)
