@@ -91,8 +91,9 @@ def _instrument(timer: Timer, link: UdpLink, client: MavlinkClient, guidance: An
     guidance.output.send = timer.wrap("send", guidance.output.send)
 
 
-def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) -> dict:
-    """One flight; the OFFBOARD phase's figures (and the timer's totals when given)."""
+def fly_once(ns: argparse.Namespace, airframe: Airframe, make: Any, timer: Timer | None) -> dict:
+    """One flight with the controller constructor ``make`` (None: cascaded); the OFFBOARD
+    phase's figures (and the timer's totals when given)."""
     out = Path(tempfile.mkdtemp(prefix="bench-flight-"))
     os.sched_setaffinity(0, CPUS)  # the simulator inherits it: both see every core at start
     link = UdpLink(("127.0.0.1", 0), None)
@@ -102,10 +103,9 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, timer: Timer | None) ->
     log = FlightLog(out / "flight.jsonl")
     client = MavlinkClient(link, log, airframe.body.L, ns.rate)
     plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
-    if ns.controller == "cascaded":
+    if make is None:
         guidance = fly.CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
     else:
-        make = fly.controller_factory(ns.controller, airframe, ns.rate)
         guidance = fly.MotorGuidance(make, plan, airframe, ActuatorOutput(client))
     if timer is not None:
         _instrument(timer, link, client, guidance)
@@ -166,9 +166,12 @@ def main(argv: list[str] | None = None) -> int:
                      help="both processes on the same core")
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
+    # before any simulator starts, as sls fly does: on a new machine this derives the law
+    make = (None if ns.controller == "cascaded"
+            else fly.controller_factory(ns.controller, airframe, ns.rate))
     speeds = []
     for i in range(max(1, ns.repeat)):
-        r = fly_once(ns, airframe, None)
+        r = fly_once(ns, airframe, make, None)
         speeds.append(r["speed"])
         print(f"flight {i + 1}: {r['sim_s']:.2f} s simulated in {r['wall_s']:.2f} s wall: "
               f"{r['speed']:.1f}x real time ({1e6 * r['wall_s'] / r['cycles']:.1f} us per cycle)",
@@ -177,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{statistics.median(speeds):.1f}x, best {max(speeds):.1f}x real time "
           f"({len(speeds)} flights; 20x = {1e6 / ns.rate / 20:.0f} us per cycle)")
     timer = Timer()
-    r = fly_once(ns, airframe, timer)
+    r = fly_once(ns, airframe, make, timer)
     n, wall = r["cycles"], r["wall_s"]
     parts = dict(timer.total)
     parts["receive"] -= parts["wait"]  # receive's own work: recvfrom and pymavlink parsing
