@@ -1,27 +1,31 @@
 """Instructions per lockstep control cycle: a cost that does not drift with the machine.
 
-Run:  .venv/bin/python benchmarks/bench_instructions.py [--cycles 250]
+Run:  .venv/bin/python benchmarks/bench_instructions.py [--cycles 1000]
 
 Wall-clock speed-ups on a shared virtual machine swing by a factor of two and more within
 minutes (``bench_flight.py``); instruction counts do not. This flies what ``sls fly`` flies (DEA,
-figure-8, 250 Hz) against the emulated autopilot in one process: whenever the client waits for a
-sample, the emulator first handles what the client sent, as ``sls sim --lockstep`` would on its
-own core (and ticks once if nothing did, as it free-runs when the client is silent). The flight
-runs twice under valgrind's callgrind with figure-8 durations ``--cycles`` control periods
-apart; the difference of the two instruction totals over the difference of their OFFBOARD steps
-is the cost of one control cycle, client and simulator together, without the start-up. The same
-is done for the simulator alone (``bench_sim_tick.py``'s tick), which gives the client's share.
-Needs valgrind (Debian package ``valgrind``); takes a few minutes.
+figure-8 of ``--cycles`` control periods, 250 Hz) against the emulated autopilot in one process:
+whenever the client waits for a sample, the emulator first handles what the client sent, as
+``sls sim --lockstep`` would on its own core (and ticks once if nothing did, as it free-runs when
+the client is silent). The flight runs under valgrind's callgrind with collection switched on
+only for the OFFBOARD phase (callgrind's client request, from a two-line helper that gcc builds
+from valgrind's own header), so start-up, take-off and landing do not count: the total over
+the OFFBOARD steps is the cost of one control cycle, client and simulator together. The same
+is done for ``--cycles`` ticks of the simulator alone (``bench_sim_tick.py``'s tick), which
+gives the client's share. Needs valgrind and gcc; takes a few minutes.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import os
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from mixer.airframe import load_airframe
@@ -34,11 +38,20 @@ from sim_bridge.link import LOCALHOST, Endpoint
 from sim_bridge.telemetry import StreamTable
 
 RATE_HZ = 250.0
-BASE_S = 1.0  # figure-8 seconds of the shorter flight
+# callgrind's client request (a no-op outside valgrind): collection on/off around the phase
+HELPER_C = ("#include <valgrind/callgrind.h>\n"
+            "void toggle_collect(void) { CALLGRIND_TOGGLE_COLLECT; }\n")
 
 
-def fly_in_process(figure8_s: float) -> int:
-    """One flight of client and emulator in this process; the OFFBOARD steps flown."""
+def _toggle(helper: str) -> Callable[[], None]:
+    """The helper library's ``toggle_collect``."""
+    return ctypes.CDLL(helper).toggle_collect
+
+
+def fly_in_process(figure8_s: float, helper: str) -> int:
+    """One flight of client and emulator in this process, collecting only its OFFBOARD phase;
+    the OFFBOARD steps flown."""
+    toggle = _toggle(helper)
     airframe = load_airframe(None)
     tick = 1.0 / RATE_HZ
     ap = Autopilot(airframe, sysid=1, tick=tick)
@@ -58,11 +71,21 @@ def fly_in_process(figure8_s: float) -> int:
     steps = [0]
 
     def count(t: float, mode: str, rec: dict) -> None:
-        steps[0] += client.phase == "offboard"
+        if client.phase == "offboard":
+            if steps[0] == 0:
+                toggle()  # on: from the first OFFBOARD command sent
+            steps[0] += 1
 
     with tempfile.TemporaryDirectory(prefix="bench-instructions-") as out:
         log = FlightLog(Path(out) / "flight.jsonl")
         client = MavlinkClient(link, log, airframe.body.L, RATE_HZ)
+        land = client.land
+
+        def land_uncounted() -> None:
+            toggle()  # off: the hand-back to the autopilot
+            land()
+
+        client.land = land_uncounted
         plan = lambda p0, yaw: fly.make_plan("figure8", None, figure8_s, p0, yaw)  # noqa: E731
         guidance = fly.MotorGuidance(fly.controller_factory("dea", airframe, RATE_HZ), plan,
                                      airframe, ActuatorOutput(client))
@@ -78,64 +101,84 @@ def fly_in_process(figure8_s: float) -> int:
     return steps[0]
 
 
-def simulator_ticks(ticks: int) -> int:
-    """``ticks`` lockstep ticks of the emulator alone, as ``bench_sim_tick.py`` times them."""
+def simulator_ticks(ticks: int, helper: str) -> int:
+    """``ticks`` lockstep ticks of the emulator alone, as ``bench_sim_tick.py`` times them,
+    collecting only the ticks."""
+    toggle = _toggle(helper)
     sys.path.insert(0, str(Path(__file__).parent))
     import bench_sim_tick as b
 
     runner, ep, client, hover = b.setup(RATE_HZ, 1000.0, False)
     frames = [client.pack(b.actuator_target([w + 1e-4 * ((i + k) % 7 - 3)
                                              for k, w in enumerate(hover)])) for i in range(64)]
+    toggle()
     for i in range(ticks):
         client.sock.sendto(frames[i % 64], client.remote)
         b.serve(runner, ep)
         client.drain()
+    toggle()
     return ticks
 
 
-def _callgrind(args: list[str]) -> tuple[int, int]:
-    """(instructions, the child's count) of this script run with ``args`` under callgrind."""
-    cmd = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
-           __file__, *args]
-    res = subprocess.run(cmd, capture_output=True, text=True)
+def build_helper(directory: Path) -> str:
+    """Compile :data:`HELPER_C` into a shared library in ``directory``; its path."""
+    src, lib = directory / "toggle.c", directory / "toggle.so"
+    src.write_text(HELPER_C)
+    res = subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-o", str(lib), str(src)],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        why = (res.stderr.strip().splitlines() or ["no output"])[0]
+        raise SystemExit(f"bench_instructions: cannot build the callgrind helper: {why}")
+    return str(lib)
+
+
+def per_cycle(kind: str, size: float, helper: str) -> float:
+    """Instructions per cycle of ``kind`` (``flight``: figure-8 seconds; ``sim``: ticks),
+    counted by callgrind over the collected phase only."""
+    cmd = ["valgrind", "--tool=callgrind", "--collect-atstart=no",
+           "--callgrind-out-file=/dev/null", sys.executable, __file__, f"--{kind}", repr(size),
+           "--helper", helper]
+    # a fixed string hash: one run-to-run difference (dict and set layouts) fewer
+    res = subprocess.run(cmd, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONHASHSEED": "0"})
     found = re.search(r"Collected : (\d+)", res.stderr)
     if res.returncode != 0 or found is None:
         tail = res.stderr.strip().splitlines()[-1:] or ["no output"]
         raise SystemExit(f"bench_instructions: the run under valgrind failed: {tail[0]}")
-    return int(found.group(1)), int(res.stdout.split()[-1])
-
-
-def _per_cycle(kind: str, a: float, b: float) -> float:
-    """Instructions per cycle from two runs of ``kind`` with sizes ``a`` < ``b``."""
-    (i1, n1), (i2, n2) = (_callgrind([f"--{kind}", repr(v)]) for v in (a, b))
-    if n2 <= n1:
-        raise SystemExit(f"bench_instructions: {kind}: no more cycles in the longer run")
-    return (i2 - i1) / (n2 - n1)
+    cycles = int(res.stdout.split()[-1])
+    if cycles <= 0:
+        raise SystemExit(f"bench_instructions: {kind}: no cycles were counted")
+    return int(found.group(1)) / cycles
 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the instructions per control cycle: all, the simulator's, the client's."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cycles", type=int, default=250, help="cycles between the two runs")
+    ap.add_argument("--cycles", type=int, default=1000,
+                    help="figure-8 control periods (and simulator ticks) counted")
     ap.add_argument("--flight", type=float, help=argparse.SUPPRESS)  # child: figure-8 seconds
     ap.add_argument("--sim", type=float, help=argparse.SUPPRESS)  # child: simulator ticks
+    ap.add_argument("--helper", help=argparse.SUPPRESS)  # child: the toggle library
     ns = ap.parse_args(argv)
     if ns.flight is not None:
-        print(fly_in_process(ns.flight))
+        print(fly_in_process(ns.flight, ns.helper))
         return 0
     if ns.sim is not None:
-        print(simulator_ticks(int(ns.sim)))
+        print(simulator_ticks(int(ns.sim), ns.helper))
         return 0
-    if shutil.which("valgrind") is None:
-        print("bench_instructions: needs valgrind (apt-get install valgrind)", file=sys.stderr)
-        return 2
+    for tool in ("valgrind", "gcc"):
+        if shutil.which(tool) is None:
+            print(f"bench_instructions: needs {tool} (apt-get install {tool})", file=sys.stderr)
+            return 2
     if ns.cycles < 10:
         print("bench_instructions: --cycles must be >= 10", file=sys.stderr)
         return 2
-    total = _per_cycle("flight", BASE_S, BASE_S + ns.cycles / RATE_HZ)
-    sim = _per_cycle("sim", 200, 200 + ns.cycles)
+    with tempfile.TemporaryDirectory(prefix="bench-instructions-") as build:
+        helper = build_helper(Path(build))
+        total = per_cycle("flight", ns.cycles / RATE_HZ, helper)
+        sim = per_cycle("sim", ns.cycles, helper)
     print(f"control at {RATE_HZ:g} Hz, DEA figure-8, lockstep; instructions per control cycle "
-          f"(callgrind, {ns.cycles} cycles):")
+          f"(callgrind, OFFBOARD phase and {ns.cycles} simulator ticks):")
     print(f"  client and simulator  {total / 1e3:8.1f} k")
     print(f"  simulator (tick)      {sim / 1e3:8.1f} k")
     print(f"  client                {(total - sim) / 1e3:8.1f} k")
