@@ -87,7 +87,7 @@ def _instrument(timer: Timer, link: UdpLink, client: MavlinkClient, guidance: An
             return type("Timed", (), {"__call__": lambda self, t, x: timed(t, x),
                                       "reset": lambda self, t, x: ctrl.reset(t, x)})()
         guidance._make = make_timed
-        guidance.mixer.inverse = timer.wrap("mixer", guidance.mixer.inverse)
+        guidance.mixer.commands = timer.wrap("mixer", guidance.mixer.commands)
     guidance.output.send = timer.wrap("send", guidance.output.send)
 
 

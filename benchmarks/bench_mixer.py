@@ -2,8 +2,9 @@
 
 Run:  .venv/bin/python benchmarks/bench_mixer.py [--calls 20000]
 
-Prints the median wall time per call of ``Mixer.inverse`` (a request inside the envelope and one
-that saturates) and of ``Mixer.forward``.
+Prints the median wall time per call of ``Mixer.inverse`` and ``Mixer.commands`` (its W̃ and
+saturation flag alone, what a flight calls each step), each for a request inside the envelope and
+one that saturates, and of ``Mixer.forward``.
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     W = m.inverse(inside).W
     for name, fn in (("inverse, inside the envelope", lambda: m.inverse(inside)),
                      ("inverse, saturating", lambda: m.inverse(saturating)),
+                     ("commands, inside the envelope", lambda: m.commands(inside)),
+                     ("commands, saturating", lambda: m.commands(saturating)),
                      ("forward", lambda: m.forward(W))):
         print(f"{name:<30} {median_us(fn, ns.calls):6.2f} us")
     return 0

@@ -147,18 +147,10 @@ class Mixer:
         """PWM pulse widths, µs (4,), for normalized commands W̃ (4,)."""
         return self.pwm_min + np.asarray(W, dtype=float) * self.pwm_span
 
-    def inverse(self, u: np.ndarray) -> MixResult:
-        """Commands W̃ for a requested [ū, τ1, τ2, τ3] (4,), desaturated as documented.
-
-        Four motors: the arithmetic runs on plain floats (numpy only for the result arrays).
-        """
-        u0, u1, u2, u3 = u.tolist() if type(u) is np.ndarray else (float(v) for v in u)
-        if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
-                and math.isfinite(u3)):
-            W = np.zeros(4)
-            achieved = self.forward(W)
-            return MixResult(W, self.pwm(W), achieved, achieved - np.array([u0, u1, u2, u3]),
-                             True, True, 0.0, 0.0, 0.0)
+    def _desaturated(self, u0: float, u1: float, u2: float, u3: float
+                     ) -> tuple[list[float], float, float, float]:
+        """y = W̃² (4,) for a finite request, desaturated (see :func:`inverse`), and what it
+        kept of the request: the thrust, the factor of (τ1, τ2) and the factor of τ3."""
         # 1. Thrust: clipped to what four rotors can give, never traded for torque.
         thrust = min(max(u0, 0.0), self.thrust_max)
         # 2. Roll/pitch: the largest common scale s of (τ1, τ2) for which some yaw scale
@@ -169,15 +161,38 @@ class Mixer:
         cols = self._columns
         y = [a_t * thrust + (a_r * u1 + a_p * u2) * c + a_y * t3 for a_t, a_r, a_p, a_y in cols]
         if min(y) >= -_EPS and max(y) <= 1.0 + _EPS:  # reachable as requested
-            s = t = 1.0
             y = [v if 0.0 <= v <= 1.0 else min(max(v, 0.0), 1.0) for v in y]
-        else:
-            base = [a_t * thrust for a_t, _, _, _ in cols]
-            d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]
-            e = [a_y * t3 for _, _, _, a_y in cols]
-            s, t = _desaturate(base, d, e)
-            y = [min(max(b + s * di + t * ei, 0.0), 1.0) for b, di, ei in zip(base, d, e,
-                                                                               strict=True)]
+            return y, thrust, c, t3 / u3 if u3 != 0.0 else 1.0
+        base = [a_t * thrust for a_t, _, _, _ in cols]
+        d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]
+        e = [a_y * t3 for _, _, _, a_y in cols]
+        s, t = _desaturate(base, d, e)
+        y = [min(max(b + s * di + t * ei, 0.0), 1.0) for b, di, ei in zip(base, d, e, strict=True)]
+        return y, thrust, s * c, t * t3 / u3 if u3 != 0.0 else 1.0
+
+    def commands(self, u: np.ndarray | list[float]) -> tuple[list[float], bool]:
+        """The commands W̃ (4 floats in [0, 1]) for [ū, τ1, τ2, τ3] and whether the request
+        was saturated: :meth:`inverse`'s ``W`` and ``saturated`` alone, the per-step path of
+        a flight (nothing but plain floats). NaN or inf anywhere gives all motors 0."""
+        u0, u1, u2, u3 = u.tolist() if type(u) is np.ndarray else (float(v) for v in u)
+        if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
+                and math.isfinite(u3)):
+            return [0.0, 0.0, 0.0, 0.0], True
+        y, thrust, rp_scale, yaw_scale = self._desaturated(u0, u1, u2, u3)
+        return (list(map(math.sqrt, y)),
+                thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0)
+
+    def inverse(self, u: np.ndarray) -> MixResult:
+        """Commands W̃ for a requested [ū, τ1, τ2, τ3] (4,), desaturated as documented, with
+        what they achieve (see :class:`MixResult`)."""
+        u0, u1, u2, u3 = u.tolist() if type(u) is np.ndarray else (float(v) for v in u)
+        if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
+                and math.isfinite(u3)):
+            W = np.zeros(4)
+            achieved = self.forward(W)
+            return MixResult(W, self.pwm(W), achieved, achieved - np.array([u0, u1, u2, u3]),
+                             True, True, 0.0, 0.0, 0.0)
+        y, thrust, rp_scale, yaw_scale = self._desaturated(u0, u1, u2, u3)
         y0, y1, y2, y3 = y
         w0, w1, w2, w3 = W = list(map(math.sqrt, y))
         (a0, a1, a2, a3) = achieved = [r0 * y0 + r1 * y1 + r2 * y2 + r3 * y3
@@ -187,12 +202,10 @@ class Mixer:
         rows = np.array([*W, pwm_min + w0 * span, pwm_min + w1 * span, pwm_min + w2 * span,
                          pwm_min + w3 * span, *achieved, a0 - u0, a1 - u1, a2 - u2,
                          a3 - u3]).reshape(4, 4)
-        rp_scale = s * c
-        yaw_scale = t * t3 / u3 if u3 != 0.0 else 1.0
         thrust_scale = thrust / u0 if u0 != 0.0 else 1.0
         saturated = thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0
         return MixResult(rows[0], rows[1], rows[2], rows[3], saturated, False, thrust_scale,
-                         rp_scale if n > 0.0 else 1.0, yaw_scale)
+                         rp_scale if math.hypot(u1, u2) > 0.0 else 1.0, yaw_scale)
 
 
 @lru_cache(maxsize=32)

@@ -145,15 +145,19 @@ class MotorGuidance:
         """Evaluate the reference at ``tau`` ahead of its step."""
         self.traj(tau)
 
-    def step(self, tau: float, est: Estimate) -> dict:
+    def step(self, tau: float, est: Estimate) -> list[float]:
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
         out = self.ctrl(tau, est.x)
-        mix = self.mixer.inverse(out.u)
+        W, sat = self.mixer.commands(out.u)
+        self._last = (tau, est, out, W, sat)
+        return W
+
+    def record(self) -> dict:
+        tau, est, out, W, sat = self._last
         ref = self.traj(tau)[:, 0].tolist()
-        return {"command": mix.W, "ref": ref, "err": _distance(est.x, ref),
-                "u": out.u, "W": mix.W, "sat": bool(mix.saturated),
-                "degraded": bool(out.degraded or est.singular), "status": out.status}
+        return {"ref": ref, "err": _distance(est.x, ref), "u": out.u, "W": W, "sat": sat,
+                "degraded": out.degraded or est.singular, "status": out.status}
 
 
 class CascadedGuidance:
@@ -172,12 +176,16 @@ class CascadedGuidance:
     def prepare(self, tau: float) -> None:
         """Nothing to prepare: the autopilot's controller does the work."""
 
-    def step(self, tau: float, est: Estimate) -> dict:
+    def step(self, tau: float, est: Estimate) -> np.ndarray:
         r = self.plan.traj(tau)
         sp = np.concatenate([r[:3, 0] - [0.0, 0.0, self.L], r[:3, 1], r[:3, 2], r[3:, 0]])
-        ref = r[:, 0].tolist()
-        return {"command": sp, "ref": ref, "err": _distance(est.x, ref),
-                "setpoint": sp, "sat": False, "degraded": bool(est.singular), "status": ""}
+        self._last = (r[:, 0].tolist(), est, sp)
+        return sp
+
+    def record(self) -> dict:
+        ref, est, sp = self._last
+        return {"ref": ref, "err": _distance(est.x, ref), "setpoint": sp, "sat": False,
+                "degraded": bool(est.singular), "status": ""}
 
 
 def controller_factory(name: str, airframe: Airframe,

@@ -31,9 +31,9 @@ import os
 import select
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -299,12 +299,18 @@ class ActuatorOutput:
     def __init__(self, client: MavlinkClient) -> None:
         self.client = client
 
-    def send(self, command: np.ndarray) -> None:
-        """Send W̃ (4,)."""
-        W = (command if type(command) is np.ndarray else np.asarray(command, dtype=float))
-        W = W.reshape(4).tolist()
-        if not (math.isfinite(sum(W)) and min(W) >= -1e-6 and max(W) <= 1 + 1e-6):
-            raise FlightError(f"refusing to send motor commands {np.array(W)}")
+    def send(self, command: Sequence[float] | np.ndarray) -> None:
+        """Send W̃ (4,): a list of 4 floats (the mixer's) or any array-like of 4 numbers."""
+        if type(command) is list and len(command) == 4:
+            W = command
+        else:
+            W = np.asarray(command, dtype=float).reshape(4).tolist()
+        try:
+            ok = math.isfinite(sum(W)) and min(W) >= -1e-6 and max(W) <= 1 + 1e-6
+        except TypeError:  # not numbers
+            ok = False
+        if not ok:
+            raise FlightError(f"refusing to send motor commands {W}")
         if min(W) < 0.0 or max(W) > 1.0:
             W = [min(max(w, 0.0), 1.0) for w in W]
         c = self.client
@@ -339,10 +345,13 @@ class Guidance(Protocol):
     def start(self, est: Estimate) -> None:
         """Fix the reference from the state when the pre-stream begins."""
 
-    def step(self, tau: float, est: Estimate) -> dict:
+    def step(self, tau: float, est: Estimate) -> Any:
         """One control step at reference time ``tau`` (s since OFFBOARD; 0 while
-        pre-streaming): what to send (``command``, for ``output``) and to log (``err`` (m),
-        ``ref`` (4,) at least)."""
+        pre-streaming): the command for ``output`` (nothing more, it goes out at once)."""
+
+    def record(self) -> dict:
+        """What to log of the latest step, worked out after its command was sent: ``err``
+        (m) and ``ref`` (4,) at least."""
 
     def prepare(self, tau: float) -> None:
         """Work for the step expected at reference time ``tau`` that needs no measurement
@@ -635,10 +644,10 @@ class MavlinkClient:
         """One control step; the command goes out first, the bookkeeping (log, progress, the
         reference for ``next_tau``) overlaps the autopilot's work on the next sample."""
         est = self.estimate()
-        rec = guidance.step(tau, est)
-        cmd = rec.pop("command")
+        cmd = guidance.step(tau, est)
         guidance.output.send(cmd)
         self._resend = lambda: guidance.output.send(cmd)
+        rec = guidance.record()
         self.log.record("step", self.tel.t, phase=self.phase, tau=tau, x=est.x,
                        cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
                        mode=self.tel.mode_name, **rec)

@@ -241,9 +241,13 @@ def test_output_stages_never_send_bad_commands(tmp_path: Path) -> None:
         with FlightLog(tmp_path / "log.jsonl") as log:
             client = MavlinkClient(link, log, cable_length=1.0)
             motors, position = ActuatorOutput(client), PositionTargetOutput(client)
-            for bad in ([0.5, math.nan, 0.5, 0.5], [0.5, 0.5, 1.2, 0.5], [-0.1, 0, 0, 0]):
-                with pytest.raises(FlightError):
-                    motors.send(np.array(bad))
+            for bad in ([0.5, math.nan, 0.5, 0.5], [0.5, 0.5, 1.2, 0.5], [-0.1, 0.0, 0.0, 0.0],
+                        [0.5, math.inf, -math.inf, 0.5]):
+                for form in (np.array(bad), bad):  # the mixer's lists and arrays alike
+                    with pytest.raises(FlightError):
+                        motors.send(form)
+            with pytest.raises(FlightError):
+                motors.send(["0.5", 0.5, 0.5, 0.5])
             with pytest.raises(FlightError):
                 position.send(np.full(10, math.inf))
             motors.send(np.array([0.1, 0.2, 0.3, 1.0 + 1e-9]))

@@ -111,6 +111,24 @@ def test_output_always_finite_and_in_range():
         assert res.nonfinite_input == (not np.all(np.isfinite(u)))
 
 
+def test_commands_are_the_inverse_without_its_arrays():
+    # the flight's per-step path must give exactly what inverse() gives, saturating or not
+    m = mixer_for(ROTORS)
+    rng = np.random.default_rng(5)
+    specials = [np.nan, np.inf, 0.0, 1e308]
+    saturated = 0
+    for _ in range(3000):
+        u = np.array([16.0, 0.0, 0.0, 0.0]) + rng.normal(size=4) * [6.0, 0.8, 0.8, 0.1]
+        if rng.random() < 0.1:
+            u[rng.integers(0, 4)] = specials[rng.integers(0, len(specials))]
+        W, sat = m.commands(u)
+        res = m.inverse(u)
+        assert type(W) is list and len(W) == 4
+        assert res.W.tolist() == W and res.saturated == sat
+        saturated += sat
+    assert 300 < saturated < 2700  # both branches exercised
+
+
 @pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [16, np.inf, 0, 0], [16, 0, 0, -np.inf]])
 def test_nonfinite_request_stops_motors(bad):
     res = inverse(bad, ROTORS)
