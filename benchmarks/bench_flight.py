@@ -9,10 +9,11 @@ and prints, for each OFFBOARD phase, simulated seconds per wall-clock second (th
 real time), then their median and best. One more flight, with timers around the client's parts,
 gives the mean wall time per control cycle split into the wait for the next sample (the
 simulator's tick and the UDP hops while the client is idle) and the client's own work: receive
-and parse the datagrams (pymavlink), telemetry bookkeeping, estimation, law, mixer, send (encode,
-UDP, the log lines of the samples and the command) and the rest (the step's log line, the next
-step's reference, bookkeeping). The timers cost about a microsecond each, so that flight is
-slower than the others. Both processes get a core each once they have started (``--no-pin``:
+and parse the datagrams (mavcodec, pymavlink), telemetry bookkeeping, estimation, law, mixer,
+send (encode, UDP, the log lines of the samples and the command) and the rest (the step's log
+line, the next step's reference, bookkeeping). The timers cost about a microsecond each, so that
+flight is slower than the others. Both processes get a core each once they have started
+(``--no-pin``:
 left to the scheduler; ``--one-core``: both on the same core, where their polling must give way
 to each other). On a shared virtual machine the speed drifts by a factor of two and more over
 minutes, every part of the split with it: compare splits, not single speed-ups.
@@ -37,7 +38,7 @@ from offboard.flight_log import FlightLog
 from offboard.mavlink_client import ActuatorOutput, MavlinkClient, PositionTargetOutput, UdpLink
 
 NAMES = {"wait": "wait for the sample (simulator tick, UDP)",
-         "receive": "receive + parse (pymavlink)", "telemetry": "telemetry bookkeeping",
+         "receive": "receive + parse (recvfrom, decode)", "telemetry": "telemetry bookkeeping",
          "estimate": "estimate x16", "law": "law", "mixer": "mixer",
          "send": "send (encode, UDP, log lines)", "other": "other (step log, next reference)"}
 

@@ -41,6 +41,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from mavcodec import Codec  # noqa: E402
 from offboard.estimation import Estimate, estimate, rotate  # noqa: E402
 from offboard.flight_log import FlightLog  # noqa: E402
 from offboard.tlog import Tlog  # noqa: E402
@@ -71,6 +72,10 @@ SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this spe
 SETTLE_S = 1.0  # ... for this long (simulated s)
 
 _UNUSED_CONTROLS = [0.0] * 4  # controls[4..7] of SET_ACTUATOR_CONTROL_TARGET
+#: What goes over the link every control step, framed by :mod:`mavcodec` (the rest by pymavlink).
+_CODEC = Codec([mavlink.MAVLink_odometry_message,
+                mavlink.MAVLink_set_actuator_control_target_message,
+                mavlink.MAVLink_set_position_target_local_ned_message])
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
@@ -94,7 +99,8 @@ def parse_url(url: str) -> tuple[str, str, int]:
 
 class UdpLink:
     """One UDP MAVLink 2 link: binds ``bind`` and sends to ``remote`` (or, listening, to the
-    latest sender). Each datagram is parsed on its own."""
+    latest sender). Each datagram is parsed on its own. The per-step messages are framed by
+    :mod:`mavcodec`, everything else by pymavlink."""
 
     def __init__(self, bind: tuple[str, int], remote: tuple[str, int] | None,
                  sysid: int = 1) -> None:
@@ -135,7 +141,7 @@ class UdpLink:
         if self.remote is None:
             return
         mav = self.mav
-        buf = msg.pack(mav)
+        buf = _CODEC.pack(msg, mav)
         mav.seq = (mav.seq + 1) & 0xFF
         try:  # noqa: SIM105 (per cycle: cheaper than contextlib.suppress)
             self.sock.sendto(buf, self.remote)
@@ -183,8 +189,9 @@ class UdpLink:
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The valid messages of one datagram. A datagram of whole MAVLink 2 frames (what PX4
-        and the emulator send) is cut at the frame lengths and each frame decoded by
-        pymavlink; anything else goes through pymavlink's byte-stream parser."""
+        and the emulator send) is cut at the frame lengths and each frame decoded (the
+        per-step types by :mod:`mavcodec` as named-tuple records, the others by pymavlink);
+        anything else goes through pymavlink's byte-stream parser."""
         p = self._rx
         frames = _frames(data)
         if frames is None:
@@ -201,14 +208,19 @@ class UdpLink:
                     self.tlog.frame(m.get_msgbuf())
             return good
         good, spans = [], []
+        fast = _CODEC.decode if p.signing.secret_key is None else None  # pymavlink verifies
         for span in frames:
-            try:
-                m = p.decode(bytearray(data[span[0]:span[1]]))
-            except mavlink.MAVError:
-                continue
-            if not isinstance(m, mavlink.MAVLink_unknown):
-                good.append(m)
-                spans.append(span)
+            frame = data[span[0]:span[1]]
+            m = fast(frame) if fast is not None else None
+            if m is None:
+                try:
+                    m = p.decode(bytearray(frame))
+                except mavlink.MAVError:
+                    continue
+                if isinstance(m, mavlink.MAVLink_unknown):
+                    continue
+            good.append(m)
+            spans.append(span)
         if self.tlog is not None:
             self.tlog.frames(data, spans)
         return good

@@ -20,6 +20,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from mavcodec import Codec  # noqa: E402
+
 OFFBOARD_BIND_PORT = 14580
 OFFBOARD_REMOTE_PORT = 14540
 GCS_BIND_PORT = 18570
@@ -34,6 +36,14 @@ _MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and checksum of a MAVLink 2 frame
 _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+#: What goes over the link every tick, framed by :mod:`mavcodec` (the rest by pymavlink): the
+#: offboard commands in, the telemetry streams out.
+CODEC = Codec([mavlink.MAVLink_set_actuator_control_target_message,
+               mavlink.MAVLink_set_position_target_local_ned_message,
+               mavlink.MAVLink_odometry_message, mavlink.MAVLink_attitude_message,
+               mavlink.MAVLink_attitude_quaternion_message,
+               mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_highres_imu_message,
+               mavlink.MAVLink_global_position_int_message])
 
 
 @dataclass
@@ -162,8 +172,12 @@ class Endpoint:
         flags = data[2] if n > 2 else 0
         if (n > 2 and data[0] == _MARKER_V2 and not flags & ~_IFLAG_SIGNED
                 and n == _FRAME_OVERHEAD + data[1] + (_SIGNATURE_LEN if flags else 0)):
-            # exactly one MAVLink 2 frame (the usual datagram): decoded as parse_buffer would,
-            # without its byte-stream bookkeeping
+            # exactly one MAVLink 2 frame (the usual datagram): a per-tick command decoded by
+            # mavcodec unless the link verifies signatures, else as parse_buffer would, without
+            # its byte-stream bookkeeping
+            if self._key is None and (m := CODEC.decode(data)) is not None:
+                c.messages += 1
+                return [m]
             signing = p.signing if self._key is not None else None
             if signing is not None:
                 sig_before = signing.badsig_count + signing.reject_count
@@ -207,7 +221,7 @@ class Endpoint:
     def send(self, msg: mavlink.MAVLink_message, compid: int = 1) -> None:
         """Encode ``msg`` as component ``compid`` and send it to the current peer."""
         enc = self._encoders.get(compid) or self.encoder(compid)
-        buf = msg.pack(enc)
+        buf = CODEC.pack(msg, enc)
         enc.seq = (enc.seq + 1) % 256
         self._sendto(buf)
 
@@ -218,7 +232,7 @@ class Endpoint:
         size = 0
         for msg, compid in items:
             enc = self._encoders.get(compid) or self.encoder(compid)
-            buf = msg.pack(enc)
+            buf = CODEC.pack(msg, enc)
             enc.seq = (enc.seq + 1) % 256
             if frames and size + len(buf) > BATCH_BYTES:
                 self._sendto(b"".join(frames))
