@@ -13,10 +13,9 @@ and parse the datagrams (mavcodec, pymavlink), telemetry bookkeeping, estimation
 send (encode, UDP, the log lines of the samples and the command) and the rest (the step's log
 line, the next step's reference, bookkeeping). The timers cost about a microsecond each, so that
 flight is slower than the others. Both processes get a core each once they have started
-(``--no-pin``:
-left to the scheduler; ``--one-core``: both on the same core, where their polling must give way
-to each other). On a shared virtual machine the speed drifts by a factor of two and more over
-minutes, every part of the split with it: compare splits, not single speed-ups.
+(``--no-pin``: left to the scheduler; ``--one-core``: both on the same core, where their polling
+must give way to each other). On a shared virtual machine the speed drifts by a factor of two
+and more over minutes, every part of the split with it: compare splits, not single speed-ups.
 """
 
 from __future__ import annotations
