@@ -6,7 +6,7 @@ checksum objects and walk every field in Python, which costs several times what 
 :class:`Codec` frames and unframes those types directly. Everything it knows comes from
 pymavlink's generated dialect: each message class's id, ``crc_extra``, wire layout (``unpacker``,
 the payload's struct format in wire order, with ``orders`` and ``lengths`` mapping it to the
-declared fields) and the checksum (pymavlink's ``x25crc``, CRC-16/MCRF4XX). Its frames are byte for
+declared fields) and the checksum (pymavlink's CRC-16/MCRF4XX). Its frames are byte for
 byte what pymavlink packs and its records hold what pymavlink decodes; the tests hold it to that
 both ways.
 
@@ -22,26 +22,45 @@ from __future__ import annotations
 import struct
 from collections import namedtuple
 from collections.abc import Iterable
+from functools import cache
 from operator import itemgetter
 from typing import Any
 
-from pymavlink.generator.mavcrc import x25crc
+from pymavlink.generator import mavcrc
 
 _MARKER_V2 = 0xFD
 _HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id (24 bit)
 _CRC = struct.Struct("<H")
 _HEADER_LEN, _CRC_LEN = 10, 2
+_MCRF4XX = mavcrc.mcrf4xx  # pymavlink's compiled CRC (from fastcrc), None without it
+
+
+def _checksum(data: bytes, extra: bytes) -> int:
+    """The MAVLink checksum (CRC-16/MCRF4XX) of ``data`` followed by the ``crc_extra`` byte, as
+    pymavlink's ``x25crc`` computes it."""
+    if _MCRF4XX is not None:
+        return _MCRF4XX(data + extra, 0xFFFF)
+    crc = mavcrc.x25crc(data)
+    crc.accumulate(extra)
+    return crc.crc
+
+
 #: Names a record adds after the message's own fields.
 HEADER_FIELDS = ("src_system", "src_component", "seq")
 
 
-def _record_type(cls: type) -> type:
-    """A named tuple of the fields of message class ``cls`` (declared order; arrays as tuples)
-    and :data:`HEADER_FIELDS`, with the part of pymavlink's message interface that reads them."""
+@cache
+def record_type(cls: type) -> type:
+    """The record of pymavlink message class ``cls``: a named tuple of its fields (declared
+    order; arrays as tuples) and :data:`HEADER_FIELDS` (0 by default: a record built to be sent
+    takes them from the sender), with the part of pymavlink's message interface that reads them.
+    :meth:`Codec.decode` returns records; :meth:`Codec.pack` takes them as well as pymavlink's
+    messages (cheaper to build)."""
     clash = set(HEADER_FIELDS) & set(cls.fieldnames)
     if clash:
         raise ValueError(f"{cls.msgname} has fields named {sorted(clash)}")
-    base = namedtuple(cls.msgname, [*cls.fieldnames, *HEADER_FIELDS])
+    base = namedtuple(cls.msgname, [*cls.fieldnames, *HEADER_FIELDS],
+                      defaults=(0,) * len(HEADER_FIELDS))
     name, msg_id = cls.msgname, cls.id
 
     def get_type(self: Any) -> str:
@@ -86,7 +105,8 @@ class _Layout:
             self.wire[k] = (name, n)
         get = itemgetter(*items)
         self.fields = get if len(items) > 1 else lambda t: (get(t),)
-        self.record = _record_type(cls)
+        self.record = record_type(cls)
+        self.n_fields = len(cls.fieldnames)
 
     def payload(self, msg: Any) -> bytes:
         """The payload of message ``msg`` in wire order, trailing zero bytes cut as MAVLink 2
@@ -105,22 +125,27 @@ class Codec:
     ``MAVLink_*_message`` classes, none with text fields); see the module docstring."""
 
     def __init__(self, classes: Iterable[type]) -> None:
-        self._by_class = {cls: _Layout(cls) for cls in classes}
-        self._by_id = {lay.id: lay for lay in self._by_class.values()}
+        layouts = [_Layout(cls) for cls in classes]
+        self._by_class = {lay.cls: lay for lay in layouts}
+        self._by_type = {**self._by_class, **{lay.record: lay for lay in layouts}}
+        self._by_id = {lay.id: lay for lay in layouts}
 
     def pack(self, msg: Any, mav: Any) -> bytes:
-        """The frame of ``msg`` as pymavlink's ``msg.pack(mav)`` gives it: sequence number and
-        ids from ``mav`` (a pymavlink ``MAVLink``; as with ``pack``, the caller advances
-        ``mav.seq``). Signing links and other types go through pymavlink itself."""
-        lay = self._by_class.get(type(msg))
-        if lay is None or mav.signing.sign_outgoing:
+        """The frame of ``msg`` (a pymavlink message or a record) as pymavlink's
+        ``msg.pack(mav)`` gives it: sequence number and ids from ``mav`` (a pymavlink
+        ``MAVLink``; as with ``pack``, the caller advances ``mav.seq``). Signing links and other
+        types go through pymavlink itself."""
+        lay = self._by_type.get(type(msg))
+        if lay is None:
+            return msg.pack(mav)
+        if mav.signing.sign_outgoing:
+            if type(msg) is lay.record:
+                msg = lay.cls(*msg[:lay.n_fields])
             return msg.pack(mav)
         payload = lay.payload(msg)
         frame = _HEADER.pack(_MARKER_V2, len(payload), 0, 0, mav.seq, mav.srcSystem,
                              mav.srcComponent, lay.id & 0xFFFF, lay.id >> 16) + payload
-        crc = x25crc(frame[1:])
-        crc.accumulate(lay.extra)
-        return frame + _CRC.pack(crc.crc)
+        return frame + _CRC.pack(_checksum(frame[1:], lay.extra))
 
     def decode(self, frame: bytes) -> Any | None:
         """The record of one whole MAVLink 2 frame of a known type (unsigned, length and
@@ -131,9 +156,7 @@ class Codec:
         lay = self._by_id.get(frame[7] | frame[8] << 8 | frame[9] << 16)
         if lay is None or n != _HEADER_LEN + _CRC_LEN + frame[1]:
             return None
-        crc = x25crc(frame[1:-_CRC_LEN])
-        crc.accumulate(lay.extra)
-        if crc.crc != frame[-2] | frame[-1] << 8:
+        if _checksum(frame[1:-_CRC_LEN], lay.extra) != frame[-2] | frame[-1] << 8:
             return None
         payload = frame[_HEADER_LEN:-_CRC_LEN]
         size = lay.struct.size

@@ -17,8 +17,10 @@ import numpy as np
 
 from mixer.airframe import Body
 
+_FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (identity is the cheap test)
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, slots=True)
 class ControlOutput:
     """One control decision.
 
@@ -33,7 +35,7 @@ class ControlOutput:
 
     def __post_init__(self) -> None:
         u = self.u
-        if type(u) is not np.ndarray or u.dtype != np.float64 or u.shape != (4,):
+        if type(u) is not np.ndarray or u.dtype is not _FLOAT64 or u.shape != (4,):
             u = np.array(u, dtype=float).reshape(4)
         values = u.tolist()
         # a finite sum proves every entry finite; otherwise look at each (overflow)

@@ -18,8 +18,8 @@ import math
 from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from math import comb
-from operator import mul
 from typing import Protocol
 
 import numpy as np
@@ -79,9 +79,10 @@ def _blend_coefficients() -> list[np.ndarray]:
     return out
 
 
-# lowest power first, as plain floats
-_BLEND = [tuple(float(v) for v in c) for c in _blend_coefficients()]
-_DEGREE = len(_BLEND[0]) - 1
+# row k: the power-series coefficients of sigma^(k), lowest power first (zero-padded)
+_BLEND = np.array([np.pad(c, (0, 2 * ORDER + 2 - len(c))) for c in _blend_coefficients()])
+_POWERS = np.arange(_BLEND.shape[1])
+_ORDERS = np.arange(ORDER + 1)
 _REST = (0.0,) * ORDER
 
 
@@ -92,16 +93,13 @@ def _blend_values(t: float, duration: float) -> list[float]:
         return [1.0, *_REST]
     if not s > 0.0:
         return [0.0, *_REST]
-    powers = [1.0]
-    for _ in range(_DEGREE):
-        powers.append(powers[-1] * s)
-    inv = 1.0 / duration
-    scale = 1.0
-    out = []
-    for coeffs in _BLEND:  # map stops at each derivative's own degree
-        out.append(sum(map(mul, coeffs, powers)) * scale)
-        scale *= inv
-    return out
+    return (_scaled_blend(duration) @ s**_POWERS).tolist()
+
+
+@lru_cache(maxsize=64)
+def _scaled_blend(duration: float) -> np.ndarray:
+    """Row k: the coefficients of d^k/dt^k sigma(t / T) in powers of t / T (T = ``duration``)."""
+    return _BLEND * (duration ** -_ORDERS.astype(float))[:, None]
 
 
 def blend(t: float, duration: float) -> np.ndarray:
@@ -117,19 +115,17 @@ def _sine(t: float, omega: float) -> list[float]:
     return [s, omega * c, -w2 * s, -w3 * c, w4 * s, w4 * omega * c, -w4 * w2 * s]
 
 
-_BINOMIAL = tuple(tuple(float(comb(k, j)) for j in range(k + 1)) for k in range(ORDER + 1))
+# Leibniz' rule (a b)^(k) = sum_m C(k, m) a^(k-m) b^(m): the binomials, and which derivative of
+# a each (k, m) takes (index ORDER + 1: a zero, for m > k)
+_BINOMIAL = np.array([[comb(k, m) for m in range(ORDER + 1)] for k in range(ORDER + 1)], float)
+_SHIFT = np.array([[k - m if m <= k else ORDER + 1 for m in range(ORDER + 1)]
+                   for k in range(ORDER + 1)])
 
 
-def _leibniz_weights(a: list[float]) -> list[list[float]]:
-    """Row k: C(k, j) a^(j), j = 0..k — the factor ``a``'s share of Leibniz' rule."""
-    return [list(map(mul, row, a)) for row in _BINOMIAL]  # map stops at j = k
-
-
-def _product(weights: list[list[float]], b: list[float]) -> list[float]:
-    """Derivatives (7 floats) of a product a b from the weights of ``a``
-    (:func:`_leibniz_weights`) and the derivatives of ``b``:
-    (a b)^(k) = sum_j C(k, j) a^(j) b^(k-j)."""
-    return [sum(map(mul, wk, b[k::-1])) for k, wk in enumerate(weights)]
+def _leibniz_matrix(a: list[float]) -> np.ndarray:
+    """P (7, 7) with (a b)^(k) = sum_m P[k, m] b^(m): multiplying by ``a`` (7 derivatives) as
+    a linear map on the derivatives of b."""
+    return _BINOMIAL * np.array([*a, 0.0])[_SHIFT]
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -233,14 +229,14 @@ class Figure8:
     def __call__(self, t: float) -> np.ndarray:
         t = _time(t)
         faded = self.ramp > 0.0 and t < self.ramp  # fading in (or not yet started)
-        r = _leibniz_weights(_blend_values(t, self.ramp)) if faded else None
+        r = _leibniz_matrix(_blend_values(t, self.ramp)) if faded else None
         waves: dict[float, list[float]] = {}  # n1 and n3 share their frequency
         flat = []
         for c, a, omega in self._axes:
             wave = waves.get(omega)
             if wave is None:
                 wave = _sine(t, omega)
-                waves[omega] = wave = _product(r, wave) if faded else wave
+                waves[omega] = wave = (r @ wave).tolist() if faded else wave
             row = [a * v for v in wave]
             row[0] += c
             flat += row

@@ -16,7 +16,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+from mavcodec import record_type
 from sim_bridge.link import mavlink
 
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -150,17 +152,22 @@ def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
         s.time_boot_ms, *map(_f, s.position), *map(_f, s.velocity))
 
 
-def odometry(s: Snapshot) -> mavlink.MAVLink_message:
+# the streams sent every tick are built as mavcodec records: cheaper than pymavlink's messages,
+# the same frames
+_Odometry = record_type(mavlink.MAVLink_odometry_message)
+
+
+def odometry(s: Snapshot) -> tuple:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
-    return mavlink.MAVLink_odometry_message(
+    return _Odometry(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *s.position, list(s.quat), *s.body_velocity(), *s.rates, _NAN21, _NAN21, 0,
+        *s.position, tuple(s.quat), *s.body_velocity(), *s.rates, _NAN21, _NAN21, 0,
         mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
 
-def payload_odometry(s: Snapshot) -> mavlink.MAVLink_message:
+def payload_odometry(s: Snapshot) -> tuple:
     """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
-    return mavlink.MAVLink_odometry_message(
+    return _Odometry(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
         *s.load_position, _NAN4, *s.load_velocity, math.nan, math.nan, math.nan, _NAN21, _NAN21,
         0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
@@ -232,7 +239,8 @@ def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
         [cell] * _CELLS + [65535] * 6, -1, -1, -1, int(round(s.battery_remaining * 100)))
 
 
-Encoder = Callable[[Snapshot], mavlink.MAVLink_message]
+#: Snapshot -> message: a pymavlink message, or a mavcodec record for the per-tick streams
+Encoder = Callable[[Snapshot], Any]
 
 # stream name -> (message id, source component, encoder)
 ENCODERS: dict[str, tuple[int, int, Encoder]] = {

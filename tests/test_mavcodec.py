@@ -13,7 +13,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from mavcodec import Codec  # noqa: E402
+from mavcodec import Codec, record_type  # noqa: E402
 from offboard.mavlink_client import _CODEC as CLIENT_CODEC  # noqa: E402
 from sim_bridge.link import CODEC as SIM_CODEC  # noqa: E402
 
@@ -69,6 +69,22 @@ def test_frames_are_pymavlinks_byte_for_byte(cls: type) -> None:
         assert frame == msg.pack(enc)
         cut += frame[1] < cls.unpacker.size
     assert cut > 0  # some payloads had their zero tail cut
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.msgname)
+def test_records_pack_as_the_messages_they_hold(cls: type) -> None:
+    rng = random.Random(cls.id + 2)
+    for _ in range(100):
+        msg, enc = random_message(cls, rng), encoder(rng)
+        rec = record_type(cls)(*(getattr(msg, n) for n in cls.fieldnames))
+        assert CODEC.pack(rec, enc) == msg.pack(enc)
+    key = bytes(range(32))  # a signing link: pymavlink packs the record's message
+    enc.signing.secret_key, enc.signing.sign_outgoing, enc.signing.timestamp = key, True, 5
+    rx = mav.MAVLink(None)
+    rx.signing.secret_key = key
+    got = rx.decode(bytearray(CODEC.pack(rec, enc)))
+    want = CODEC.decode(msg.pack(mav.MAVLink(None, 1, 1)))  # the same values, through float32
+    assert all(same(getattr(got, n), getattr(want, n)) for n in cls.fieldnames)
 
 
 @pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.msgname)
@@ -155,3 +171,14 @@ def test_the_emulator_verifies_signatures_whatever_the_type() -> None:
         assert ep.counters.bad_signature + ep.counters.bad_data >= 1
     finally:
         ep.close()
+
+
+def test_the_checksum_without_fastcrc(monkeypatch: pytest.MonkeyPatch) -> None:
+    import mavcodec
+
+    msg = random_message(mav.MAVLink_odometry_message, random.Random(8))
+    frame = msg.pack(mav.MAVLink(None, 1, 1))
+    monkeypatch.setattr(mavcodec, "_MCRF4XX", None)  # pymavlink's pure-Python CRC then
+    assert CODEC.pack(msg, mav.MAVLink(None, 1, 1)) == frame
+    assert CODEC.decode(frame) is not None
+    assert CODEC.decode(frame[:-1] + bytes([frame[-1] ^ 0x80])) is None
