@@ -157,11 +157,19 @@ class Mixer:
         #    t ∈ [0, 1] fits on top of the thrust; 3. yaw: the largest t given s.
         n = math.hypot(u1, u2)
         c = self._rp_cap / n if n > self._rp_cap else 1.0
-        t3 = min(max(u3, -self._yaw_cap), self._yaw_cap)
+        cap = self._yaw_cap
+        t3 = u3 if -cap <= u3 <= cap else min(max(u3, -cap), cap)
         cols = self._columns
-        y = [a_t * thrust + (a_r * u1 + a_p * u2) * c + a_y * t3 for a_t, a_r, a_p, a_y in cols]
-        if min(y) >= -_EPS and max(y) <= 1.0 + _EPS:  # reachable as requested
-            y = [v if 0.0 <= v <= 1.0 else min(max(v, 0.0), 1.0) for v in y]
+        r1, r2 = u1 * c, u2 * c
+        (a0, b0, c0, d0), (a1, b1, c1, d1), (a2, b2, c2, d2), (a3, b3, c3, d3) = cols
+        y0 = a0 * thrust + b0 * r1 + c0 * r2 + d0 * t3
+        y1 = a1 * thrust + b1 * r1 + c1 * r2 + d1 * t3
+        y2 = a2 * thrust + b2 * r1 + c2 * r2 + d2 * t3
+        y3 = a3 * thrust + b3 * r1 + c3 * r2 + d3 * t3
+        lo, hi = -_EPS, 1.0 + _EPS
+        if lo <= y0 <= hi and lo <= y1 <= hi and lo <= y2 <= hi and lo <= y3 <= hi:
+            # reachable as requested (rounding just outside [0, 1] clipped)
+            y = [v if 0.0 <= v <= 1.0 else min(max(v, 0.0), 1.0) for v in (y0, y1, y2, y3)]
             return y, thrust, c, t3 / u3 if u3 != 0.0 else 1.0
         base = [a_t * thrust for a_t, _, _, _ in cols]
         d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]

@@ -41,7 +41,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from mavcodec import Codec  # noqa: E402
+from mavcodec import Codec, record_type  # noqa: E402
 from offboard.estimation import Estimate, estimate, rotate  # noqa: E402
 from offboard.flight_log import FlightLog  # noqa: E402
 from offboard.tlog import Tlog  # noqa: E402
@@ -71,11 +71,12 @@ LAND_TIMEOUT_S = 40.0  # simulated s
 SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this speed
 SETTLE_S = 1.0  # ... for this long (simulated s)
 
-_UNUSED_CONTROLS = [0.0] * 4  # controls[4..7] of SET_ACTUATOR_CONTROL_TARGET
+_UNUSED_CONTROLS = (0.0,) * 4  # controls[4..7] of SET_ACTUATOR_CONTROL_TARGET
 #: What goes over the link every control step, framed by :mod:`mavcodec` (the rest by pymavlink).
 _CODEC = Codec([mavlink.MAVLink_odometry_message,
                 mavlink.MAVLink_set_actuator_control_target_message,
                 mavlink.MAVLink_set_position_target_local_ned_message])
+_ActuatorTarget = record_type(mavlink.MAVLink_set_actuator_control_target_message)
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
@@ -136,8 +137,9 @@ class UdpLink:
         """The local UDP port."""
         return int(self.sock.getsockname()[1])
 
-    def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Encode and send (dropped while no peer is known)."""
+    def send(self, msg: Any) -> None:
+        """Encode and send a pymavlink message or a mavcodec record (dropped while no peer is
+        known)."""
         if self.remote is None:
             return
         mav = self.mav
@@ -326,9 +328,8 @@ class ActuatorOutput:
         if min(W) < 0.0 or max(W) > 1.0:
             W = [min(max(w, 0.0), 1.0) for w in W]
         c = self.client
-        msg = mavlink.MAVLink_set_actuator_control_target_message(
-            c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID, W + _UNUSED_CONTROLS)
-        c.link.send(msg)
+        c.link.send(_ActuatorTarget(c.time_usec(), 0, c.target_system, AUTOPILOT_COMPID,
+                                    (*W, *_UNUSED_CONTROLS)))
 
 
 class PositionTargetOutput:

@@ -67,13 +67,14 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
 
 def clamp_motor_list(W: Sequence[float] | np.ndarray) -> tuple[list[float], int]:
     """:func:`clamp_motor_commands` as a list of 4 floats (no numpy on the hot path)."""
-    if type(W) is list and len(W) == 4:
+    plain = (type(W) is list or type(W) is tuple) and len(W) == 4
+    if plain:
         w0, w1, w2, w3 = W
         if (type(w0) is type(w1) is type(w2) is type(w3) is float and 0.0 <= w0 <= 1.0
                 and 0.0 <= w1 <= 1.0 and 0.0 <= w2 <= 1.0 and 0.0 <= w3 <= 1.0):
             return [w0, w1, w2, w3], 0  # a decoded MAVLink command within range
-    if type(W) is list and len(W) == 4 and all(type(v) is float for v in W):
-        vals = W  # a decoded MAVLink command: no numpy conversion
+    if plain and all(type(v) is float for v in W):
+        vals = list(W)  # a decoded MAVLink command: no numpy conversion
     elif type(W) is np.ndarray and W.shape == (4,) and W.dtype == np.float64:
         vals = W.tolist()
     else:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mixer.airframe import Airframe, load_airframe
-from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
+from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands, clamp_motor_list
 from sim_bridge.rigid_body import compiled_taut_function
 
 AF = load_airframe()
@@ -169,9 +169,11 @@ def test_take_off_lifts_the_load_and_landing_puts_both_down() -> None:
 
 
 def test_bad_motor_commands_are_clamped_never_integrated() -> None:
-    safe, changed = clamp_motor_commands([math.nan, math.inf, -math.inf, 1.5])
-    np.testing.assert_array_equal(safe, [0.0, 1.0, 0.0, 1.0])
-    assert changed == 4
+    for bad in ([math.nan, math.inf, -math.inf, 1.5], (math.nan, math.inf, -math.inf, 1.5)):
+        safe, changed = clamp_motor_commands(bad)  # lists, and tuples as decoded records hold
+        np.testing.assert_array_equal(safe, [0.0, 1.0, 0.0, 1.0])
+        assert changed == 4
+    assert clamp_motor_list((0.25, 0.5, 0.75, 1.0)) == ([0.25, 0.5, 0.75, 1.0], 0)
     plant = SlungLoadPlant(ground_z=None)
     plant.reset_hover((0.0, 0.0, 0.0))
     for k in range(250):
