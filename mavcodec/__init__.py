@@ -81,7 +81,7 @@ def record_type(cls: type) -> type:
     return type(name, (base,), {"__slots__": (), "get_type": get_type, "get_msgId": get_msgId,
                                 "get_srcSystem": get_srcSystem,
                                 "get_srcComponent": get_srcComponent, "get_seq": get_seq,
-                                "__doc__": f"A decoded {name} (see :class:`Codec`)."})
+                                "__doc__": f"{name} as a named tuple (see :func:`record_type`)."})
 
 
 class _Layout:
@@ -129,6 +129,11 @@ class Codec:
         self._by_class = {lay.cls: lay for lay in layouts}
         self._by_type = {**self._by_class, **{lay.record: lay for lay in layouts}}
         self._by_id = {lay.id: lay for lay in layouts}
+
+    @property
+    def classes(self) -> tuple[type, ...]:
+        """The pymavlink message classes this codec frames."""
+        return tuple(self._by_class)
 
     def pack(self, msg: Any, mav: Any) -> bytes:
         """The frame of ``msg`` (a pymavlink message or a record) as pymavlink's

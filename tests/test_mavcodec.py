@@ -17,7 +17,7 @@ from mavcodec import Codec, record_type  # noqa: E402
 from offboard.mavlink_client import _CODEC as CLIENT_CODEC  # noqa: E402
 from sim_bridge.link import CODEC as SIM_CODEC  # noqa: E402
 
-CLASSES = sorted({*CLIENT_CODEC._by_class, *SIM_CODEC._by_class}, key=lambda c: c.msgname)
+CLASSES = sorted({*CLIENT_CODEC.classes, *SIM_CODEC.classes}, key=lambda c: c.msgname)
 CODEC = Codec(CLASSES)
 _INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535),
                "int16_t": (-32768, 32767), "uint32_t": (0, 2**32 - 1),
