@@ -172,7 +172,7 @@ class Mixer:
             y = [v if 0.0 <= v <= 1.0 else min(max(v, 0.0), 1.0) for v in (y0, y1, y2, y3)]
             return y, thrust, c, t3 / u3 if u3 != 0.0 else 1.0
         base = [a_t * thrust for a_t, _, _, _ in cols]
-        d = [(a_r * u1 + a_p * u2) * c for _, a_r, a_p, _ in cols]
+        d = [a_r * r1 + a_p * r2 for _, a_r, a_p, _ in cols]
         e = [a_y * t3 for _, _, _, a_y in cols]
         s, t = _desaturate(base, d, e)
         y = [min(max(b + s * di + t * ei, 0.0), 1.0) for b, di, ei in zip(base, d, e, strict=True)]
@@ -213,7 +213,7 @@ class Mixer:
         thrust_scale = thrust / u0 if u0 != 0.0 else 1.0
         saturated = thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0
         return MixResult(rows[0], rows[1], rows[2], rows[3], saturated, False, thrust_scale,
-                         rp_scale if math.hypot(u1, u2) > 0.0 else 1.0, yaw_scale)
+                         rp_scale if u1 != 0.0 or u2 != 0.0 else 1.0, yaw_scale)
 
 
 @lru_cache(maxsize=32)
