@@ -10,6 +10,10 @@ declared fields) and the checksum (pymavlink's CRC-16/MCRF4XX). Its frames are b
 byte what pymavlink packs and its records hold what pymavlink decodes; the tests hold it to that
 both ways.
 
+A reader may leave fields it never looks at undecoded (``skip``; ODOMETRY's two covariance
+arrays, 42 of its 61 numbers, for a controller that takes the pose and velocity alone): its
+records of that type hold None there.
+
 Whatever is not plain is left to pymavlink: :meth:`Codec.decode` returns None for another message
 type, a MAVLink 1 or signed frame, a length or checksum that does not fit (pymavlink then decodes,
 rejects and reports it as usual), and :meth:`Codec.pack` calls pymavlink's ``pack`` for another
@@ -19,11 +23,11 @@ Both ``offboard`` and ``sim_bridge`` use it: the two sides share the wire, and s
 
 from __future__ import annotations
 
+import re
 import struct
 from collections import namedtuple
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from functools import cache
-from operator import itemgetter
 from typing import Any
 
 from pymavlink.generator import mavcrc
@@ -84,48 +88,86 @@ def record_type(cls: type) -> type:
                                 "__doc__": f"{name} as a named tuple (see :func:`record_type`)."})
 
 
-class _Layout:
-    """One message class's wire layout, read off pymavlink's generated class."""
+def _function(name: str, source: str, scope: dict[str, Any]) -> Any:
+    """The function ``name`` defined by ``source`` in ``scope``: the field accesses of one
+    message type written out once, as :func:`collections.namedtuple` builds its ``__new__``."""
+    exec(compile(source, f"<mavcodec {name}>", "exec"), scope)
+    return scope[name]
 
-    def __init__(self, cls: type) -> None:
+
+class _Layout:
+    """One message class's wire layout, read off pymavlink's generated class, and the
+    functions that frame a record or a pymavlink message of it and decode its frames."""
+
+    def __init__(self, cls: type, skip: Iterable[str] = ()) -> None:
         if any(t == "char" for t in cls.fieldtypes):
             raise ValueError(f"{cls.msgname} has text fields, which the codec does not handle")
+        skip = set(skip)
+        if skip - set(cls.fieldnames):
+            raise ValueError(f"{cls.msgname} has no fields {sorted(skip - set(cls.fieldnames))}")
         self.cls = cls
         self.id = cls.id
         self.extra = bytes((cls.crc_extra,))
         self.struct = cls.unpacker
-        starts = [sum(cls.lengths[:k]) for k in range(len(cls.lengths))]
+        self.record = record_type(cls)
+        self.n_fields = len(cls.fieldnames)
+        # one struct token per wire field ("Q", "4f", ...); a skipped field's bytes are padding
+        tokens = re.findall(r"\d*[a-zA-Z?]", cls.unpacker.format.lstrip("<"))
+        skipped = {cls.orders[i] for i, name in enumerate(cls.fieldnames) if name in skip}
+        self.reader = struct.Struct("<" + "".join(
+            f"{struct.calcsize('<' + tok)}x" if k in skipped else tok
+            for k, tok in enumerate(tokens)))
+        starts, at = [], 0  # where each wire field's values start in the reader's tuple
+        for k, n in enumerate(cls.lengths):
+            starts.append(at)
+            at += 0 if k in skipped else n
         # declared field i sits at wire position orders[i]: one value or a run of them
-        items = []
-        self.wire: list[tuple[str, int]] = [("", 0)] * len(cls.fieldnames)
+        wire: list[tuple[int, str, int]] = [(0, "", 0)] * self.n_fields
+        fields = []
         for i, name in enumerate(cls.fieldnames):
             k = cls.orders[i]  # lengths and array_lengths are in wire order
             a, n = starts[k], cls.array_lengths[k]
-            items.append(slice(a, a + n) if n else a)
-            self.wire[k] = (name, n)
-        get = itemgetter(*items)
-        self.fields = get if len(items) > 1 else lambda t: (get(t),)
-        self.record = record_type(cls)
-        self.n_fields = len(cls.fieldnames)
-
-    def payload(self, msg: Any) -> bytes:
-        """The payload of message ``msg`` in wire order, trailing zero bytes cut as MAVLink 2
-        does (at least one byte stays)."""
-        flat: list[Any] = []
-        for name, n in self.wire:
-            if n:
-                flat += getattr(msg, name)[:n]
-            else:
-                flat.append(getattr(msg, name))
-        return self.struct.pack(*flat).rstrip(b"\0") or b"\0"
+            fields.append("None" if k in skipped else f"v[{a}:{a + n}]" if n else f"v[{a}]")
+            wire[k] = (i, name, n)
+        by_index = ", ".join(f"*m[{i}][:{n}]" if n else f"m[{i}]" for i, _, n in wire)
+        by_name = ", ".join(f"*m.{name}[:{n}]" if n else f"m.{name}" for _, name, n in wire)
+        scope = {"_pack": self.struct.pack, "_unpack": self.reader.unpack, "_new": tuple.__new__,
+                 "_R": self.record, "_head": _HEADER.pack, "_crc": _CRC.pack,
+                 "_checksum": _checksum, "_extra": self.extra}
+        frame = (f"    p = _pack({{}}).rstrip(b'\\0') or b'\\0'\n"
+                 f"    f = _head({_MARKER_V2}, len(p), 0, 0, seq, src_system, src_component, "
+                 f"{self.id & 0xFFFF}, {self.id >> 16}) + p\n"
+                 f"    return f + _crc(_checksum(f[1:], _extra))\n")
+        head = "(m, seq, src_system, src_component):\n"
+        #: the frame of a record / of a pymavlink message of this type, unsigned
+        self.frame_record = _function("frame_record", "def frame_record" + head
+                                      + frame.format(by_index), scope)
+        self.frame_message = _function("frame_message", "def frame_message" + head
+                                       + frame.format(by_name), scope)
+        size = self.struct.size
+        #: the record of a whole unsigned frame of this type, or None (length or checksum)
+        self.decode = _function(
+            "decode", "def decode(frame):\n"
+            f"    if len(frame) != {_HEADER_LEN + _CRC_LEN} + frame[1] or "
+            f"_checksum(frame[1:-{_CRC_LEN}], _extra) != frame[-2] | frame[-1] << 8:\n"
+            "        return None\n"
+            f"    p = frame[{_HEADER_LEN}:-{_CRC_LEN}]\n"
+            f"    if len(p) != {size}:  # MAVLink 2 cuts trailing zeros; a newer sender adds\n"
+            f"        p = p[:{size}] + bytes(max(0, {size} - len(p)))\n"
+            "    v = _unpack(p)\n"
+            f"    return _new(_R, ({', '.join(fields)}, frame[5], frame[6], frame[4]))\n",
+            scope)
 
 
 class Codec:
     """Pack and decode the MAVLink 2 message classes ``classes`` (pymavlink's generated
-    ``MAVLink_*_message`` classes, none with text fields); see the module docstring."""
+    ``MAVLink_*_message`` classes, none with text fields); ``skip``: per class, the names of
+    fields its decoded records leave out (None); see the module docstring."""
 
-    def __init__(self, classes: Iterable[type]) -> None:
-        layouts = [_Layout(cls) for cls in classes]
+    def __init__(self, classes: Iterable[type],
+                 skip: Mapping[type, Iterable[str]] | None = None) -> None:
+        skip = skip or {}
+        layouts = [_Layout(cls, skip.get(cls, ())) for cls in classes]
         self._by_class = {lay.cls: lay for lay in layouts}
         self._by_type = {**self._by_class, **{lay.record: lay for lay in layouts}}
         self._by_id = {lay.id: lay for lay in layouts}
@@ -147,10 +189,8 @@ class Codec:
             if type(msg) is lay.record:
                 msg = lay.cls(*msg[:lay.n_fields])
             return msg.pack(mav)
-        payload = lay.payload(msg)
-        frame = _HEADER.pack(_MARKER_V2, len(payload), 0, 0, mav.seq, mav.srcSystem,
-                             mav.srcComponent, lay.id & 0xFFFF, lay.id >> 16) + payload
-        return frame + _CRC.pack(_checksum(frame[1:], lay.extra))
+        frame = lay.frame_record if type(msg) is lay.record else lay.frame_message
+        return frame(msg, mav.seq, mav.srcSystem, mav.srcComponent)
 
     def decode(self, frame: bytes) -> Any | None:
         """The record of one whole MAVLink 2 frame of a known type (unsigned, length and
@@ -159,12 +199,4 @@ class Codec:
         if n < _HEADER_LEN + _CRC_LEN or frame[0] != _MARKER_V2 or frame[2] != 0:
             return None
         lay = self._by_id.get(frame[7] | frame[8] << 8 | frame[9] << 16)
-        if lay is None or n != _HEADER_LEN + _CRC_LEN + frame[1]:
-            return None
-        if _checksum(frame[1:-_CRC_LEN], lay.extra) != frame[-2] | frame[-1] << 8:
-            return None
-        payload = frame[_HEADER_LEN:-_CRC_LEN]
-        size = lay.struct.size
-        if len(payload) != size:  # MAVLink 2 cuts trailing zeros; a newer sender adds fields
-            payload = payload[:size] + bytes(max(0, size - len(payload)))
-        return lay.record(*lay.fields(lay.struct.unpack(payload)), frame[5], frame[6], frame[4])
+        return None if lay is None else lay.decode(frame)

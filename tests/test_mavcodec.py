@@ -182,3 +182,21 @@ def test_the_checksum_without_fastcrc(monkeypatch: pytest.MonkeyPatch) -> None:
     assert CODEC.pack(msg, mav.MAVLink(None, 1, 1)) == frame
     assert CODEC.decode(frame) is not None
     assert CODEC.decode(frame[:-1] + bytes([frame[-1] ^ 0x80])) is None
+
+
+def test_skipped_fields_are_none_and_the_rest_as_pymavlink_decodes() -> None:
+    cls = mav.MAVLink_odometry_message
+    codec = Codec([cls], skip={cls: ("pose_covariance", "velocity_covariance")})
+    rng = random.Random(11)
+    for _ in range(200):
+        msg = random_message(cls, rng)
+        frame = bytes(msg.pack(encoder(rng)))
+        want = mav.MAVLink(None).decode(bytearray(frame))
+        got = codec.decode(frame)
+        assert got.pose_covariance is None and got.velocity_covariance is None
+        for name in cls.fieldnames:
+            if "covariance" not in name:
+                assert same(getattr(got, name), getattr(want, name)), name
+        assert codec.pack(msg, mav.MAVLink(None, 1, 1)) == CODEC.pack(msg, mav.MAVLink(None, 1, 1))
+    with pytest.raises(ValueError, match="no fields"):
+        Codec([cls], skip={cls: ("covariance",)})
