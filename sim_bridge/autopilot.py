@@ -184,7 +184,8 @@ class Autopilot:
         self.sysid = sysid
         self.tick_s = tick
         self.opts = options or StartOptions()
-        self.plant = SlungLoadPlant(airframe, physics_rate_hz=physics_rate_hz)
+        self.plant = SlungLoadPlant(airframe, physics_rate_hz=physics_rate_hz,
+                                    tick=tick)
         self.link_counters: list[LinkCounters] = []
         self.statustext: list[tuple[int, str]] = []  # pending (severity, text), for all links
         self._rng = np.random.default_rng(self.opts.seed)

@@ -26,6 +26,7 @@ from sim_bridge.rigid_body import (
     STATE_SIZE,
     CompiledTautStep,
     Constants,
+    chain_length,
     compiled_taut_function,
     derivative,
     normalize_quaternion,
@@ -192,8 +193,10 @@ class SlungLoadPlant:
     RK4 rate (>= 1000). ``ground_z``: NED height of the ground (m; ``None`` for no ground, as the
     thesis' simulations). ``leg_height``: height of the vehicle's centre of mass above the ground
     when landed (m). ``friction``: Coulomb coefficient between load and ground. ``compiled``:
-    take substeps on a taut cable in flight as one compiled call (see :meth:`step`; False: the
-    plain-Python equations throughout). The plant starts landed at the origin (with ground) or
+    take substeps on a taut cable in flight as compiled calls (see :meth:`step`; False: the
+    plain-Python equations throughout). ``tick``: the step (s) most calls of :meth:`step` take
+    (the control period), whose substeps are then compiled now, chained into few calls, rather
+    than on its first use in flight. The plant starts landed at the origin (with ground) or
     hovering with the load at the origin (without).
     """
 
@@ -206,6 +209,7 @@ class SlungLoadPlant:
         leg_height: float = 0.1,
         friction: float = 0.8,
         compiled: bool = True,
+        tick: float | None = None,
     ) -> None:
         if not physics_rate_hz >= 1000.0:
             raise ValueError(f"physics_rate_hz must be >= 1000, got {physics_rate_hz}")
@@ -220,8 +224,10 @@ class SlungLoadPlant:
         self._tau_motor = self.airframe.rotors.time_constant
         self._B: list[list[float]] | None = None  # the mixer's effectiveness matrix, on first use
         self._d_q: tuple[object, tuple[float, ...]] = ((), ())  # last d_q tuple and its floats
-        fn = compiled_taut_function() if compiled else None
-        self._fast = CompiledTautStep(fn, self._c) if fn is not None else None
+        self._compiled = compiled and compiled_taut_function() is not None
+        self._fast: dict[int, CompiledTautStep] = {}  # by substeps per step, built on first use
+        if tick is not None:
+            self._fast_for(_substeps(tick, self.physics_rate_hz))
         self.motor_commands_clamped = 0  # entries changed by clamp_motor_commands, in total
         if ground_z is None:
             self.reset_hover((0.0, 0.0, 0.0))
@@ -347,8 +353,7 @@ class SlungLoadPlant:
         previous input is held (motor commands keep going through the lag).
         ``d_q`` (3,): disturbance force on the vehicle (N, NED).
         ``on_substep``: called after each substep but the last, with :attr:`t` and the state at
-        that substep (telemetry faster than ``dt``); the substeps are then taken one at a time,
-        with the same result.
+        that substep (telemetry faster than ``dt``); the result is the same as without it.
         """
         if motors is not None and wrench is not None:
             raise ValueError("give motors or wrench, not both")
@@ -377,38 +382,56 @@ class SlungLoadPlant:
         h = dt / n
         lag = self._lagged_inputs(n, 1.0 - math.exp(-h / self._tau_motor), d) if lagging else []
         inputs = [w for _, w in lag]
-        fast = self._fast
+        fast = self._fast.get(n) or self._fast_for(n)
         zg = self.ground_z
         z_legs = math.inf if zg is None else zg - self.leg_height
         z_load = math.inf if zg is None else zg
         t0 = self._t
+        observed = on_substep is not None
         i = 0
         while i < n:
             if lagging:
                 self._motors, self._w = lag[i]
-            done = 0
             if fast is not None and self._taut and not (self._landed or self._grounded):
-                # the common case compiled, the remaining substeps in one call (one, when each
-                # substep is observed); at an event the general path below takes over
-                m = n - i if on_substep is None else 1
-                done, s, T = fast.run(self._s, self._w, h, m, z_legs, z_load,
-                                      inputs[i:i + m] if lagging else None)
+                # the common case compiled, the remaining substeps in as few calls as fit (each
+                # reported when observed, so that observing changes nothing); at an event the
+                # general path below takes over
+                done, results = fast.run(self._s, self._w, h, n - i, z_legs, z_load,
+                                         inputs[i:] if lagging else None, observed)
+                if done and not observed:
+                    self._s, self._tension = results[-1]
+                    i += done
+                    continue
+                for state, T in results:
+                    if lagging:
+                        self._motors, self._w = lag[i]
+                    self._s, self._tension = state, T
+                    i += 1
+                    if i < n:
+                        self._t = t0 + i * h
+                        on_substep()
                 if done:
-                    self._s = s
-                    self._tension = T
-            if not done:
-                k1 = self._select_constraints()
-                self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
-                                   self._grounded, k1)  # fmt: skip
-                self._resolve_events()
-                done = 1
-            i += done
-            if on_substep is not None and i < n:
+                    continue
+            k1 = self._select_constraints()
+            self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
+                               self._grounded, k1)  # fmt: skip
+            self._resolve_events()
+            i += 1
+            if observed and i < n:
                 self._t = t0 + i * h
                 on_substep()
         if lagging:
             self._motors, self._w = lag[-1]
         self._t = t0 + dt
+
+    def _fast_for(self, n: int) -> CompiledTautStep | None:
+        """The compiled substeps for a step of ``n`` substeps (None without LLVM or with
+        ``compiled=False``)."""
+        if not self._compiled:
+            return None
+        if n not in self._fast:
+            self._fast[n] = CompiledTautStep(self._c, chain_length(n))
+        return self._fast[n]
 
     def _mixer_rows(self) -> list[list[float]]:
         """The mixer's effectiveness matrix (thesis eq. 2.4) as rows of floats, on first use."""

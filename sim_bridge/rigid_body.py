@@ -22,7 +22,8 @@ from __future__ import annotations
 import array
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from itertools import chain as _chain_iterables
 from typing import Any, NamedTuple
 
 STATE_SIZE = 19
@@ -225,71 +226,151 @@ _N_IN = STATE_SIZE + 7 + 1 + len(_CONST_FIELDS)
 _PACK_SW = struct.Struct(f"{STATE_SIZE + 8}d")  # state, input w and h, packed into a buffer
 _PACK_W = struct.Struct("7d")  # input w alone
 _W_OFFSET = STATE_SIZE * 8  # its byte offset in the buffer
-_compiled: list[Any] = []  # the process-wide compiled function, once built
+_compiled: dict[int, Any] = {}  # the process-wide compiled functions by substeps per call
+MAX_CHAINED = 8  # most substeps one compiled call takes
 
 
-def _build_taut_step() -> Any:
-    """Compile (symengine, LLVM, common subexpressions) one RK4 substep on a taut cable in
-    flight followed by :func:`settle_taut`. Outputs: the new state (19), the other inputs
-    unchanged (so that the output of one substep is the input of the next) and the tension at
-    the start of the substep. Takes about 0.1 s."""
+def _build_taut_steps(k: int) -> Any:
+    """Compile (symengine, LLVM, common subexpressions) ``k`` RK4 substeps on a taut cable in
+    flight, each followed by :func:`settle_taut`. Inputs: the state (19), the input w of each
+    substep (7 each), h, the constants. Outputs, for ``k == 1``: the new state (19), the other
+    inputs unchanged (so that the output of one substep is the input of the next) and the
+    tension at the start of the substep; for ``k > 1``: the state after each substep and the
+    tension at its start (20 per substep). One substep takes about 0.2 s to build, four 0.3 s.
+    """
     import symengine as se
 
-    syms = se.symbols(f"x0:{_N_IN}")
-    s, w, h = list(syms[:STATE_SIZE]), list(syms[STATE_SIZE:STATE_SIZE + 7]), syms[26]
-    c = Constants(*syms[27:], friction=0.0, slip_speed=1.0)
-    k1, T, _ = derivative(s, w, c, True, False, False, se.sqrt)
-    s1 = rk4_step(s, h, w, c, True, False, False, k1, se.sqrt)
-    outputs = [*settle_taut(s1, c, se.sqrt), *syms[STATE_SIZE:], T]
-    return se.Lambdify(list(syms), outputs, backend="llvm", cse=True, opt_level=3)
+    n_w = 7 * k
+    syms = se.symbols(f"x0:{STATE_SIZE + n_w + 1 + len(_CONST_FIELDS)}")
+    s = list(syms[:STATE_SIZE])
+    h = syms[STATE_SIZE + n_w]
+    c = Constants(*syms[STATE_SIZE + n_w + 1:], friction=0.0, slip_speed=1.0)
+    outputs = []
+    for i in range(k):
+        w = syms[STATE_SIZE + 7 * i:STATE_SIZE + 7 * (i + 1)]
+        k1, T, _ = derivative(s, w, c, True, False, False, se.sqrt)
+        s = settle_taut(rk4_step(s, h, w, c, True, False, False, k1, se.sqrt), c, se.sqrt)
+        outputs += [*s, T]
+    if k == 1:
+        outputs[STATE_SIZE:STATE_SIZE] = syms[STATE_SIZE:]
+    # chained substeps build in a quarter of the time at opt_level 2, and run as fast
+    return se.Lambdify(list(syms), outputs, backend="llvm", cse=True,
+                       opt_level=3 if k == 1 else 2)
 
 
-def compiled_taut_function() -> Any | None:
-    """The compiled taut-cable substep (built once per process; the airframe's constants are
-    inputs), or None where symengine has no LLVM backend."""
-    if not _compiled:
+def compiled_taut_function(k: int = 1) -> Any | None:
+    """The compiled function of ``k`` chained taut-cable substeps (built once per process; the
+    airframe's constants are inputs), or None where symengine has no LLVM backend."""
+    if k not in _compiled:
         from symengine.lib import symengine_wrapper
 
         have = getattr(symengine_wrapper, "have_llvm", False)
-        _compiled.append(_build_taut_step() if have else None)
-    return _compiled[0]
+        _compiled[k] = _build_taut_steps(k) if have else None
+    return _compiled[k]
+
+
+def chain_length(n: int) -> int:
+    """Substeps per compiled call for ``n`` substeps a step: the largest divisor of ``n`` up
+    to :data:`MAX_CHAINED` (a call costs about the same for one substep or several, while its
+    build time grows with them)."""
+    return max(d for d in range(1, min(n, MAX_CHAINED) + 1) if n % d == 0)
+
+
+Substeps = list[tuple[list[float], float]]  # (state after a substep, tension at its start)
+_flatten = _chain_iterables.from_iterable
 
 
 class CompiledTautStep:
     """Substeps of the common flight case — cable taut, neither body touching the ground — as
-    one compiled call each: :func:`rk4_step` then :func:`settle_taut`. The state stays in two
-    float64 buffers that take turns as input and output.
+    compiled calls of :func:`rk4_step` then :func:`settle_taut`: ``chain`` substeps a call
+    (see :func:`chain_length`) while that many are left, one a call after that.
 
     :meth:`run` stops before the first substep that has an event it does not handle (the cable
     would push, a body reaches the ground, a non-finite value); the caller takes the general
     path from there, starting again from the last accepted state.
     """
 
-    def __init__(self, fn: Any, c: Constants) -> None:
-        self._fn = fn.unsafe_real
+    def __init__(self, c: Constants, chain: int = 1) -> None:
+        single = compiled_taut_function(1)
+        if single is None:
+            raise RuntimeError("symengine has no LLVM backend")
+        self._fn = single.unsafe_real
         consts = [float(getattr(c, name)) for name in _CONST_FIELDS]
+        # one substep a call: the state stays in two buffers that take turns as input and output
         self._a = array.array("d", [0.0] * 27 + consts + [0.0])
         self._b = array.array("d", self._a)
+        self.chain = chain
+        if chain > 1:
+            self._chained = compiled_taut_function(chain).unsafe_real
+            self._pack_chain = struct.Struct(f"{STATE_SIZE + 7 * chain + 1}d").pack_into
+            self._in = array.array("d", [0.0] * (STATE_SIZE + 7 * chain + 1) + consts)
+            self._out = array.array("d", [0.0] * (20 * chain))
 
     def run(self, s: Sequence[float], w: Sequence[float], h: float, n: int, z_legs: float,
-            z_load: float, inputs: Sequence[Sequence[float]] | None = None
-            ) -> tuple[int, list[float], float]:
+            z_load: float, inputs: Sequence[Sequence[float]] | None = None,
+            every: bool = False) -> tuple[int, Substeps]:
         """Up to ``n`` substeps of ``h`` s from ``s`` under input ``w``, each accepted only if the
         tension at its start is >= 0 and it ends with the vehicle above ``z_legs`` and the load
         above ``z_load`` (NED). ``inputs``: the input of each substep where it changes from one
-        to the next (motor lag; ``inputs[0]`` is ``w``). Returns how many were accepted, the
-        state after them (19) and the tension at the start of the last one (0.0 when none)."""
+        to the next (motor lag; ``inputs[0]`` is ``w``). Returns how many were accepted and,
+        for each of them (``every``) or for the last alone, the state after it (19) and the
+        tension at its start."""
+        k, done, out = self.chain, 0, []
+        event = False
+        while k > 1 and n - done >= k and not event:
+            ws = _flatten(inputs[done:done + k]) if inputs is not None else tuple(w) * k
+            taken = self._chain(s, ws, h, z_legs, z_load, out if every else None)
+            done += taken
+            event = taken < k
+            s = self._last if taken else s
+        if done < n and not event:
+            rest = inputs[done:] if inputs is not None else None
+            done += self._singles(s, rest[0] if rest else w, h, n - done, z_legs, z_load, rest,
+                                  out if every else None)
+        if not every and done:
+            out.append((self._last, self._last_T))
+        return done, out
+
+    def _chain(self, s: Sequence[float], ws: Iterable[float], h: float, z_legs: float,
+               z_load: float, out: Substeps | None) -> int:
+        """One call of :attr:`chain` substeps with the inputs ``ws`` (7 a substep, one after
+        the other); how many of them passed (their results in ``out`` when given, the last in
+        ``_last``, ``_last_T``)."""
+        a, b = self._in, self._out
+        self._pack_chain(a, 0, *s, *ws, h)
+        self._chained(a, b)
+        taken = 0
+        for i in range(0, 20 * self.chain, 20):
+            T = b[i + 19]
+            if not (T >= 0.0 and b[i + 2] < z_legs and b[i + 15] < z_load):
+                break
+            taken += 1
+            if out is not None:
+                out.append((b[i:i + STATE_SIZE].tolist(), T))
+        if taken:
+            i = 20 * (taken - 1)
+            self._last, self._last_T = b[i:i + STATE_SIZE].tolist(), b[i + 19]
+        return taken
+
+    def _singles(self, s: Sequence[float], w: Sequence[float], h: float, n: int,
+                 z_legs: float, z_load: float, inputs: Sequence[Sequence[float]] | None,
+                 out: Substeps | None) -> int:
+        """Up to ``n`` substeps, one compiled call each; how many passed (as :meth:`_chain`)."""
         a, b, fn = self._a, self._b, self._fn
         _PACK_SW.pack_into(a, 0, *s, *w, h)
-        done, T = 0, 0.0
+        done = 0
         while done < n:
             if done and inputs is not None:
                 _PACK_W.pack_into(a, _W_OFFSET, *inputs[done])
             fn(a, b)
-            t = b[_N_IN]
-            if not (t >= 0.0 and b[2] < z_legs and b[15] < z_load):
+            T = b[_N_IN]
+            if not (T >= 0.0 and b[2] < z_legs and b[15] < z_load):
                 break
             a, b = b, a
-            T = t
             done += 1
-        return done, a[:STATE_SIZE].tolist(), T
+            self._last_T = T
+            if out is not None:
+                out.append((a[:STATE_SIZE].tolist(), T))
+        if done:
+            self._last = a[:STATE_SIZE].tolist()
+        return done

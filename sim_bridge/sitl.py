@@ -39,7 +39,8 @@ class SitlSimulator:
 
     def __init__(self, airframe: Airframe, *, port: int, rate_hz: float = 250.0,
                  physics_rate_hz: float = 1000.0, options=None, host: str = LOCALHOST) -> None:
-        self.plant = SlungLoadPlant(airframe, physics_rate_hz=physics_rate_hz)
+        self.plant = SlungLoadPlant(airframe, physics_rate_hz=physics_rate_hz,
+                                    tick=1.0 / rate_hz)
         if options is not None:  # where the vehicle starts (PX4 takes home from its GPS there)
             north, east = options.position
             if options.start == "airborne":

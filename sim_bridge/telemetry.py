@@ -43,7 +43,7 @@ def _no_prearm_failure() -> str | None:
     return None
 
 
-@dataclass
+@dataclass(slots=True)
 class Snapshot:
     """The vehicle after a tick or physics substep, as reported on the wire. Vectors are any
     float sequences (plain lists or tuples on the hot path; numpy arrays work too)."""
@@ -102,8 +102,8 @@ class Snapshot:
 
 def _to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
     """``R(q)^T v``: an NED vector in the body FRD frame of the unit quaternion ``q``."""
-    w, x, y, z = map(float, q)
-    a, b, c = map(float, v)
+    w, x, y, z = q
+    a, b, c = v
     return (
         (1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
         2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
@@ -309,6 +309,11 @@ class StreamTable:
         whether one of them is faster than the tick."""
         self._active = [(name, iv) for name, iv in self.intervals.items() if iv > 0]
         self.fine = any(iv < self.tick * (1.0 - 1e-9) for _, iv in self._active)
+        every = [name for name, iv in self._active if iv <= self.tick * (1.0 + 1e-9)]
+        # the streams of every tick, while none is faster (the usual lockstep case: the
+        # offboard client's ODOMETRY); until _soonest no other stream is due
+        self._every_tick = every if not self.fine else None
+        self._soonest = -math.inf
 
     def _interval(self, hz: float | None) -> float:
         if hz is None:
@@ -336,13 +341,23 @@ class StreamTable:
         return -1 if iv <= 0 else int(round(iv * 1e6))
 
     def due(self, now: float) -> list[str]:
-        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next."""
+        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next.
+        The list is not to be changed by the caller."""
         t = now + 1e-9
+        if t < self._soonest:  # only the streams of every tick (their schedule is the tick)
+            return self._every_tick  # type: ignore[return-value]
         nxt = self._next
         out = []
+        soonest = math.inf
         for name, iv in self._active:
             if t >= nxt[name]:
                 out.append(name)
                 n = nxt[name] + iv
-                nxt[name] = n if n > t else now + iv
+                nxt[name] = n = n if n > t else now + iv
+            else:
+                n = nxt[name]
+            if iv > self.tick * (1.0 + 1e-9):
+                soonest = min(soonest, n)
+        if self._every_tick is not None:
+            self._soonest = soonest
         return out

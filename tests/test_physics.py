@@ -241,7 +241,7 @@ def test_compiled_taut_step_equals_the_python_equations() -> None:
     rng = np.random.default_rng(5)
     fast = SlungLoadPlant(ground_z=None, physics_rate_hz=1000.0)
     slow = SlungLoadPlant(ground_z=None, physics_rate_hz=1000.0, compiled=False)
-    assert fast._fast is not None and slow._fast is None
+    assert fast._compiled and not slow._compiled
     worst, compared = 0.0, 0
     for _ in range(300):
         x = random_thesis_state(rng)
@@ -298,9 +298,11 @@ def test_motor_commands_act_through_the_mixers_forward_map() -> None:
 
 
 def test_observed_substeps_are_the_single_steps_and_change_nothing() -> None:
-    """``step(dt, on_substep=...)`` reports the state after each substep but the last exactly as
-    steps of one substep each give it, and ends exactly where ``step(dt)`` does (take-off from
-    the ground and taut flight, with and without motor lag: general and compiled paths)."""
+    """``step(dt, on_substep=...)`` ends exactly where ``step(dt)`` does, and reports the state
+    after each substep but the last as steps of one substep each give it (take-off from the
+    ground and taut flight, with and without motor lag: general and compiled paths). Those
+    agree to round-off only: in taut flight a whole step is one compiled call of four chained
+    substeps, which orders its floating-point operations otherwise than four calls of one."""
     lagged = dataclasses.replace(AF, rotors=dataclasses.replace(AF.rotors, time_constant=0.02))
     W_up = math.sqrt(1.25 * (M_Q + M_P) * G / (4 * AF.rotors.k_u))
     dt = 0.004
@@ -322,8 +324,10 @@ def test_observed_substeps_are_the_single_steps_and_change_nothing() -> None:
                                                          abs=1e-12)
             for _, s in seen:
                 single.step(h, motors=[W_up] * 4, d_q=(0.3, -0.2, 0.0))
-                assert s == single.raw_state()
+                np.testing.assert_allclose(s, single.raw_state(), rtol=1e-13, atol=1e-13)
             single.step(h, motors=[W_up] * 4, d_q=(0.3, -0.2, 0.0))
-            assert observed.raw_state() == whole.raw_state() == single.raw_state()
+            assert observed.raw_state() == whole.raw_state()
+            np.testing.assert_allclose(whole.raw_state(), single.raw_state(), rtol=1e-13,
+                                       atol=1e-13)
             assert observed.t == whole.t
         assert not whole.vehicle_landed and whole.state.cable_taut  # flew, load lifted
