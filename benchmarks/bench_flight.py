@@ -85,7 +85,9 @@ def _instrument(timer: Timer, link: UdpLink, client: MavlinkClient, guidance: An
             ctrl = make(traj)
             timed = timer.wrap("law", ctrl.__call__)
             return type("Timed", (), {"__call__": lambda self, t, x: timed(t, x),
-                                      "reset": lambda self, t, x: ctrl.reset(t, x)})()
+                                      "reset": lambda self, t, x: ctrl.reset(t, x),
+                                      "prepare": lambda self, t: ctrl.prepare(t),
+                                      "rate_hz": ctrl.rate_hz})()
         guidance._make = make_timed
         guidance.mixer.commands = timer.wrap("mixer", guidance.mixer.commands)
     guidance.output.send = timer.wrap("send", guidance.output.send)

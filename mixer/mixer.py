@@ -152,7 +152,7 @@ class Mixer:
         """y = W̃² (4,) for a finite request, desaturated (see :func:`inverse`), and what it
         kept of the request: the thrust, the factor of (τ1, τ2) and the factor of τ3."""
         # 1. Thrust: clipped to what four rotors can give, never traded for torque.
-        thrust = min(max(u0, 0.0), self.thrust_max)
+        thrust = u0 if 0.0 <= u0 <= self.thrust_max else min(max(u0, 0.0), self.thrust_max)
         # 2. Roll/pitch: the largest common scale s of (τ1, τ2) for which some yaw scale
         #    t ∈ [0, 1] fits on top of the thrust; 3. yaw: the largest t given s.
         n = math.hypot(u1, u2)
@@ -169,8 +169,10 @@ class Mixer:
         lo, hi = -_EPS, 1.0 + _EPS
         if lo <= y0 <= hi and lo <= y1 <= hi and lo <= y2 <= hi and lo <= y3 <= hi:
             # reachable as requested (rounding just outside [0, 1] clipped)
-            y = [v if 0.0 <= v <= 1.0 else min(max(v, 0.0), 1.0) for v in (y0, y1, y2, y3)]
-            return y, thrust, c, t3 / u3 if u3 != 0.0 else 1.0
+            if not (0.0 <= y0 <= 1.0 and 0.0 <= y1 <= 1.0 and 0.0 <= y2 <= 1.0
+                    and 0.0 <= y3 <= 1.0):
+                y0, y1, y2, y3 = (min(max(v, 0.0), 1.0) for v in (y0, y1, y2, y3))
+            return [y0, y1, y2, y3], thrust, c, t3 / u3 if u3 != 0.0 else 1.0
         base = [a_t * thrust for a_t, _, _, _ in cols]
         d = [a_r * r1 + a_p * r2 for _, a_r, a_p, _ in cols]
         e = [a_y * t3 for _, _, _, a_y in cols]
@@ -186,8 +188,9 @@ class Mixer:
         if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
                 and math.isfinite(u3)):
             return [0.0, 0.0, 0.0, 0.0], True
-        y, thrust, rp_scale, yaw_scale = self._desaturated(u0, u1, u2, u3)
-        return (list(map(math.sqrt, y)),
+        (y0, y1, y2, y3), thrust, rp_scale, yaw_scale = self._desaturated(u0, u1, u2, u3)
+        sqrt = math.sqrt
+        return ([sqrt(y0), sqrt(y1), sqrt(y2), sqrt(y3)],
                 thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0)
 
     def inverse(self, u: np.ndarray) -> MixResult:

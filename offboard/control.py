@@ -20,11 +20,12 @@ from mixer.airframe import Body
 _FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (identity is the cheap test)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ControlOutput:
     """One control decision.
 
-    ``u`` (4,): [ubar (N, thrust along -body z), tau1, tau2, tau3 (N m, FRD)], always finite.
+    ``u`` (4,): [ubar (N, thrust along -body z), tau1, tau2, tau3 (N m, FRD)], always finite
+    (given as any sequence of 4 numbers, kept as a float64 array).
     ``degraded``: the law had to fall back (near a singular point, saturation, invalid input).
     ``status``: "" or a short reason.
     """
@@ -35,13 +36,17 @@ class ControlOutput:
 
     def __post_init__(self) -> None:
         u = self.u
-        if type(u) is not np.ndarray or u.dtype is not _FLOAT64 or u.shape != (4,):
-            u = np.array(u, dtype=float).reshape(4)
-        values = u.tolist()
+        if type(u) is list and len(u) == 4:  # a controller's own floats: one conversion
+            values = u
+            u = np.array(u, dtype=float)
+        else:
+            if type(u) is not np.ndarray or u.dtype is not _FLOAT64 or u.shape != (4,):
+                u = np.array(u, dtype=float).reshape(4)
+            values = u.tolist()
         # a finite sum proves every entry finite; otherwise look at each (overflow)
         if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
             raise ValueError(f"control output must be finite, got {u}")
-        object.__setattr__(self, "u", u)
+        self.u = u
 
 
 def hover_output(body: Body, status: str) -> ControlOutput:

@@ -33,17 +33,22 @@ SINGULAR_COS = 1e-3
 class Estimate(NamedTuple):
     """One state estimate.
 
-    x: thesis state (16,). cable_ratio: measured vehicle–load distance / L. slack: the cable
-    is not taut (ratio below :data:`SLACK_RATIO`). singular: cos β ≈ 0, the cable-angle rates
-    are not defined (reported as 0). cable_angle: angle of the cable from the downward vertical,
-    rad.
+    values: thesis state x16 as 16 floats (:attr:`x` as an array). cable_ratio: measured
+    vehicle–load distance / L. slack: the cable is not taut (ratio below
+    :data:`SLACK_RATIO`). singular: cos β ≈ 0, the cable-angle rates are not defined
+    (reported as 0). cable_angle: angle of the cable from the downward vertical, rad.
     """
 
-    x: np.ndarray
+    values: list[float]
     cable_ratio: float
     slack: bool
     singular: bool
     cable_angle: float
+
+    @property
+    def x(self) -> np.ndarray:
+        """The thesis state (16,) as a new array (the control loop reads :attr:`values`)."""
+        return np.array(self.values)
 
 
 def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
@@ -68,7 +73,7 @@ def rotate(quat: Sequence[float], v: Sequence[float]) -> tuple[float, float, flo
 
 def euler_zyx(quat: Sequence[float]) -> tuple[float, float, float]:
     """ZYX Euler angles (φ, θ, ψ), rad, of a quaternion (w, x, y, z) (R = Rz(ψ) Ry(θ) Rx(φ))."""
-    w, x, y, z = map(float, quat)
+    w, x, y, z = quat
     n = w * w + x * x + y * y + z * z
     phi = math.atan2(2 * (w * x + y * z), n - 2 * (x * x + y * y))
     theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x) / n)))
@@ -82,26 +87,33 @@ def cable_angles(p_vehicle: Sequence[float], v_vehicle: Sequence[float],
     """(α, β, α̇, β̇, distance ratio, singular) of the cable from NED positions (m) and
     velocities (m/s), (3,) each, of vehicle and load and the cable length L (m); see the
     module docstring."""
+    return _cable(p_vehicle, v_vehicle, p_load, v_load, L)[:6]
+
+
+def _cable(p_vehicle: Sequence[float], v_vehicle: Sequence[float], p_load: Sequence[float],
+           v_load: Sequence[float], L: float
+           ) -> tuple[float, float, float, float, float, bool, float]:
+    """:func:`cable_angles` and the cable direction's downward component q3."""
     (a0, a1, a2), (b0, b1, b2) = p_vehicle, p_load
-    d0, d1, d2 = float(b0 - a0), float(b1 - a1), float(b2 - a2)
+    d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
     dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if not dist > 1e-9:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, False
+        return 0.0, 0.0, 0.0, 0.0, 0.0, False, 1.0
     q1, q2, q3 = d0 / dist, d1 / dist, d2 / dist
     (a0, a1, a2), (b0, b1, b2) = v_vehicle, v_load
-    e0, e1, e2 = float(b0 - a0), float(b1 - a1), float(b2 - a2)
+    e0, e1, e2 = b0 - a0, b1 - a1, b2 - a2
     along = q1 * e0 + q2 * e1 + q3 * e2
     beta = math.asin(max(-1.0, min(1.0, q1)))
     alpha = math.atan2(-q2, q3)
     cb = math.cos(beta)
     if abs(cb) < SINGULAR_COS:
-        return alpha, beta, 0.0, 0.0, dist / L, True
+        return alpha, beta, 0.0, 0.0, dist / L, True, q3
     # rate of the unit direction: the relative velocity without its part along the cable
     qd1, qd2, qd3 = (e0 - q1 * along) / dist, (e1 - q2 * along) / dist, (e2 - q3 * along) / dist
     ca, sa = math.cos(alpha), math.sin(alpha)
     beta_d = qd1 / cb
     alpha_d = -(ca * qd2 + sa * qd3) / cb
-    return alpha, beta, alpha_d, beta_d, dist / L, False
+    return alpha, beta, alpha_d, beta_d, dist / L, False, q3
 
 
 def estimate(quat: Sequence[float], rates: Sequence[float], p_vehicle: Sequence[float],
@@ -113,10 +125,12 @@ def estimate(quat: Sequence[float], rates: Sequence[float], p_vehicle: Sequence[
     p_vehicle, v_vehicle, p_load, v_load: NED positions (m) and velocities (m/s), (3,) each.
     L: cable length, m. Sequences of floats or arrays alike.
     """
-    alpha, beta, alpha_d, beta_d, ratio, singular = cable_angles(
+    alpha, beta, alpha_d, beta_d, ratio, singular, q3 = _cable(
         p_vehicle, v_vehicle, p_load, v_load, L)
     phi, theta, psi = euler_zyx(quat)
-    x = np.array([*p_load, alpha, beta, phi, theta, psi, *v_load, alpha_d, beta_d, *rates],
-                 dtype=float)
-    tilt = math.acos(max(-1.0, min(1.0, math.cos(alpha) * math.cos(beta))))
-    return Estimate(x, ratio, ratio < SLACK_RATIO, singular, tilt)
+    values = [*p_load, alpha, beta, phi, theta, psi, *v_load, alpha_d, beta_d, *rates]
+    if type(values[0]) is not float or type(values[13]) is not float:  # e.g. numpy scalars
+        values = [float(v) for v in values]
+    # the cable's angle from the downward vertical: cos = q3 = cos(alpha) cos(beta)
+    tilt = math.acos(max(-1.0, min(1.0, q3)))
+    return Estimate(values, ratio, ratio < SLACK_RATIO, singular, tilt)

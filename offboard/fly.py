@@ -101,28 +101,40 @@ def start_point(kind: str, target: Sequence[float] | None) -> np.ndarray | None:
 
 
 # --------------------------------------------------------------------------- guidance
-class LastValue:
-    """A trajectory that remembers its latest evaluation: the controller and the logging
-    evaluate the same time once per step, and the guidance evaluates the next step's time
-    ahead (:meth:`MotorGuidance.prepare`) while the autopilot computes."""
+class Reference:
+    """A trajectory served from blocks of samples on the control grid: at a time that is not
+    in the current block, ``block`` samples from it on, ``step`` s apart (the control period),
+    are evaluated in one pass (:func:`offboard.trajectory.sample`). A loop whose sample times
+    are known ahead, as a lockstep one's, then pays for one numpy evaluation per block instead
+    of one Python evaluation per step; a time within 1 ns of a grid time gets that time's value.
+    ``step`` None: every time is evaluated on its own (and the latest one remembered)."""
 
-    def __init__(self, traj: tr.Trajectory) -> None:
+    def __init__(self, traj: tr.Trajectory, step: float | None = None, block: int = 1000) -> None:
         self.traj = traj
         self.duration = traj.duration
-        self._t: float | None = None
-        self._value = np.zeros((tr.N_OUT, tr.ORDER + 1))
+        self.step = step
+        self.block = block
+        self._t0 = math.nan
+        self._times: list[float] = []
+        self._values = np.zeros((0, tr.N_OUT, tr.ORDER + 1))
 
     def __call__(self, t: float) -> np.ndarray:
-        if t != self._t:
-            self._value = self.traj(t)
-            self._t = t
-        return self._value
+        step = self.step
+        if step is None:
+            if t != self._t0:
+                self._t0, self._values = t, self.traj(t)[None]
+            return self._values[0]
+        k = round((t - self._t0) / step) if t - self._t0 >= -0.5 * step else -1
+        if not (0 <= k < len(self._times) and abs(self._times[k] - t) <= 1e-9):
+            ts = t + step * np.arange(self.block)
+            self._t0, self._times, self._values = t, ts.tolist(), tr.sample(self.traj, ts)
+            k = 0
+        return self._values[k]
 
 
-def _distance(x: np.ndarray, ref: list[float]) -> float:
+def _distance(x: list[float], ref: list[float]) -> float:
     """Distance (m) of the load (x[:3]) from its reference position (ref[:3])."""
-    p1, p2, p3 = x[:3].tolist()
-    return math.hypot(p1 - ref[0], p2 - ref[1], p3 - ref[2])
+    return math.hypot(x[0] - ref[0], x[1] - ref[1], x[2] - ref[2])
 
 
 class MotorGuidance:
@@ -138,17 +150,23 @@ class MotorGuidance:
     def start(self, est: Estimate) -> None:
         self.plan = self._plan(est.x[:3].copy(), float(est.x[7]))
         self.duration = float(self.plan.traj.duration)
-        self.traj = LastValue(self.plan.traj)
+        self.traj = Reference(self.plan.traj)
         self.ctrl = self._make(self.traj)
+        self.traj.step = 1.0 / self.ctrl.rate_hz
 
     def prepare(self, tau: float) -> None:
-        """Evaluate the reference at ``tau`` ahead of its step."""
-        self.traj(tau)
+        """Evaluate the reference at ``tau`` ahead of its step (in the controller's own form
+        when it can take it ahead)."""
+        prepare = getattr(self.ctrl, "prepare", None)
+        if prepare is not None:
+            prepare(tau)
+        else:
+            self.traj(tau)
 
     def step(self, tau: float, est: Estimate) -> list[float]:
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
-        out = self.ctrl(tau, est.x)
+        out = self.ctrl(tau, est.values)
         W, sat = self.mixer.commands(out.u)
         self._last = (tau, est, out, W, sat)
         return W
@@ -156,7 +174,7 @@ class MotorGuidance:
     def record(self) -> dict:
         tau, est, out, W, sat = self._last
         ref = self.traj(tau)[:, 0].tolist()
-        return {"ref": ref, "err": _distance(est.x, ref), "u": out.u, "W": W, "sat": sat,
+        return {"ref": ref, "err": _distance(est.values, ref), "u": out.u, "W": W, "sat": sat,
                 "degraded": out.degraded or est.singular, "status": out.status}
 
 
@@ -184,7 +202,7 @@ class CascadedGuidance:
 
     def record(self) -> dict:
         ref, est, sp = self._last
-        return {"ref": ref, "err": _distance(est.x, ref), "setpoint": sp, "sat": False,
+        return {"ref": ref, "err": _distance(est.values, ref), "setpoint": sp, "sat": False,
                 "degraded": bool(est.singular), "status": ""}
 
 

@@ -181,8 +181,9 @@ class TrackingStep:
     key: str
     _fn: Any = field(repr=False)
 
-    def raw(self, inputs: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Evaluate: ``inputs`` as :attr:`StepLayout.inputs` (contiguous float64), into ``out``
-        (:attr:`StepLayout.outputs`); nothing is checked."""
+    def raw(self, inputs: Any, out: Any) -> Any:
+        """Evaluate: ``inputs`` as :attr:`StepLayout.inputs`, into ``out``
+        (:attr:`StepLayout.outputs`), both contiguous float64 buffers (``array.array("d")``,
+        the cheapest to call with, or numpy arrays); nothing is checked."""
         self._fn.unsafe_real(inputs, out)
         return out

@@ -72,10 +72,14 @@ SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this spe
 SETTLE_S = 1.0  # ... for this long (simulated s)
 
 _UNUSED_CONTROLS = (0.0,) * 4  # controls[4..7] of SET_ACTUATOR_CONTROL_TARGET
-#: What goes over the link every control step, framed by :mod:`mavcodec` (the rest by pymavlink).
+#: What goes over the link every control step, framed by :mod:`mavcodec` (the rest by pymavlink);
+#: ODOMETRY's covariances, which the estimate does not use, are left undecoded (the tlog has
+#: the whole frames).
 _CODEC = Codec([mavlink.MAVLink_odometry_message,
                 mavlink.MAVLink_set_actuator_control_target_message,
-                mavlink.MAVLink_set_position_target_local_ned_message])
+                mavlink.MAVLink_set_position_target_local_ned_message],
+               skip={mavlink.MAVLink_odometry_message: ("pose_covariance",
+                                                        "velocity_covariance")})
 _ActuatorTarget = record_type(mavlink.MAVLink_set_actuator_control_target_message)
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
@@ -661,7 +665,7 @@ class MavlinkClient:
         guidance.output.send(cmd)
         self._resend = lambda: guidance.output.send(cmd)
         rec = guidance.record()
-        self.log.record("step", self.tel.t, phase=self.phase, tau=tau, x=est.x,
+        self.log.record("step", self.tel.t, phase=self.phase, tau=tau, x=est.values,
                        cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
                        mode=self.tel.mode_name, **rec)
         if progress is not None:

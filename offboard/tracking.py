@@ -14,6 +14,7 @@ returning anything non-finite.
 
 from __future__ import annotations
 
+import array
 import hashlib
 import importlib.util
 import math
@@ -195,10 +196,12 @@ class DEAController:
         self._step = sls_tracking_step(self.body) if self.compiled_step else None
         if self._step is not None:
             si, so = self._step.layout.inputs, self._step.layout.outputs
-            self._step_in = np.zeros(si["h"].stop)
-            self._step_in[si["gains"]] = [k for ks in self._K for k in ks]
-            self._step_in[si["h"]] = 1.0 / self.rate_hz
-            self._step_out = np.empty(so["det"].stop)
+            # plain float64 buffers: cheaper to fill, call and read than numpy arrays
+            inp = [0.0] * si["h"].stop
+            inp[si["gains"]] = [k for ks in self._K for k in ks]
+            inp[si["h"].start] = 1.0 / self.rate_hz
+            self._step_in = array.array("d", inp)
+            self._step_out = array.array("d", [0.0] * so["det"].stop)
             # the inputs that change each step, [x, xi, ref, integral], lie side by side
             if not (si["ref"].start == layout.n_state and si["integral"].start == si["ref"].stop):
                 raise ValueError(f"unexpected tracking-step input layout {si}")
@@ -222,6 +225,16 @@ class DEAController:
         self.xi = [0.0] * 4 if xi is None else [float(v) for v in np.asarray(xi).reshape(4)]
         self.integral = [0.0] * 3
         self._started = False
+        self._prepared: tuple[float, list[float]] | None = None
+
+    def prepare(self, t: float) -> None:
+        """Evaluate the reference for the call at time ``t`` (s) ahead of it, e.g. while the
+        next measurement is on its way (a call at another time evaluates its own)."""
+        self._prepared = (t, self._reference(t))
+
+    def _reference(self, t: float) -> list[float]:
+        """y_d(t) (4, 7), flat, row by row."""
+        return np.asarray(self.trajectory(t), dtype=float).ravel().tolist()
 
     def _evaluate(self, xi: list[float], v_r: list[float]) -> list[float]:
         """The law's flat output at (x already in the input buffer, ``xi``, ``v_r``)."""
@@ -230,18 +243,23 @@ class DEAController:
         inp[n:] = v_r
         return self.law.raw(inp, self._out).tolist()
 
-    def __call__(self, t: float, x: np.ndarray) -> ControlOutput:
-        """(ubar, tau) for the measured state x (16,) at time t (s)."""
-        x = np.asarray(x, dtype=float)
+    def __call__(self, t: float, x: np.ndarray | list[float]) -> ControlOutput:
+        """(ubar, tau) for the measured state x (16,) at time t (s); x an array or a list of
+        16 floats (the cheaper form for a control loop)."""
         dt = t - self._t if self._started else 0.0
         self._t = float(t)
         self._started = True
-        if x.shape != (16,):
-            return self._fallback(x, "invalid state (non-finite or wrong shape)")
-        xs = x.tolist()
+        if type(x) is list and len(x) == 16 and type(x[0]) is float:
+            xs = x
+        else:
+            x = np.asarray(x, dtype=float)
+            if x.shape != (16,):
+                return self._fallback(x, "invalid state (non-finite or wrong shape)")
+            xs = x.tolist()
         if not _all_finite(xs):
             return self._fallback(x, "invalid state (non-finite or wrong shape)")
-        yd = np.asarray(self.trajectory(t), dtype=float).ravel().tolist()
+        prepared = self._prepared
+        yd = prepared[1] if prepared is not None and prepared[0] == t else self._reference(t)
         dt = dt if dt > 0 else 0.0
         if self._step is not None:
             return self._compiled(x, xs, yd, dt)
@@ -261,7 +279,7 @@ class DEAController:
         return self._commit(x, xs, flat[self._u], self._heun_xi(flat[self._xi_dot], v_r),
                             [i1, i2, i3], flat[self._det], flat)
 
-    def _compiled(self, x: np.ndarray, xs: list[float], yd: list[float],
+    def _compiled(self, x: np.ndarray | list[float], xs: list[float], yd: list[float],
                   dt: float) -> ControlOutput:
         """:meth:`__call__` by the generated tracking step: one compiled call."""
         inp = self._step_in
@@ -271,7 +289,7 @@ class DEAController:
         vals = self._step.raw(inp, self._step_out).tolist()
         return self._commit(x, xs, vals[u], vals[xi], vals[integral], vals[det], vals)
 
-    def _commit(self, x: np.ndarray, xs: list[float], u: list[float], xi: list[float],
+    def _commit(self, x: np.ndarray | list[float], xs: list[float], u: list[float], xi: list[float],
                 integral: list[float], det: float, values: list[float]) -> ControlOutput:
         """Keep the new error integrals (when finite) and compensator states (when the law
         can be used at x), and return u or the fallback."""
@@ -281,7 +299,7 @@ class DEAController:
         if reason:
             return self._fallback(x, reason)
         self.xi = xi
-        return ControlOutput(u=np.array(u))
+        return ControlOutput(u)
 
     def _heun_xi(self, xi_dot: list[float], v_r: list[float]) -> list[float]:
         """xi after one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
@@ -318,8 +336,9 @@ class DEAController:
             return "decoupling matrix nearly singular (det Abar -> 0)"
         return ""
 
-    def _fallback(self, x: np.ndarray, reason: str) -> ControlOutput:
+    def _fallback(self, x: np.ndarray | list[float], reason: str) -> ControlOutput:
         """Level, gravity-compensating command (finite for any x) while the law is unusable."""
+        x = np.asarray(x, dtype=float)
         u = np.array([self.hover_thrust, 0.0, 0.0, 0.0])
         if x.shape == (16,) and np.all(np.isfinite(x)):
             J = np.asarray(self.body.J)

@@ -10,6 +10,11 @@ Everything here is closed-form: constants, sinusoids (d^k/dt^k sin(wt) = w^k sin
 a degree-13 polynomial blend whose derivatives 1..6 vanish at both ends, and products of the two
 (Leibniz' rule) for a figure-8 that fades in from rest. :func:`chain` and :func:`shifted` compose
 trajectories in time.
+
+:func:`sample` evaluates a trajectory at many times in one pass (``traj.sample(ts) -> (N, 4,
+7)``, which every trajectory here has; others are called time by time): what a control loop
+that knows its sample times ahead uses, one numpy evaluation per block instead of one Python
+evaluation per step.
 """
 
 from __future__ import annotations
@@ -62,6 +67,27 @@ def _time(t: float) -> float:
     return t
 
 
+def _times(ts: Sequence[float] | np.ndarray) -> np.ndarray:
+    a = np.asarray(ts, dtype=float)
+    if a.ndim != 1 or not np.all(np.isfinite(a)):
+        raise ValueError("trajectory times must be a 1-D sequence of finite numbers")
+    return a
+
+
+def sample(traj: Trajectory, ts: Sequence[float] | np.ndarray) -> np.ndarray:
+    """``traj`` at each time of ``ts`` (N,): (N, 4, 7), entry n being ``traj(ts[n])``; in one
+    vectorized pass where ``traj`` has a ``sample`` method (every trajectory of this module),
+    else time by time."""
+    ts = _times(ts)
+    fn = getattr(traj, "sample", None)
+    if fn is not None:
+        return fn(ts)
+    out = np.empty((ts.size, N_OUT, ORDER + 1))
+    for n, t in enumerate(ts.tolist()):
+        out[n] = traj(t)
+    return out
+
+
 # --------------------------------------------------------------------------- building blocks
 def _blend_coefficients() -> list[np.ndarray]:
     """Power-series coefficients of sigma^(k)(s), k = 0..6, on s in [0, 1].
@@ -102,6 +128,15 @@ def _scaled_blend(duration: float) -> np.ndarray:
     return _BLEND * (duration ** -_ORDERS.astype(float))[:, None]
 
 
+def _blend_block(ts: np.ndarray, duration: float) -> np.ndarray:
+    """:func:`_blend_values` at each time of ``ts`` (N,): (N, 7)."""
+    s = ts / duration
+    out = (_scaled_blend(duration) @ (np.clip(s, 0.0, 1.0)[None, :] ** _POWERS[:, None])).T
+    out[s >= 1.0] = (1.0, *_REST)
+    out[~(s > 0.0)] = 0.0
+    return out
+
+
 def blend(t: float, duration: float) -> np.ndarray:
     """sigma(t / T) and its time derivatives (7,): 0 before 0, 1 after T, C^6 everywhere."""
     return np.array(_blend_values(t, duration))
@@ -115,6 +150,13 @@ def _sine(t: float, omega: float) -> list[float]:
     return [s, omega * c, -w2 * s, -w3 * c, w4 * s, w4 * omega * c, -w4 * w2 * s]
 
 
+def _sine_block(ts: np.ndarray, omega: float) -> np.ndarray:
+    """:func:`_sine` at each time of ``ts`` (N,): (N, 7)."""
+    s, c = np.sin(omega * ts), np.cos(omega * ts)
+    w = omega ** np.arange(ORDER + 1, dtype=float)
+    return np.stack([s, c, -s, -c, s, c, -s], axis=1) * w
+
+
 # Leibniz' rule (a b)^(k) = sum_m C(k, m) a^(k-m) b^(m): the binomials, and which derivative of
 # a each (k, m) takes (index ORDER + 1: a zero, for m > k)
 _BINOMIAL = np.array([[comb(k, m) for m in range(ORDER + 1)] for k in range(ORDER + 1)], float)
@@ -126,6 +168,12 @@ def _leibniz_matrix(a: list[float]) -> np.ndarray:
     """P (7, 7) with (a b)^(k) = sum_m P[k, m] b^(m): multiplying by ``a`` (7 derivatives) as
     a linear map on the derivatives of b."""
     return _BINOMIAL * np.array([*a, 0.0])[_SHIFT]
+
+
+def _leibniz_block(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The derivatives (N, 7) of the products of ``a`` and ``b`` (N, 7 derivatives each)."""
+    padded = np.concatenate([a, np.zeros((a.shape[0], 1))], axis=1)[:, _SHIFT]  # (N, 7, 7)
+    return np.einsum("km,nkm,nm->nk", _BINOMIAL, padded, b)
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -142,6 +190,13 @@ class Hold:
         out = np.zeros((N_OUT, ORDER + 1))
         out[:3, 0] = self.position
         out[3, 0] = self.yaw
+        return out
+
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        out = np.zeros((_times(ts).size, N_OUT, ORDER + 1))
+        out[:, :3, 0] = self.position
+        out[:, 3, 0] = self.yaw
         return out
 
 
@@ -191,6 +246,14 @@ class PointToPoint:
             flat.append(a + d * s0)
             flat += [d * v for v in ds]
         return np.array(flat).reshape(N_OUT, ORDER + 1)
+
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        sigma = _blend_block(_times(ts), self.duration)  # (N, 7)
+        a, d = np.array(self._ends).T  # (4,) starts and differences
+        out = d[None, :, None] * sigma[:, None, :]
+        out[:, :, 0] += a
+        return out
 
 
 def point_to_point(start: Sequence[float] | np.ndarray, end: Sequence[float] | np.ndarray,
@@ -243,6 +306,26 @@ class Figure8:
         flat += (self.yaw + self.yaw_rate * t, self.yaw_rate, *_REST[1:])
         return np.array(flat).reshape(N_OUT, ORDER + 1)
 
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        ts = _times(ts)
+        out = np.zeros((ts.size, N_OUT, ORDER + 1))
+        faded = (ts < self.ramp) if self.ramp > 0.0 else np.zeros(ts.size, bool)
+        r = _blend_block(ts[faded], self.ramp) if faded.any() else None
+        waves: dict[float, np.ndarray] = {}
+        for i, (c, a, omega) in enumerate(self._axes):
+            wave = waves.get(omega)
+            if wave is None:
+                wave = _sine_block(ts, omega)
+                if r is not None:
+                    wave[faded] = _leibniz_block(r, wave[faded])
+                waves[omega] = wave
+            out[:, i] = a * wave
+            out[:, i, 0] += c
+        out[:, 3, 0] = self.yaw + self.yaw_rate * ts
+        out[:, 3, 1] = self.yaw_rate
+        return out
+
 
 THESIS_CENTER = (1.0, 0.0, -3.0)
 THESIS_AMPLITUDE = (-1.5, 0.75, 2.0)
@@ -289,6 +372,10 @@ class Shifted:
     def __call__(self, t: float) -> np.ndarray:
         return self.traj(_time(t) - self.t0)
 
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        return sample(self.traj, _times(ts) - self.t0)
+
 
 def shifted(traj: Trajectory, t0: float) -> Shifted:
     """``traj`` delayed by ``t0`` s (negative to advance it)."""
@@ -307,6 +394,16 @@ class Chain:
         t = _time(t)
         i = max(0, bisect_right(self.starts, t) - 1)
         return self.segments[i](t - self.starts[i])
+
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        ts = _times(ts)
+        out = np.empty((ts.size, N_OUT, ORDER + 1))
+        which = np.maximum(np.searchsorted(self.starts, ts, side="right") - 1, 0)
+        for i in np.unique(which).tolist():
+            at = which == i
+            out[at] = sample(self.segments[i], ts[at] - self.starts[i])
+        return out
 
 
 JOINT_TOLERANCE = 1e-6

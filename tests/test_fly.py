@@ -223,6 +223,38 @@ def test_summary_of_a_flight_shorter_than_the_transient_says_so() -> None:
     assert "RMS" in text and "none after" not in text
 
 
+def test_reference_serves_the_control_grid_from_blocks() -> None:
+    """The guidance's reference gives the trajectory's value at every step of a lockstep
+    flight (times as the client works them out: whole microseconds of the autopilot clock
+    minus the OFFBOARD entry time), evaluating one block per ``block`` steps, and at any
+    other time its own value."""
+    from offboard import trajectory as tr
+    from offboard.fly import Reference, make_plan
+
+    traj = make_plan("figure8", None, 20.0, np.array([0.1, 0.2, -0.5]), 0.3).traj
+    calls = []
+
+    class Counted:
+        duration = traj.duration
+
+        def __call__(self, t: float) -> np.ndarray:
+            return traj(t)
+
+        def sample(self, ts: np.ndarray) -> np.ndarray:
+            calls.append(ts.size)
+            return tr.sample(traj, ts)
+
+    ref = Reference(Counted(), step=0.004, block=50)
+    t_off = 12_345_678 * 1e-6
+    for k in range(500):
+        tau = (12_345_678 + 4000 * k) * 1e-6 - t_off
+        np.testing.assert_allclose(ref(tau), traj(tau), rtol=1e-9, atol=1e-9)
+    assert calls == [50] * 10
+    np.testing.assert_allclose(ref(1.0021), traj(1.0021), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(ref(0.7), traj(0.7), rtol=1e-9, atol=1e-9)  # back in time
+    assert Reference(traj)(0.5) is not None and np.array_equal(Reference(traj)(0.5), traj(0.5))
+
+
 def test_connect_urls() -> None:
     assert parse_url("udpin://0.0.0.0:14540") == ("in", "0.0.0.0", 14540)
     assert parse_url("udp://:14540") == ("in", "0.0.0.0", 14540)

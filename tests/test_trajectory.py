@@ -131,3 +131,41 @@ def test_chain_rejects_a_jump_unless_allowed():
 def test_bad_input(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def _all_kinds() -> dict[str, tr.Trajectory]:
+    from offboard.fly import make_plan
+
+    p0 = np.array([0.1, 0.2, -0.5])
+    return {"hold": tr.hold((1.0, 2.0, -3.0), 0.3),
+            "point_to_point": tr.point_to_point((0, 0, -1), (1, 2, -3), 4.0, 0.1, 0.5),
+            "figure8": tr.thesis_tracking(), "faded": tr.figure8(ramp=3.0, duration=20.0),
+            "shifted": tr.shifted(tr.figure8(ramp=2.0), 1.5),
+            "plan": make_plan("figure8", None, 20.0, p0, 0.3).traj,
+            "step": make_plan("setpoint", (1.0, 2.0, -3.0), 10.0, p0, 0.3).traj}
+
+
+@pytest.mark.parametrize("name", sorted(_all_kinds()))
+def test_sample_is_the_trajectory_at_each_time(name: str) -> None:
+    """One vectorized pass gives what calls time by time give, before, inside and after every
+    segment and fade (to 1e-9 relative: the blend's power series of degree 13 is summed in
+    another order)."""
+    traj = _all_kinds()[name]
+    ts = np.concatenate([np.random.default_rng(3).uniform(-2.0, 30.0, 300),
+                         [0.0, 1.0, 2.0, 3.0, 3.5, 4.0, 1e-12]])
+    got = tr.sample(traj, ts)
+    want = np.array([traj(float(t)) for t in ts])
+    assert got.shape == (ts.size, 4, 7)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
+def test_sample_of_a_plain_callable_and_bad_times() -> None:
+    class Plain:
+        duration = math.inf
+
+        def __call__(self, t: float) -> np.ndarray:
+            return np.full((4, 7), t)
+
+    np.testing.assert_array_equal(tr.sample(Plain(), [1.0, 2.0])[:, 0, 0], [1.0, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        tr.sample(tr.thesis_tracking(), [0.0, math.nan])
