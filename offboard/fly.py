@@ -148,7 +148,7 @@ class MotorGuidance:
         self.duration = 0.0
 
     def start(self, est: Estimate) -> None:
-        self.plan = self._plan(est.x[:3].copy(), float(est.x[7]))
+        self.plan = self._plan(np.array(est.values[:3]), est.values[7])
         self.duration = float(self.plan.traj.duration)
         self.traj = Reference(self.plan.traj)
         self.ctrl = self._make(self.traj)
@@ -188,7 +188,7 @@ class CascadedGuidance:
         self.duration = 0.0
 
     def start(self, est: Estimate) -> None:
-        self.plan = self._plan(est.x[:3].copy(), float(est.x[7]))
+        self.plan = self._plan(np.array(est.values[:3]), est.values[7])
         self.duration = float(self.plan.traj.duration)
 
     def prepare(self, tau: float) -> None:

@@ -349,6 +349,7 @@ class StreamTable:
         nxt = self._next
         out = []
         soonest = math.inf
+        slower = self.tick * (1.0 + 1e-9)  # intervals longer than a tick
         for name, iv in self._active:
             if t >= nxt[name]:
                 out.append(name)
@@ -356,7 +357,7 @@ class StreamTable:
                 nxt[name] = n = n if n > t else now + iv
             else:
                 n = nxt[name]
-            if iv > self.tick * (1.0 + 1e-9):
+            if iv > slower:
                 soonest = min(soonest, n)
         if self._every_tick is not None:
             self._soonest = soonest
