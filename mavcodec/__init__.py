@@ -12,7 +12,9 @@ both ways.
 
 A reader may leave fields it never looks at undecoded (``skip``; ODOMETRY's two covariance
 arrays, 42 of its 61 numbers, for a controller that takes the pose and velocity alone): its
-records of that type hold None there.
+records of that type hold None there. A sender may name array fields it fills with one
+constant tuple (``constant``; the unknown covariances of ODOMETRY): their bytes are packed once
+and reused whenever a record holds that very tuple; any other value is packed as usual.
 
 Whatever is not plain is left to pymavlink: :meth:`Codec.decode` returns None for another message
 type, a MAVLink 1 or signed frame, a length or checksum that does not fit (pymavlink then decodes,
@@ -99,12 +101,14 @@ class _Layout:
     """One message class's wire layout, read off pymavlink's generated class, and the
     functions that frame a record or a pymavlink message of it and decode its frames."""
 
-    def __init__(self, cls: type, skip: Iterable[str] = ()) -> None:
+    def __init__(self, cls: type, skip: Iterable[str] = (),
+                 constant: Mapping[str, tuple] | None = None) -> None:
         if any(t == "char" for t in cls.fieldtypes):
             raise ValueError(f"{cls.msgname} has text fields, which the codec does not handle")
-        skip = set(skip)
-        if skip - set(cls.fieldnames):
-            raise ValueError(f"{cls.msgname} has no fields {sorted(skip - set(cls.fieldnames))}")
+        skip, constant = set(skip), dict(constant or {})
+        unknown = (skip | set(constant)) - set(cls.fieldnames)
+        if unknown:
+            raise ValueError(f"{cls.msgname} has no fields {sorted(unknown)}")
         self.cls = cls
         self.id = cls.id
         self.extra = bytes((cls.crc_extra,))
@@ -114,6 +118,20 @@ class _Layout:
         # one struct token per wire field ("Q", "4f", ...); a skipped field's bytes are padding
         tokens = re.findall(r"\d*[a-zA-Z?]", cls.unpacker.format.lstrip("<"))
         skipped = {cls.orders[i] for i, name in enumerate(cls.fieldnames) if name in skip}
+        # a constant array field: its bytes packed once, taken while a record holds that very
+        # tuple (the payload's struct then has a bytes slot there)
+        fixed: dict[int, tuple[str, str]] = {}  # wire position -> (tuple's name, bytes' name)
+        for i, name in enumerate(cls.fieldnames):
+            if name in constant:
+                k = cls.orders[i]
+                value = constant[name]
+                if type(value) is not tuple or len(value) != cls.array_lengths[k]:
+                    raise ValueError(f"{cls.msgname}.{name}: a constant must be a tuple of "
+                                     f"{cls.array_lengths[k]} numbers")
+                fixed[k] = (f"_o{k}", f"_b{k}")
+        packer = struct.Struct("<" + "".join(
+            f"{struct.calcsize('<' + tok)}s" if k in fixed else tok
+            for k, tok in enumerate(tokens)))
         self.reader = struct.Struct("<" + "".join(
             f"{struct.calcsize('<' + tok)}x" if k in skipped else tok
             for k, tok in enumerate(tokens)))
@@ -129,11 +147,22 @@ class _Layout:
             a, n = starts[k], cls.array_lengths[k]
             fields.append("None" if k in skipped else f"v[{a}:{a + n}]" if n else f"v[{a}]")
             wire[k] = (i, name, n)
-        by_index = ", ".join(f"*m[{i}][:{n}]" if n else f"m[{i}]" for i, _, n in wire)
-        by_name = ", ".join(f"*m.{name}[:{n}]" if n else f"m.{name}" for _, name, n in wire)
-        scope = {"_pack": self.struct.pack, "_unpack": self.reader.unpack, "_new": tuple.__new__,
+        scope = {"_pack": packer.pack, "_unpack": self.reader.unpack, "_new": tuple.__new__,
                  "_R": self.record, "_head": _HEADER.pack, "_crc": _CRC.pack,
                  "_checksum": _checksum, "_extra": self.extra}
+
+        def value(k: int, field: str, n: int) -> str:
+            if k not in fixed:
+                return f"*{field}[:{n}]" if n else field
+            obj, raw = fixed[k]
+            tok = tokens[k]
+            scope[obj] = constant[cls.fieldnames[wire[k][0]]]
+            scope[raw] = struct.pack("<" + tok, *scope[obj])
+            scope[f"_p{k}"] = struct.Struct("<" + tok).pack
+            return f"({raw} if {field} is {obj} else _p{k}(*{field}[:{n}]))"
+
+        by_index = ", ".join(value(k, f"m[{i}]", n) for k, (i, _, n) in enumerate(wire))
+        by_name = ", ".join(value(k, f"m.{name}", n) for k, (_, name, n) in enumerate(wire))
         frame = (f"    p = _pack({{}}).rstrip(b'\\0') or b'\\0'\n"
                  f"    f = _head({_MARKER_V2}, len(p), 0, 0, seq, src_system, src_component, "
                  f"{self.id & 0xFFFF}, {self.id >> 16}) + p\n"
@@ -162,12 +191,14 @@ class _Layout:
 class Codec:
     """Pack and decode the MAVLink 2 message classes ``classes`` (pymavlink's generated
     ``MAVLink_*_message`` classes, none with text fields); ``skip``: per class, the names of
-    fields its decoded records leave out (None); see the module docstring."""
+    fields its decoded records leave out (None); ``constant``: per class, array fields a sender
+    fills with the same tuple again and again, by name (see the module docstring)."""
 
     def __init__(self, classes: Iterable[type],
-                 skip: Mapping[type, Iterable[str]] | None = None) -> None:
-        skip = skip or {}
-        layouts = [_Layout(cls, skip.get(cls, ())) for cls in classes]
+                 skip: Mapping[type, Iterable[str]] | None = None,
+                 constant: Mapping[type, Mapping[str, tuple]] | None = None) -> None:
+        skip, constant = skip or {}, constant or {}
+        layouts = [_Layout(cls, skip.get(cls, ()), constant.get(cls)) for cls in classes]
         self._by_class = {lay.cls: lay for lay in layouts}
         self._by_type = {**self._by_class, **{lay.record: lay for lay in layouts}}
         self._by_id = {lay.id: lay for lay in layouts}

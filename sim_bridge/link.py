@@ -11,6 +11,7 @@ cannot spoil the next one. What cannot be used is counted in :class:`LinkCounter
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import time
@@ -36,14 +37,19 @@ _MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and checksum of a MAVLink 2 frame
 _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+#: A covariance the autopilot does not know (MAVLink: NaN in the first element).
+UNKNOWN_COVARIANCE = (math.nan,) + (0.0,) * 20
 #: What goes over the link every tick, framed by :mod:`mavcodec` (the rest by pymavlink): the
-#: offboard commands in, the telemetry streams out.
+#: offboard commands in, the telemetry streams out (ODOMETRY's unknown covariances packed once).
 CODEC = Codec([mavlink.MAVLink_set_actuator_control_target_message,
                mavlink.MAVLink_set_position_target_local_ned_message,
                mavlink.MAVLink_odometry_message, mavlink.MAVLink_attitude_message,
                mavlink.MAVLink_attitude_quaternion_message,
                mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_highres_imu_message,
-               mavlink.MAVLink_global_position_int_message])
+               mavlink.MAVLink_global_position_int_message],
+              constant={mavlink.MAVLink_odometry_message: {
+                  "pose_covariance": UNKNOWN_COVARIANCE,
+                  "velocity_covariance": UNKNOWN_COVARIANCE}})
 
 
 @dataclass

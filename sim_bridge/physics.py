@@ -380,14 +380,23 @@ class SlungLoadPlant:
             self._w = (*self._w[:4], *d)
         n = _substeps(dt, self.physics_rate_hz)
         h = dt / n
-        lag = self._lagged_inputs(n, 1.0 - math.exp(-h / self._tau_motor), d) if lagging else []
-        inputs = [w for _, w in lag]
         fast = self._fast.get(n) or self._fast_for(n)
         zg = self.ground_z
         z_legs = math.inf if zg is None else zg - self.leg_height
         z_load = math.inf if zg is None else zg
         t0 = self._t
         observed = on_substep is not None
+        if (fast is not None and fast.chain == n > 1 and not (lagging or observed) and self._taut
+                and not (self._landed or self._grounded)):
+            # the usual step in flight: one compiled call; at an event in it, the loop below
+            # goes over it again substep by substep
+            whole = fast.whole(self._s, self._w, h, z_legs, z_load)
+            if whole is not None:
+                self._s, self._tension = whole
+                self._t = t0 + dt
+                return
+        lag = self._lagged_inputs(n, 1.0 - math.exp(-h / self._tau_motor), d) if lagging else []
+        inputs = [w for _, w in lag]
         i = 0
         while i < n:
             if lagging:

@@ -225,6 +225,7 @@ _CONST_FIELDS = ("m_q", "m_p", "L", "J1", "J2", "J3", "g", "drag_q", "drag_p")
 _N_IN = STATE_SIZE + 7 + 1 + len(_CONST_FIELDS)
 _PACK_SW = struct.Struct(f"{STATE_SIZE + 8}d")  # state, input w and h, packed into a buffer
 _PACK_W = struct.Struct("7d")  # input w alone
+_CHECKS = struct.Struct("4d")  # the checks after chained substeps (see _build_taut_steps)
 _W_OFFSET = STATE_SIZE * 8  # its byte offset in the buffer
 _compiled: dict[int, Any] = {}  # the process-wide compiled functions by substeps per call
 MAX_CHAINED = 8  # most substeps one compiled call takes
@@ -236,7 +237,9 @@ def _build_taut_steps(k: int) -> Any:
     substep (7 each), h, the constants. Outputs, for ``k == 1``: the new state (19), the other
     inputs unchanged (so that the output of one substep is the input of the next) and the
     tension at the start of the substep; for ``k > 1``: the state after each substep and the
-    tension at its start (20 per substep). One substep takes about 0.2 s to build, four 0.3 s.
+    tension at its start (20 per substep), then the sum of the tensions and of both bodies'
+    heights (z), the least tension and the greatest heights (4). One substep takes about 0.2 s
+    to build, four 0.3 s.
     """
     import symengine as se
 
@@ -253,6 +256,9 @@ def _build_taut_steps(k: int) -> Any:
         outputs += [*s, T]
     if k == 1:
         outputs[STATE_SIZE:STATE_SIZE] = syms[STATE_SIZE:]
+    else:  # what CompiledTautStep.whole checks: NaN anywhere in them, their extremes
+        T, zq, zp = outputs[19::20], outputs[2::20], outputs[15::20]
+        outputs += [se.Add(*T, *zq, *zp), se.Min(*T), se.Max(*zq), se.Max(*zp)]
     # chained substeps build in a quarter of the time at opt_level 2, and run as fast
     return se.Lambdify(list(syms), outputs, backend="llvm", cse=True,
                        opt_level=3 if k == 1 else 2)
@@ -304,7 +310,8 @@ class CompiledTautStep:
             self._chained = compiled_taut_function(chain).unsafe_real
             self._pack_chain = struct.Struct(f"{STATE_SIZE + 7 * chain + 1}d").pack_into
             self._in = array.array("d", [0.0] * (STATE_SIZE + 7 * chain + 1) + consts)
-            self._out = array.array("d", [0.0] * (20 * chain))
+            self._out = array.array("d", [0.0] * (20 * chain + 4))
+            self._last_at, self._checks_at = 20 * (chain - 1), 8 * 20 * chain
 
     def run(self, s: Sequence[float], w: Sequence[float], h: float, n: int, z_legs: float,
             z_load: float, inputs: Sequence[Sequence[float]] | None = None,
@@ -330,6 +337,21 @@ class CompiledTautStep:
         if not every and done:
             out.append((self._last, self._last_T))
         return done, out
+
+    def whole(self, s: Sequence[float], w: Sequence[float], h: float, z_legs: float,
+              z_load: float) -> tuple[list[float], float] | None:
+        """:attr:`chain` substeps of ``h`` s from ``s`` under the steady input ``w`` in one call:
+        the state after the last (19) and the tension at its start, or None when one of them
+        fails :meth:`run`'s checks (the caller then takes them one by one). The checks of all
+        substeps at once (computed in the same call): no NaN among the tensions and heights,
+        then their extremes."""
+        a, b = self._in, self._out
+        self._pack_chain(a, 0, *s, *(w * self.chain), h)
+        self._chained(a, b)
+        total, least_T, top_q, top_p = _CHECKS.unpack_from(b, self._checks_at)
+        if total == total and least_T >= 0.0 and top_q < z_legs and top_p < z_load:
+            return b[self._last_at:self._last_at + STATE_SIZE].tolist(), b[self._last_at + 19]
+        return None
 
     def _chain(self, s: Sequence[float], ws: Iterable[float], h: float, z_legs: float,
                z_load: float, out: Substeps | None) -> int:

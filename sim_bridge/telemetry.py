@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mavcodec import record_type
+from sim_bridge.link import UNKNOWN_COVARIANCE as _NO_COV
 from sim_bridge.link import mavlink
 
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -32,7 +33,6 @@ HOME_LON_DEG = 8.545594
 HOME_ALT_M = 488.0
 _EARTH_RADIUS = 6371000.0
 _MAG_NED_GAUSS = (0.21, 0.01, 0.42)  # Earth field near the default home
-_NAN21 = (math.nan,) + (0.0,) * 20  # covariance unknown
 _NAN4 = (math.nan, 0.0, 0.0, 0.0)  # no orientation
 _CELLS = 4
 _CELL_FULL_V = 4.2
@@ -161,7 +161,7 @@ def odometry(s: Snapshot) -> tuple:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
     return _Odometry(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *s.position, tuple(s.quat), *s.body_velocity(), *s.rates, _NAN21, _NAN21, 0,
+        *s.position, tuple(s.quat), *s.body_velocity(), *s.rates, _NO_COV, _NO_COV, 0,
         mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
 
@@ -169,7 +169,7 @@ def payload_odometry(s: Snapshot) -> tuple:
     """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
     return _Odometry(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-        *s.load_position, _NAN4, *s.load_velocity, math.nan, math.nan, math.nan, _NAN21, _NAN21,
+        *s.load_position, _NAN4, *s.load_velocity, math.nan, math.nan, math.nan, _NO_COV, _NO_COV,
         0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
 
 

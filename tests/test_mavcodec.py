@@ -200,3 +200,32 @@ def test_skipped_fields_are_none_and_the_rest_as_pymavlink_decodes() -> None:
         assert codec.pack(msg, mav.MAVLink(None, 1, 1)) == CODEC.pack(msg, mav.MAVLink(None, 1, 1))
     with pytest.raises(ValueError, match="no fields"):
         Codec([cls], skip={cls: ("covariance",)})
+
+
+def test_constant_fields_frame_as_pymavlink_packs_them_whatever_the_record_holds() -> None:
+    """A constant array field's bytes are packed once; a record holding that tuple, another
+    tuple, or a list (a pymavlink message) gives pymavlink's frame all the same."""
+    cls = mav.MAVLink_odometry_message
+    unknown = (math.nan,) + (0.0,) * 20
+    codec = Codec([cls], constant={cls: {"pose_covariance": unknown}})
+    R = record_type(cls)
+    rng = random.Random(12)
+    for k in range(200):
+        msg = random_message(cls, rng)
+        if k % 2:
+            msg.pose_covariance = list(unknown)
+        rec = R(*(tuple(v) if isinstance(v, list) else v
+                  for v in (getattr(msg, name) for name in cls.fieldnames)))
+        if k % 2:
+            rec = rec._replace(pose_covariance=unknown)
+        seq = rng.randrange(256)
+        mav_enc = mav.MAVLink(None, 1, 1)
+        mav_enc.seq = seq
+        want = bytes(msg.pack(mav_enc))
+        mav_enc.seq = seq
+        assert codec.pack(rec, mav_enc) == want
+        assert codec.pack(msg, mav_enc) == want
+    with pytest.raises(ValueError, match="tuple of 21"):
+        Codec([cls], constant={cls: {"pose_covariance": [0.0] * 21}})
+    with pytest.raises(ValueError, match="no fields"):
+        Codec([cls], constant={cls: {"covariance": unknown}})
