@@ -149,7 +149,10 @@ class _Layout:
             wire[k] = (i, name, n)
         scope = {"_pack": packer.pack, "_unpack": self.reader.unpack, "_new": tuple.__new__,
                  "_R": self.record, "_head": _HEADER.pack, "_crc": _CRC.pack,
-                 "_checksum": _checksum, "_extra": self.extra}
+                 "_checksum": _checksum, "_extra": self.extra, "_mcrf4xx": _MCRF4XX}
+        # the checksum of data: with fastcrc one call of it, as _checksum makes
+        crc = ("_mcrf4xx({} + _extra, 0xFFFF)" if _MCRF4XX is not None
+               else "_checksum({}, _extra)")
 
         def value(k: int, field: str, n: int) -> str:
             if k not in fixed:
@@ -166,7 +169,7 @@ class _Layout:
         frame = (f"    p = _pack({{}}).rstrip(b'\\0') or b'\\0'\n"
                  f"    f = _head({_MARKER_V2}, len(p), 0, 0, seq, src_system, src_component, "
                  f"{self.id & 0xFFFF}, {self.id >> 16}) + p\n"
-                 f"    return f + _crc(_checksum(f[1:], _extra))\n")
+                 f"    return f + _crc({crc.format('f[1:]')})\n")
         head = "(m, seq, src_system, src_component):\n"
         #: the frame of a record / of a pymavlink message of this type, unsigned
         self.frame_record = _function("frame_record", "def frame_record" + head
@@ -178,7 +181,7 @@ class _Layout:
         self.decode = _function(
             "decode", "def decode(frame):\n"
             f"    if len(frame) != {_HEADER_LEN + _CRC_LEN} + frame[1] or "
-            f"_checksum(frame[1:-{_CRC_LEN}], _extra) != frame[-2] | frame[-1] << 8:\n"
+            f"{crc.format(f'frame[1:-{_CRC_LEN}]')} != frame[-2] | frame[-1] << 8:\n"
             "        return None\n"
             f"    p = frame[{_HEADER_LEN}:-{_CRC_LEN}]\n"
             f"    if len(p) != {size}:  # MAVLink 2 cuts trailing zeros; a newer sender adds\n"

@@ -81,6 +81,7 @@ _CODEC = Codec([mavlink.MAVLink_odometry_message,
                skip={mavlink.MAVLink_odometry_message: ("pose_covariance",
                                                         "velocity_covariance")})
 _ActuatorTarget = record_type(mavlink.MAVLink_set_actuator_control_target_message)
+_Odometry = record_type(mavlink.MAVLink_odometry_message)  # what _CODEC decodes it to
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
@@ -199,6 +200,13 @@ class UdpLink:
         per-step types by :mod:`mavcodec` as named-tuple records, the others by pymavlink);
         anything else goes through pymavlink's byte-stream parser."""
         p = self._rx
+        fast = _CODEC.decode if p.signing.secret_key is None else None  # pymavlink verifies
+        if fast is not None:
+            m = fast(data)  # a datagram of one frame of a per-step type (a sample, as it comes)
+            if m is not None:
+                if self.tlog is not None:
+                    self.tlog.frame(data)
+                return [m]
         frames = _frames(data)
         if frames is None:
             p.buf, p.buf_index = bytearray(), 0
@@ -214,7 +222,6 @@ class UdpLink:
                     self.tlog.frame(m.get_msgbuf())
             return good
         good, spans = [], []
-        fast = _CODEC.decode if p.signing.secret_key is None else None  # pymavlink verifies
         for span in frames:
             frame = data[span[0]:span[1]]
             m = fast(frame) if fast is not None else None
@@ -431,8 +438,10 @@ class MavlinkClient:
 
     def _handle(self, msg: mavlink.MAVLink_message) -> bool:
         """Update the telemetry from one message and log it; True for a new load sample."""
-        kind = msg.get_type()
-        src = msg.get_srcComponent()
+        if type(msg) is _Odometry:  # each sample: no method calls for what the record holds
+            kind, src = "ODOMETRY", msg.src_component
+        else:
+            kind, src = msg.get_type(), msg.get_srcComponent()
         tel, t = self.tel, self.tel.t
         if kind == "ODOMETRY":
             pos = (msg.x, msg.y, msg.z)
@@ -672,8 +681,8 @@ class MavlinkClient:
             progress(self.tel.t, self.tel.mode_name, rec)
         if next_tau is not None:
             guidance.prepare(next_tau)
+        self.check_link()  # before the wait, which checks it again when no sample comes
         self.next_sample()
-        self.check_link()
 
     def land(self) -> None:
         """LAND, wait for the landed state (EXTENDED_SYS_STATE), disarm."""

@@ -225,6 +225,7 @@ class SlungLoadPlant:
         self._B: list[list[float]] | None = None  # the mixer's effectiveness matrix, on first use
         self._d_q: tuple[object, tuple[float, ...]] = ((), ())  # last d_q tuple and its floats
         self._compiled = compiled and compiled_taut_function() is not None
+        self._substeps_of = (math.nan, 0)  # (dt, substeps) of the latest step
         self._fast: dict[int, CompiledTautStep] = {}  # by substeps per step, built on first use
         if tick is not None:
             self._fast_for(_substeps(tick, self.physics_rate_hz))
@@ -378,7 +379,10 @@ class SlungLoadPlant:
             self._w = (*self._wrench_of(self._motors), *d)
         elif not self._motor_input:
             self._w = (*self._w[:4], *d)
-        n = _substeps(dt, self.physics_rate_hz)
+        last_dt, n = self._substeps_of
+        if dt != last_dt:  # a plant is stepped by one period again and again: worked out once
+            n = _substeps(dt, self.physics_rate_hz)
+            self._substeps_of = (dt, n)
         h = dt / n
         fast = self._fast.get(n) or self._fast_for(n)
         zg = self.ground_z
@@ -453,7 +457,8 @@ class SlungLoadPlant:
     def _wrench_of(self, W: Sequence[float]) -> tuple[float, float, float, float]:
         """The mixer's forward map (thesis eq. 2.4), ``B @ W²`` with W clipped to [0, 1], on
         plain floats."""
-        (u0, u1, u2, u3), (p0, p1, p2, p3), (q0, q1, q2, q3), (y0, y1, y2, y3) = self._mixer_rows()
+        (u0, u1, u2, u3), (p0, p1, p2, p3), (q0, q1, q2, q3), (y0, y1, y2, y3) = (
+            self._B or self._mixer_rows())
         w0, w1, w2, w3 = W
         a = w0 if 0.0 <= w0 <= 1.0 else min(max(w0, 0.0), 1.0)
         b = w1 if 0.0 <= w1 <= 1.0 else min(max(w1, 0.0), 1.0)

@@ -179,9 +179,10 @@ def test_the_checksum_without_fastcrc(monkeypatch: pytest.MonkeyPatch) -> None:
     msg = random_message(mav.MAVLink_odometry_message, random.Random(8))
     frame = msg.pack(mav.MAVLink(None, 1, 1))
     monkeypatch.setattr(mavcodec, "_MCRF4XX", None)  # pymavlink's pure-Python CRC then
-    assert CODEC.pack(msg, mav.MAVLink(None, 1, 1)) == frame
-    assert CODEC.decode(frame) is not None
-    assert CODEC.decode(frame[:-1] + bytes([frame[-1] ^ 0x80])) is None
+    codec = Codec([mav.MAVLink_odometry_message])  # (a codec chooses its CRC when it is built)
+    assert codec.pack(msg, mav.MAVLink(None, 1, 1)) == frame
+    assert codec.decode(frame) is not None
+    assert codec.decode(frame[:-1] + bytes([frame[-1] ^ 0x80])) is None
 
 
 def test_skipped_fields_are_none_and_the_rest_as_pymavlink_decodes() -> None:
