@@ -393,7 +393,7 @@ class SlungLoadPlant:
         if (fast is not None and fast.chain == n > 1 and not (lagging or observed) and self._taut
                 and not (self._landed or self._grounded)):
             # the usual step in flight: one compiled call; at an event in it, the loop below
-            # goes over it again substep by substep
+            # does the step again (the substeps before the event compiled, then the general path)
             whole = fast.whole(self._s, self._w, h, z_legs, z_load)
             if whole is not None:
                 self._s, self._tension = whole
