@@ -120,7 +120,9 @@ class _Layout:
         skipped = {cls.orders[i] for i, name in enumerate(cls.fieldnames) if name in skip}
         # a constant array field: its bytes packed once, taken while a record holds that very
         # tuple (the payload's struct then has a bytes slot there)
-        fixed: dict[int, tuple[str, str]] = {}  # wire position -> (tuple's name, bytes' name)
+        # wire position -> names of the tuple, its bytes and its packer in the generated code,
+        # and the tuple
+        fixed: dict[int, tuple[str, str, str, tuple]] = {}
         for i, name in enumerate(cls.fieldnames):
             if name in constant:
                 k = cls.orders[i]
@@ -128,7 +130,7 @@ class _Layout:
                 if type(value) is not tuple or len(value) != cls.array_lengths[k]:
                     raise ValueError(f"{cls.msgname}.{name}: a constant must be a tuple of "
                                      f"{cls.array_lengths[k]} numbers")
-                fixed[k] = (f"_o{k}", f"_b{k}")
+                fixed[k] = (f"_o{k}", f"_b{k}", f"_p{k}", value)
         packer = struct.Struct("<" + "".join(
             f"{struct.calcsize('<' + tok)}s" if k in fixed else tok
             for k, tok in enumerate(tokens)))
@@ -154,15 +156,15 @@ class _Layout:
         crc = ("_mcrf4xx({} + _extra, 0xFFFF)" if _MCRF4XX is not None
                else "_checksum({}, _extra)")
 
+        for k, (obj, raw, pack, const) in fixed.items():
+            scope[obj], scope[raw] = const, struct.pack("<" + tokens[k], *const)
+            scope[pack] = struct.Struct("<" + tokens[k]).pack
+
         def value(k: int, field: str, n: int) -> str:
             if k not in fixed:
                 return f"*{field}[:{n}]" if n else field
-            obj, raw = fixed[k]
-            tok = tokens[k]
-            scope[obj] = constant[cls.fieldnames[wire[k][0]]]
-            scope[raw] = struct.pack("<" + tok, *scope[obj])
-            scope[f"_p{k}"] = struct.Struct("<" + tok).pack
-            return f"({raw} if {field} is {obj} else _p{k}(*{field}[:{n}]))"
+            obj, raw, pack, _ = fixed[k]
+            return f"({raw} if {field} is {obj} else {pack}(*{field}[:{n}]))"
 
         by_index = ", ".join(value(k, f"m[{i}]", n) for k, (i, _, n) in enumerate(wire))
         by_name = ", ".join(value(k, f"m.{name}", n) for k, (_, name, n) in enumerate(wire))
