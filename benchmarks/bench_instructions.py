@@ -5,13 +5,13 @@ Run:  .venv/bin/python benchmarks/bench_instructions.py [--cycles 1000]
 Wall-clock speed-ups on a shared virtual machine swing by a factor of two and more within
 minutes (``bench_flight.py``); instruction counts do not. This flies what ``sls fly`` flies (DEA,
 figure-8 of ``--cycles`` control periods, 250 Hz) against the emulated autopilot in one process:
-whenever the client waits for a sample, the emulator first handles what the client sent, as
-``sls sim --lockstep`` would on its own core (and ticks once if nothing did, as it free-runs when
-the client is silent). The flight runs under valgrind's callgrind with collection switched on
-only for the OFFBOARD phase (callgrind's client request, from a two-line helper that gcc builds
-from valgrind's own header), so start-up, take-off and landing do not count: the total over
-the OFFBOARD steps is the cost of one control cycle, client and simulator together. The same
-is done for ``--cycles`` ticks of the simulator alone (``bench_sim_tick.py``'s tick), which
+whenever the client waits with nothing left to read, the emulator first handles what the client
+sent, as ``sls sim --lockstep`` would on its own core (and ticks once if nothing did, as it
+free-runs when the client is silent). The flight runs under valgrind's callgrind with collection
+switched on only for the OFFBOARD phase (callgrind's client request, from a two-line helper that
+gcc builds from valgrind's own header), so start-up, take-off and landing do not count: the total
+over the OFFBOARD steps is the cost of one control cycle, client and simulator together. The
+same is done for ``--cycles`` ticks of the simulator alone (``bench_sim_tick.py``'s tick), which
 gives the client's share. Needs valgrind and gcc; takes a few minutes.
 """
 
@@ -63,7 +63,8 @@ def fly_in_process(figure8_s: float, helper: str) -> int:
     wait = link.wait
 
     def emulator_then_wait(timeout: float) -> bool:
-        if not runner._service([ep]):
+        # nothing left for the client to read: the emulator's turn
+        if not wait(0.0) and not runner._service([ep]):
             runner._tick()
         return wait(timeout)
 

@@ -125,9 +125,17 @@ def estimate(quat: Sequence[float], rates: Sequence[float], p_vehicle: Sequence[
     p_vehicle, v_vehicle, p_load, v_load: NED positions (m) and velocities (m/s), (3,) each.
     L: cable length, m. Sequences of floats or arrays alike.
     """
+    return estimate_from_euler(euler_zyx(quat), rates, p_vehicle, v_vehicle, p_load, v_load, L)
+
+
+def estimate_from_euler(euler: Sequence[float], rates: Sequence[float],
+                        p_vehicle: Sequence[float], v_vehicle: Sequence[float],
+                        p_load: Sequence[float], v_load: Sequence[float], L: float) -> Estimate:
+    """:func:`estimate` with the attitude as ZYX Euler angles (φ, θ, ψ), rad, already taken
+    from the quaternion by :func:`euler_zyx` (e.g. when the vehicle's sample came in)."""
     alpha, beta, alpha_d, beta_d, ratio, singular, q3 = _cable(
         p_vehicle, v_vehicle, p_load, v_load, L)
-    phi, theta, psi = euler_zyx(quat)
+    phi, theta, psi = euler
     values = [*p_load, alpha, beta, phi, theta, psi, *v_load, alpha_d, beta_d, *rates]
     if type(values[0]) is not float or type(values[13]) is not float:  # e.g. numpy scalars
         values = [float(v) for v in values]

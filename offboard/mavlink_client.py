@@ -42,7 +42,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from mavcodec import Codec, record_type  # noqa: E402
-from offboard.estimation import Estimate, estimate, rotate  # noqa: E402
+from offboard.estimation import Estimate, estimate_from_euler, euler_zyx, rotate  # noqa: E402
 from offboard.flight_log import FlightLog  # noqa: E402
 from offboard.tlog import Tlog  # noqa: E402
 
@@ -175,24 +175,19 @@ class UdpLink:
         return bool(poll(max(0.0, timeout) * 1e3))
 
     def receive(self, timeout: float) -> list[mavlink.MAVLink_message]:
-        """Messages that arrive within ``timeout`` s (wall); returns as soon as some did."""
-        out: list[mavlink.MAVLink_message] = []
+        """The valid messages of the next datagram to arrive within ``timeout`` s (wall), empty
+        when none did. One datagram at a time: the caller acts on each as it comes (the vehicle's
+        sample while the load's is on its way) and stops reading once it has what it waits for."""
         if not self.wait(timeout):
-            return out
-        recv, ready = self.sock.recvfrom, self._poller.poll
-        while True:
-            try:
-                data, addr = recv(65535)
-            except (BlockingIOError, InterruptedError):
-                return out
-            except OSError:
-                continue
-            good = self._parse(data)
-            if good and self._follow:
-                self.remote = addr
-            out += good
-            if not ready(0):  # cheaper than the exception of reading an empty socket
-                return out
+            return []
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except OSError:  # a spurious wake-up, or an ICMP error of an earlier send
+            return []
+        good = self._parse(data)
+        if good and self._follow:
+            self.remote = addr
+        return good
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The valid messages of one datagram. A datagram of whole MAVLink 2 frames (what PX4
@@ -281,6 +276,7 @@ class Telemetry:
     v_vehicle: Vec3 = _NAN3  # NED, m/s
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # w, x, y, z; FRD -> NED
     rates: Vec3 = (0.0, 0.0, 0.0)  # FRD body rates, rad/s
+    euler: Vec3 = (0.0, 0.0, 0.0)  # ZYX Euler angles (phi, theta, psi) of quat, rad
     sysid: int = 0
     autopilot_wall: float = -math.inf  # wall clock of the latest autopilot message, s
     heartbeat_t: float = math.nan  # autopilot clock (latest load sample) at the heartbeat, s
@@ -460,7 +456,7 @@ class MavlinkClient:
                     vel = rotate(q, vel)
                 rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
                 tel.t_vehicle, tel.p_vehicle, tel.v_vehicle = ts, pos, vel
-                tel.quat, tel.rates = q, rates
+                tel.quat, tel.rates, tel.euler = q, rates, euler_zyx(q)
             return False
         if src != AUTOPILOT_COMPID and kind != "STATUSTEXT":
             return False
@@ -499,8 +495,11 @@ class MavlinkClient:
         while True:
             for m in self.link.receive(deadline - time.monotonic()):
                 fresh = self._handle(m) or fresh
-            if fresh or time.monotonic() >= deadline:
-                return fresh
+            if fresh:
+                return True
+            # past the deadline, what has arrived is still read (the sample may be waiting)
+            if time.monotonic() >= deadline and not self.link.wait(0.0):
+                return False
 
     def check_link(self) -> None:
         """Raise :class:`FlightError` when the autopilot's heartbeat is lost."""
@@ -588,7 +587,8 @@ class MavlinkClient:
     def estimate(self) -> Estimate:
         """The thesis state from the latest samples."""
         t = self.tel
-        return estimate(t.quat, t.rates, t.p_vehicle, t.v_vehicle, t.p_load, t.v_load, self.L)
+        return estimate_from_euler(t.euler, t.rates, t.p_vehicle, t.v_vehicle, t.p_load,
+                                   t.v_load, self.L)
 
     # ------------------------------------------------------------------ flight plan
     def _phase(self, name: str) -> None:
