@@ -121,11 +121,19 @@ def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -
     return law
 
 
-def tracking_step_expressions(result: DEAResult, integral: Sequence[bool]
+def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
+                               monitors: Sequence[Any] = ()
                                ) -> tuple[list[Any], list[Any], StepLayout]:
     """Symbolic inputs and outputs (symengine) of the tracking step of ``result``'s law with an
-    error integral on the outputs flagged in ``integral`` (see :class:`StepLayout`)."""
+    error integral on the outputs flagged in ``integral`` and the expressions ``monitors`` of
+    the system's state (sympy or symengine) evaluated with it (see :class:`StepLayout`)."""
     inputs, law_out, layout = law_expressions(result)
+    monitors = [se.sympify(e) for e in monitors]
+    state = set(inputs[:result.n])
+    for e in monitors:
+        if not e.free_symbols <= state:
+            raise ValueError(f"monitor {e} depends on {e.free_symbols - state}, not only on the "
+                             "system's state")
     m, r = layout.m, layout.relative_degree
     integral = tuple(bool(v) for v in integral)
     if len(integral) != m:
@@ -162,24 +170,28 @@ def tracking_step_expressions(result: DEAResult, integral: Sequence[bool]
     step_in = [*X, *(s for row in ref for s in row), *z, *(s for row in gains for s in row),
                dt, h]
     step = StepLayout(relative_degree=tuple(r), integral=integral, n_state=layout.n_state,
-                      m=m, n_xi=layout.n_xi)
-    return step_in, [*u, *xi_new, *z_new, det], step
+                      m=m, n_xi=layout.n_xi, n_monitor=len(monitors))
+    return step_in, [*u, *xi_new, *z_new, det, *monitors], step
 
 
 def generate_tracking_step(result: DEAResult, integral: Sequence[bool],
-                           cache: bool = True) -> TrackingStep | None:
-    """Compile the tracking step of ``result``'s law (LLVM; None where symengine has none),
-    cached on disk unless ``cache`` is False."""
+                           monitors: Sequence[Any] = (), cache: bool = True
+                           ) -> TrackingStep | None:
+    """Compile the tracking step of ``result``'s law with ``monitors`` (see
+    :func:`tracking_step_expressions`; LLVM, None where symengine has none), cached on disk
+    unless ``cache`` is False."""
     if not _have_llvm():
         return None
     flags = tuple(bool(v) for v in integral)
-    key = hashlib.sha256((system_key(result, "llvm") + repr(flags)).encode()).hexdigest()[:20]
+    watched = [str(se.sympify(e)) for e in monitors]
+    key = hashlib.sha256((system_key(result, "llvm") + repr(flags) + repr(watched)).encode()
+                         ).hexdigest()[:20]
     path = cache_dir() / f"step-{key}.pkl"
     if cache:
         step = load_pickle(path)
         if isinstance(step, TrackingStep):
             return step
-    inputs, outputs, layout = tracking_step_expressions(result, flags)
+    inputs, outputs, layout = tracking_step_expressions(result, flags, monitors)
     fn = se.Lambdify(inputs, outputs, backend="llvm", cse=True, opt_level=2)
     step = TrackingStep(layout=layout, key=key, _fn=fn)
     if cache:

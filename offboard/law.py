@@ -135,7 +135,8 @@ class StepLayout:
     (per channel: the integral gain first where there is one, then the gains of e_0..e_{r_i-1}),
     ``dt`` (the integration step of the error integrals, s) and ``h`` (the step of the
     compensator states, s). Outputs: u (m), xi after the step (n_xi), the integrals after the
-    step (n_int), det A.
+    step (n_int), det A, and the ``n_monitor`` expressions of the state asked to be evaluated
+    with it (e.g. distances to the law's singular points).
     """
 
     relative_degree: tuple[int, ...]
@@ -143,6 +144,7 @@ class StepLayout:
     n_state: int
     m: int
     n_xi: int
+    n_monitor: int = 0
 
     @property
     def n_int(self) -> int:
@@ -166,9 +168,15 @@ class StepLayout:
                         ("gains", self.n_gains), ("dt", 1), ("h", 1)])
 
     @property
+    def n_out(self) -> int:
+        """Number of outputs (the size of the buffer :meth:`TrackingStep.raw` writes)."""
+        return self.m + self.n_xi + self.n_int + 1 + self.n_monitor
+
+    @property
     def outputs(self) -> dict[str, slice]:
-        """Name -> slice of the output: u, xi, integral, det."""
-        return _slices([("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1)])
+        """Name -> slice of the output: u, xi, integral, det, monitor."""
+        return _slices([("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1),
+                        ("monitor", self.n_monitor)])
 
 
 @dataclass

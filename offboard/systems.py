@@ -34,6 +34,8 @@ class System:
     h: sp.Matrix
     x: list[sp.Symbol]
     x0: dict[sp.Symbol, float]
+    #: expressions of the state a generated tracking step evaluates with the law
+    monitors: tuple[sp.Expr, ...] = ()
 
 
 def _states(names: str) -> list[sp.Symbol]:
@@ -99,10 +101,21 @@ def translational_pendulum(body: Body | None = None) -> System:
 
 
 def slung_load_system(body: Body | None = None) -> System:
-    """The slung-load system (2.17) with output (2.19), Table 3.1 parameters by default."""
+    """The slung-load system (2.17) with output (2.19), Table 3.1 parameters by default; its
+    monitors are :func:`sls_margins`."""
     model = slung_load(body)
     return System("sls", "quadrotor with a slung load (thesis 2.17), outputs (p, psi)",
-                  model.f, model.g, model.h, model.x, dict.fromkeys(model.x, 0.0))
+                  model.f, model.g, model.h, model.x, dict.fromkeys(model.x, 0.0),
+                  sls_margins(model.x))
+
+
+def sls_margins(x: list[sp.Symbol]) -> tuple[sp.Expr, ...]:
+    """How far the slung-load state (2.17) is from the law's singular points (3.18a, b):
+    cos θ, cos β, cos φ (the Euler and pendulum angles' singularities at 90°) and q · R e3,
+    the cosine between the cable direction q = [sβ, -sα cβ, cα cβ] and the thrust axis."""
+    alpha, beta, phi, theta, psi = x[3:8]
+    q = sp.Matrix([sp.sin(beta), -sp.sin(alpha) * sp.cos(beta), sp.cos(alpha) * sp.cos(beta)])
+    return (sp.cos(theta), sp.cos(beta), sp.cos(phi), q.dot(rotation_zyx(phi, theta, psi)[:, 2]))
 
 
 def quadrotor(body: Body | None = None) -> System:

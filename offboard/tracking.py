@@ -19,7 +19,7 @@ import hashlib
 import importlib.util
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from operator import itemgetter, mul, sub
@@ -37,6 +37,18 @@ from offboard.trajectory import ORDER
 
 Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
 _ZERO_V = [0.0] * 4  # v_r for the evaluation that only reads the Lie derivatives
+
+
+def _margins(x: Sequence[float]) -> tuple[float, float, float, float]:
+    """cos θ, cos β, cos φ and q · R e3 at the thesis state x (16,): the margins
+    :func:`offboard.systems.sls_margins` writes symbolically (the compiled step returns them
+    with the law)."""
+    alpha, beta, phi, theta, psi = x[3:8]
+    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+    cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    cy, sy = math.cos(psi), math.sin(psi)
+    re3 = (cp * st * cy + sp_ * sy, cp * st * sy - sp_ * cy, cp * ct)
+    return ct, cb, cp, sb * re3[0] - sa * cb * re3[1] + ca * cb * re3[2]
 
 
 def _all_finite(values: list[float]) -> bool:
@@ -99,7 +111,7 @@ def sls_tracking_step(body: Body) -> TrackingStep | None:
 
         system = slung_load_system(body)
         result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
-        return generate_tracking_step(result, INTEGRAL, cache=False)
+        return generate_tracking_step(result, INTEGRAL, system.monitors, cache=False)
 
     return _cached("step", body, TrackingStep, build)
 
@@ -201,12 +213,15 @@ class DEAController:
             inp[si["gains"]] = [k for ks in self._K for k in ks]
             inp[si["h"].start] = 1.0 / self.rate_hz
             self._step_in = array.array("d", inp)
-            self._step_out = array.array("d", [0.0] * so["det"].stop)
+            self._step_out = array.array("d", [0.0] * self._step.layout.n_out)
             # the inputs that change each step, [x, xi, ref, integral], lie side by side
             if not (si["ref"].start == layout.n_state and si["integral"].start == si["ref"].stop):
                 raise ValueError(f"unexpected tracking-step input layout {si}")
             self._pack_varying = struct.Struct(f"{si['integral'].stop}d").pack_into
-            self._step_at = (si["dt"].start, so["u"], so["xi"], so["integral"], so["det"].start)
+            self._step_at = (si["dt"].start, so["u"], so["xi"], so["integral"], so["det"].start,
+                             so["monitor"])
+            if self._step.layout.n_monitor != 4:
+                raise ValueError(f"unexpected tracking-step monitors {self._step.layout}")
             self._ref = itemgetter(*[i * cols + k for i, r in enumerate((6, 6, 6, 2))
                                      for k in range(r + 1)])
         self.margins = Margins()
@@ -225,12 +240,14 @@ class DEAController:
         self.xi = [0.0] * 4 if xi is None else [float(v) for v in np.asarray(xi).reshape(4)]
         self.integral = [0.0] * 3
         self._started = False
-        self._prepared: tuple[float, list[float]] | None = None
+        self._prepared: tuple[float, list[float], tuple[float, ...] | None] | None = None
 
     def prepare(self, t: float) -> None:
         """Evaluate the reference for the call at time ``t`` (s) ahead of it, e.g. while the
-        next measurement is on its way (a call at another time evaluates its own)."""
-        self._prepared = (t, self._reference(t))
+        next measurement is on its way (a call at another time evaluates its own); for the
+        compiled step, also its entries in the step's input order."""
+        yd = self._reference(t)
+        self._prepared = (t, yd, self._ref(yd) if self._step is not None else None)
 
     def _reference(self, t: float) -> list[float]:
         """y_d(t) (4, 7), flat, row by row."""
@@ -259,10 +276,13 @@ class DEAController:
         if not _all_finite(xs):
             return self._fallback(x, "invalid state (non-finite or wrong shape)")
         prepared = self._prepared
-        yd = prepared[1] if prepared is not None and prepared[0] == t else self._reference(t)
         dt = dt if dt > 0 else 0.0
+        if prepared is not None and prepared[0] == t:
+            yd, ref = prepared[1], prepared[2]
+        else:
+            yd, ref = self._reference(t), None
         if self._step is not None:
-            return self._compiled(x, xs, yd, dt)
+            return self._compiled(x, xs, self._ref(yd) if ref is None else ref, dt)
         self._in[:16] = x
         lie = self._evaluate(self.xi, _ZERO_V)[self._lie]
         e = list(map(sub, lie, self._yd_lie(yd)))
@@ -279,23 +299,27 @@ class DEAController:
         return self._commit(x, xs, flat[self._u], self._heun_xi(flat[self._xi_dot], v_r),
                             [i1, i2, i3], flat[self._det], flat)
 
-    def _compiled(self, x: np.ndarray | list[float], xs: list[float], yd: list[float],
+    def _compiled(self, x: np.ndarray | list[float], xs: list[float], ref: Sequence[float],
                   dt: float) -> ControlOutput:
-        """:meth:`__call__` by the generated tracking step: one compiled call."""
+        """:meth:`__call__` by the generated tracking step: one compiled call (``ref``: the
+        reference entries in the step's input order)."""
         inp = self._step_in
-        dt_at, u, xi, integral, det = self._step_at
-        self._pack_varying(inp, 0, *xs, *self.xi, *self._ref(yd), *self.integral)
+        dt_at, u, xi, integral, det, margins = self._step_at
+        self._pack_varying(inp, 0, *xs, *self.xi, *ref, *self.integral)
         inp[dt_at] = dt
         vals = self._step.raw(inp, self._step_out).tolist()
-        return self._commit(x, xs, vals[u], vals[xi], vals[integral], vals[det], vals)
+        return self._commit(x, xs, vals[u], vals[xi], vals[integral], vals[det], vals,
+                            vals[margins])
 
     def _commit(self, x: np.ndarray | list[float], xs: list[float], u: list[float], xi: list[float],
-                integral: list[float], det: float, values: list[float]) -> ControlOutput:
+                integral: list[float], det: float, values: list[float],
+                margins: Sequence[float] | None = None) -> ControlOutput:
         """Keep the new error integrals (when finite) and compensator states (when the law
-        can be used at x), and return u or the fallback."""
+        can be used at x), and return u or the fallback. ``margins``: :func:`_margins` of x
+        when the compiled step gave them."""
         if _all_finite(integral):
             self.integral = integral
-        reason = self._check(xs, u[0], det, values)
+        reason = self._check(u[0], det, values, margins or _margins(xs))
         if reason:
             return self._fallback(x, reason)
         self.xi = xi
@@ -310,19 +334,16 @@ class DEAController:
         h = 0.5 * dt
         return [a + h * (b + c) for a, b, c in zip(xi, xi_dot, slope, strict=True)]
 
-    def _check(self, x: list[float], thrust: float, det: float, values: list[float]) -> str:
-        """Why the law cannot be used at x (empty when it can); updates :attr:`margins`.
-        ``values``: the law's outputs, all of which must be finite."""
-        alpha, beta, phi, theta, psi = x[3:8]
-        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
-        cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-        cy, sy = math.cos(psi), math.sin(psi)
-        re3 = (cp * st * cy + sp_ * sy, cp * st * sy - sp_ * cy, cp * ct)
+    def _check(self, thrust: float, det: float, values: list[float],
+               margins: Sequence[float]) -> str:
+        """Why the law cannot be used at the state (empty when it can); updates :attr:`margins`.
+        ``values``: the law's outputs, all of which must be finite; ``margins``: :func:`_margins`
+        of the state."""
         m = self.margins
         m.det = det
         m.thrust = thrust
+        ct, cb, cp, m.cable_thrust = margins
         m.cos_theta, m.cos_beta, m.cos_phi = ct, cb, cp
-        m.cable_thrust = sb * re3[0] - sa * cb * re3[1] + ca * cb * re3[2]
         m.xi1_minus_g = self.body.g - self.xi[0]
         if not _all_finite(values):
             return "law not finite (singular point)"

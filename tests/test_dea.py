@@ -117,6 +117,33 @@ def test_python_backend_equals_llvm(results):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
 
 
+def test_tracking_step_monitors_are_the_expressions(results):
+    """Monitors of the state come out of a compiled tracking step as their own values (here
+    on the quadrotor, which no law of the product uses), after the usual outputs; an
+    expression of anything but the state is refused."""
+    from offboard.codegen import generate_tracking_step
+
+    system, result = results["quadrotor"]
+    phi, theta = system.x[3:5]
+    watched = (sp.cos(phi) * sp.cos(theta), system.x[0] ** 2 - sp.sin(theta))
+    step = generate_tracking_step(result, (True, True, True, False), watched, cache=False)
+    if step is None:
+        pytest.skip("symengine has no LLVM backend here")
+    layout = step.layout
+    assert layout.n_monitor == 2 and layout.outputs["monitor"].stop == layout.n_out
+    rng = np.random.default_rng(11)
+    reference = sp.lambdify(system.x, watched, modules="numpy")
+    for x in _random_states(result, rng, 20):
+        inp = np.zeros(layout.inputs["h"].stop)
+        inp[layout.inputs["xbar"]] = x
+        out = step.raw(inp, np.empty(layout.n_out))
+        np.testing.assert_allclose(out[layout.outputs["monitor"]],
+                                   reference(*x[:result.n]), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="not only on the system's state"):
+        generate_tracking_step(result, (True, True, True, False), (sp.Symbol("k"),),
+                               cache=False)
+
+
 def _gradient(fun, x, eps=1e-5):
     g = np.empty((fun(x).size, x.size))
     for i in range(x.size):

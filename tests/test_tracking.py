@@ -99,6 +99,40 @@ def test_compiled_step_matches_the_python_step():
             np.testing.assert_allclose(fast.integral, ref.integral, rtol=1e-9, atol=1e-12)
 
 
+def test_compiled_margins_match_the_geometry():
+    """The singularity margins the compiled step returns with the law are those the Python
+    step computes, and q . R e3 is the cosine between the cable and the thrust axis, here from
+    rotation matrices (an independent formulation), over wide random states."""
+    from offboard.trajectory import thesis_tracking
+
+    fast = DEAController(AIRFRAME.body, thesis_tracking())
+    ref = DEAController(AIRFRAME.body, thesis_tracking(), compiled_step=False)
+    if fast._step is None:
+        pytest.skip("symengine has no LLVM backend here")
+    rng = np.random.default_rng(5)
+
+    def rot(axis: int, a: float) -> np.ndarray:  # right-handed rotation about x, y or z
+        c, s = np.cos(a), np.sin(a)
+        i, j = (axis + 1) % 3, (axis + 2) % 3
+        R = np.eye(3)
+        R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+        return R
+
+    for _ in range(200):
+        x = np.r_[rng.normal(0.0, 1.0, 3), rng.uniform(-1.5, 1.5, 5), rng.normal(0.0, 1.0, 8)]
+        fast.reset(0.0, x)
+        ref.reset(0.0, x)
+        fast(0.0, x)
+        ref(0.0, x)
+        alpha, beta, phi, theta, psi = x[3:8]
+        thrust_axis = (rot(2, psi) @ rot(1, theta) @ rot(0, phi))[:, 2]
+        cable = rot(0, alpha) @ rot(1, beta) @ [0.0, 0.0, 1.0]  # q, vehicle to load
+        want = (np.cos(theta), np.cos(beta), np.cos(phi), cable @ thrust_axis)
+        for m in (fast.margins, ref.margins):
+            got = (m.cos_theta, m.cos_beta, m.cos_phi, m.cable_thrust)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("bad", [
     np.full(16, np.nan),
     np.r_[np.zeros(6), np.pi / 2 - 1e-3, np.zeros(9)],  # theta near 90 deg
