@@ -153,24 +153,27 @@ def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
 
 
 # the streams sent every tick are built as mavcodec records: cheaper than pymavlink's messages,
-# the same frames
+# the same frames; made from all their values at once (the record's own constructor is a Python
+# call), header fields (source ids, sequence) 0: the sender fills them in
 _Odometry = record_type(mavlink.MAVLink_odometry_message)
+_record = tuple.__new__
+_LOCAL_NED, _BODY_FRD = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD
+_NAIVE, _MOCAP = mavlink.MAV_ESTIMATOR_TYPE_NAIVE, mavlink.MAV_ESTIMATOR_TYPE_MOCAP
 
 
 def odometry(s: Snapshot) -> tuple:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
-    return _Odometry(
-        s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *s.position, tuple(s.quat), *s.body_velocity(), *s.rates, _NO_COV, _NO_COV, 0,
-        mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+    q = s.quat
+    return _record(_Odometry, (
+        s.time_usec, _LOCAL_NED, _BODY_FRD, *s.position, tuple(q), *_to_body(q, s.velocity),
+        *s.rates, _NO_COV, _NO_COV, 0, _NAIVE, 100, 0, 0, 0))
 
 
 def payload_odometry(s: Snapshot) -> tuple:
     """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
-    return _Odometry(
-        s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-        *s.load_position, _NAN4, *s.load_velocity, math.nan, math.nan, math.nan, _NO_COV, _NO_COV,
-        0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+    return _record(_Odometry, (
+        s.time_usec, _LOCAL_NED, _LOCAL_NED, *s.load_position, _NAN4, *s.load_velocity,
+        math.nan, math.nan, math.nan, _NO_COV, _NO_COV, 0, _MOCAP, 100, 0, 0, 0))
 
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
