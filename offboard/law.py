@@ -170,7 +170,7 @@ class StepLayout:
     @property
     def n_out(self) -> int:
         """Number of outputs (the size of the buffer :meth:`TrackingStep.raw` writes)."""
-        return self.m + self.n_xi + self.n_int + 1 + self.n_monitor
+        return self.outputs["monitor"].stop
 
     @property
     def outputs(self) -> dict[str, slice]:

@@ -319,7 +319,7 @@ class DEAController:
         when the compiled step gave them."""
         if _all_finite(integral):
             self.integral = integral
-        reason = self._check(u[0], det, values, margins or _margins(xs))
+        reason = self._check(u[0], det, values, _margins(xs) if margins is None else margins)
         if reason:
             return self._fallback(x, reason)
         self.xi = xi
