@@ -409,7 +409,7 @@ class MavlinkClient:
         a ``cmd`` record of them into the JSON-lines log."""
         self.link.send(msg)
         if logged:
-            self.log.record("cmd", self.tel.t, msg=msg.get_type(), **logged)
+            self.log.write("cmd", self.tel.t, msg=msg.get_type(), **logged)
 
     def heartbeat(self) -> None:
         """Our HEARTBEAT (1 Hz wall clock, as a companion computer)."""
@@ -674,7 +674,7 @@ class MavlinkClient:
         guidance.output.send(cmd)
         self._resend = lambda: guidance.output.send(cmd)
         rec = guidance.record()
-        self.log.record("step", self.tel.t, phase=self.phase, tau=tau, x=est.values,
+        self.log.write("step", self.tel.t, phase=self.phase, tau=tau, x=est.values,
                        cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
                        mode=self.tel.mode_name, **rec)
         if progress is not None:

@@ -310,36 +310,31 @@ def test_log_is_strict_json_and_survives_a_torn_line(tmp_path: Path) -> None:
         read_log(path)
 
 
-def test_step_records_read_back_as_the_generic_encoder_writes_them(tmp_path: Path) -> None:
-    """``record`` (one cached %-template per record shape) gives the records ``write`` gives
-    (to its 10 significant digits), including when a value stops fitting the template
-    (non-finite, other length, other type)."""
+def test_log_numbers_read_back_exactly(tmp_path: Path) -> None:
+    """Every finite number reads back as the same float, from lists, tuples, NumPy arrays and
+    scalars alike; non-finite ones as null; a field of another type is refused."""
     rng = np.random.default_rng(5)
     fields = [dict(phase="off%board", tau=float(k), x=rng.normal(size=16) * 10.0 ** (k % 9 - 4),
-                   n=k, ok=bool(k % 2), status='say "inf"' if k == 3 else "", u=None,
-                   ref=[float(v) for v in rng.normal(size=4)]) for k in range(8)]
+                   n=k, ok=bool(k % 2), status='say "inf"', u=None,
+                   ref=tuple(float(v) for v in rng.normal(size=4)),
+                   W=[float(np.float32(v)) for v in rng.uniform(size=4)],
+                   err=np.float64(rng.normal()), sat=np.bool_(k % 3 == 0)) for k in range(8)]
     fields[4]["x"][2] = math.nan
-    fields[5]["ref"] = [1.0, math.inf, 2.0, 3.0]
-    fields[6]["x"] = rng.normal(size=3)
-    fields[7]["ref"] = [1.0, None, 2.0, 3.0]
-    with FlightLog(tmp_path / "fast.jsonl") as fast, FlightLog(tmp_path / "slow.jsonl") as slow:
+    fields[5]["ref"] = (1.0, math.inf, 2.0, -math.inf)
+    with FlightLog(tmp_path / "log.jsonl") as log:
         for k, f in enumerate(fields):
-            fast.record("step", 0.004 * k, **f)
-            slow.write("step", 0.004 * k, **f)
-    got, want = read_log(tmp_path / "fast.jsonl"), read_log(tmp_path / "slow.jsonl")
-
-    def same(a: object, b: object) -> bool:
-        if isinstance(a, list) and isinstance(b, list):
-            return len(a) == len(b) and all(map(same, a, b))
-        if isinstance(a, dict) and isinstance(b, dict):
-            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-        if type(a) is float or type(b) is float:
-            return a == pytest.approx(b, rel=1e-9, abs=0.0)
-        return a == b and type(a) is type(b)
-
-    assert len(got) == len(want) == len(fields)
-    assert all(map(same, got, want))
-    assert got[4]["x"][2] is None and got[5]["ref"][1] is None and len(got[6]["x"]) == 3
+            log.write("step", 0.004 * k, **f)
+        with pytest.raises(TypeError):
+            log.write("step", 1.0, x=object())
+    got = read_log(tmp_path / "log.jsonl")
+    assert len(got) == len(fields)
+    for rec, f in zip(got, fields):
+        assert rec["x"] == [None if math.isnan(v) else v for v in f["x"].tolist()]
+        assert rec["ref"] == [v if math.isfinite(v) else None for v in f["ref"]]
+        assert rec["W"] == f["W"] and rec["err"] == float(f["err"]) and rec["sat"] is bool(f["sat"])
+        assert (rec["phase"], rec["n"], rec["ok"], rec["status"], rec["u"]) == (
+            f["phase"], f["n"], f["ok"], f["status"], None)
+    assert "NaN" not in (tmp_path / "log.jsonl").read_text()
 
 
 def test_tlog_is_read_back_and_survives_a_torn_frame(tmp_path: Path) -> None:
