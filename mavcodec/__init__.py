@@ -41,7 +41,7 @@ _HEADER_LEN, _CRC_LEN = 10, 2
 _MCRF4XX = mavcrc.mcrf4xx  # pymavlink's compiled CRC (from fastcrc), None without it
 
 
-def _checksum(data: bytes, extra: bytes) -> int:
+def checksum(data: bytes, extra: bytes) -> int:
     """The MAVLink checksum (CRC-16/MCRF4XX) of ``data`` followed by the ``crc_extra`` byte, as
     pymavlink's ``x25crc`` computes it."""
     if _MCRF4XX is not None:
@@ -151,10 +151,10 @@ class _Layout:
             wire[k] = (i, name, n)
         scope = {"_pack": packer.pack, "_unpack": self.reader.unpack, "_new": tuple.__new__,
                  "_R": self.record, "_head": _HEADER.pack, "_crc": _CRC.pack,
-                 "_checksum": _checksum, "_extra": self.extra, "_mcrf4xx": _MCRF4XX}
-        # the checksum of data: with fastcrc one call of it, as _checksum makes
+                 "checksum": checksum, "_extra": self.extra, "_mcrf4xx": _MCRF4XX}
+        # the checksum of data: with fastcrc one call of it, as checksum makes
         crc = ("_mcrf4xx({} + _extra, 0xFFFF)" if _MCRF4XX is not None
-               else "_checksum({}, _extra)")
+               else "checksum({}, _extra)")
 
         for k, (obj, raw, pack, const) in fixed.items():
             scope[obj], scope[raw] = const, struct.pack("<" + tokens[k], *const)

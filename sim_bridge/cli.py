@@ -25,7 +25,15 @@ from collections.abc import Callable, Sequence
 from mixer.airframe import load_airframe
 from sim_bridge.autopilot import Autopilot, StartOptions
 from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan, mavlink
-from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, Snapshot, StreamTable
+from sim_bridge.telemetry import (
+    AUTOPILOT_COMPID,
+    ENCODERS,
+    ODOMETRY_PAIR,
+    PAYLOAD_COMPID,
+    OdometryFrames,
+    Snapshot,
+    StreamTable,
+)
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
 LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
@@ -192,6 +200,7 @@ class SimRunner:
         # lockstep with a core to spare: wait for the next tick message by polling, not
         # sleeping (the client on the other core answers sooner than a wake-up takes)
         self.spin_s = LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
+        self._odometry = {ep: OdometryFrames(ep.sysid) for ep, _ in endpoints}
         self._poller = select.poll()  # for spinning: cheaper per call than select.select
         self._by_fd = {ep.fileno(): ep for ep, _ in endpoints}
         for fd in self._by_fd:
@@ -224,7 +233,8 @@ class SimRunner:
 
     def _publish(self) -> None:
         """Pending STATUSTEXT, then the telemetry due now on each link, the offboard link's
-        first, from one snapshot of the vehicle now."""
+        first, from one snapshot of the vehicle now (a lockstep client's usual tick, the two
+        ODOMETRY alone, straight from the plant's state)."""
         ap = self.ap
         if ap.statustext:
             self._send_pending_text()
@@ -232,7 +242,11 @@ class SimRunner:
         snap = None
         for ep, streams in self.links:
             due = streams.due(t)
-            if due:
+            if due == ODOMETRY_PAIR and not ep.signs:
+                s, t_us, frames = ap.plant.raw_state(), int(round(t * 1e6)), self._odometry[ep]
+                ep.send_frame(frames.vehicle(t_us, s, ep.next_seq(AUTOPILOT_COMPID)))
+                ep.send_frame(frames.payload(t_us, s, ep.next_seq(PAYLOAD_COMPID)))
+            elif due:
                 if snap is None:
                     snap = ap.snapshot()
                 _send_due(ep, due, snap)

@@ -224,6 +224,22 @@ class Endpoint:
                 good.append(m)
         return good
 
+    @property
+    def signs(self) -> bool:
+        """Frames on this link are signed (so they must come from pymavlink's encoder)."""
+        return self._key is not None
+
+    def send_frame(self, frame: bytes) -> None:
+        """Send a frame the caller packed, numbered by :meth:`next_seq` (unsigned links)."""
+        self._sendto(frame)
+
+    def next_seq(self, compid: int) -> int:
+        """The sequence number of the next frame from component ``compid`` (taken)."""
+        enc = self._encoders.get(compid) or self.encoder(compid)
+        seq = enc.seq
+        enc.seq = (seq + 1) % 256
+        return seq
+
     def send(self, msg: mavlink.MAVLink_message, compid: int = 1) -> None:
         """Encode ``msg`` as component ``compid`` and send it to the current peer."""
         enc = self._encoders.get(compid) or self.encoder(compid)

@@ -14,11 +14,12 @@ motion-capture system or a load-angle sensor on a real rig would report them.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mavcodec import record_type
+from mavcodec import checksum, record_type
 from sim_bridge.link import UNKNOWN_COVARIANCE as _NO_COV
 from sim_bridge.link import mavlink
 
@@ -174,6 +175,55 @@ def payload_odometry(s: Snapshot) -> tuple:
     return _record(_Odometry, (
         s.time_usec, _LOCAL_NED, _LOCAL_NED, *s.load_position, _NAN4, *s.load_velocity,
         math.nan, math.nan, math.nan, _NO_COV, _NO_COV, 0, _MOCAP, 100, 0, 0, 0))
+
+
+#: the streams of a lockstep client's tick (both ODOMETRY every tick), in ENCODERS order
+ODOMETRY_PAIR = ["ODOMETRY", PAYLOAD_STREAM]
+
+
+class OdometryFrames:
+    """The two ODOMETRY frames of a lockstep tick straight from the plant's state: the bytes
+    that framing :func:`odometry` and :func:`payload_odometry` of a snapshot gives (unsigned;
+    the tests compare them), for the tick whose telemetry is these two and nothing else. One
+    struct packs header and payload, without a snapshot, records or the codec's dispatch.
+
+    ``s``: the state as :meth:`SlungLoadPlant.raw_state` gives it (19 floats, the order of
+    :mod:`sim_bridge.rigid_body`); ``t_us``: its time, µs; ``seq``: the frame's sequence number.
+    The payload is never cut short (MAVLink 2 drops trailing zeros): its last byte is the
+    quality, 100.
+    """
+
+    def __init__(self, sysid: int) -> None:
+        cls = mavlink.MAVLink_odometry_message
+        payload = cls.unpacker.format.lstrip("<")
+        cov = struct.calcsize("<21f")
+        if "21f21f" not in payload:
+            raise RuntimeError(f"unexpected ODOMETRY layout {cls.unpacker.format}")
+        head = ("<BBBBBBBHB", 0xFD, cls.unpacker.size, 0, 0)
+        self._pack = struct.Struct(head[0] + payload.replace("21f21f", f"{2 * cov}s")).pack
+        self._head = head[1:]
+        self._ids = (cls.id & 0xFFFF, cls.id >> 16)
+        self._extra = bytes((cls.crc_extra,))
+        self._cov = struct.pack("<21f", *_NO_COV) * 2
+        self.sysid = sysid
+
+    def _frame(self, seq: int, compid: int, *values: Any) -> bytes:
+        f = self._pack(*self._head, seq, self.sysid, compid, *self._ids, *values)
+        return f + checksum(f[1:], self._extra).to_bytes(2, "little")
+
+    def vehicle(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
+        """The autopilot's ODOMETRY (as :func:`odometry`)."""
+        bx, by, bz = _to_body(s[6:10], s[3:6])
+        return self._frame(seq, AUTOPILOT_COMPID, t_us, s[0], s[1], s[2], s[6], s[7], s[8],
+                           s[9], bx, by, bz, s[10], s[11], s[12], self._cov, _LOCAL_NED,
+                           _BODY_FRD, 0, _NAIVE, 100)
+
+    def payload(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
+        """The payload tracker's ODOMETRY (as :func:`payload_odometry`)."""
+        nan = math.nan
+        return self._frame(seq, PAYLOAD_COMPID, t_us, s[13], s[14], s[15], nan, 0.0, 0.0, 0.0,
+                           s[16], s[17], s[18], nan, nan, nan, self._cov, _LOCAL_NED,
+                           _LOCAL_NED, 0, _MOCAP, 100)
 
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:

@@ -12,6 +12,7 @@ import select
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -28,15 +29,19 @@ from sim_bridge.autopilot import (  # noqa: E402
     StartOptions,
 )
 from sim_bridge.cli import SimRunner, _start_options, build_parser, main  # noqa: E402
-from sim_bridge.link import Endpoint  # noqa: E402
+from sim_bridge.link import CODEC, Endpoint  # noqa: E402
 from sim_bridge.telemetry import (  # noqa: E402
+    AUTOPILOT_COMPID,
     HOME_ALT_M,
     PAYLOAD_COMPID,
     PAYLOAD_STREAM,
+    OdometryFrames,
     Snapshot,
     StreamTable,
     global_position_int,
     home_position,
+    odometry,
+    payload_odometry,
     sys_status,
 )
 
@@ -328,4 +333,30 @@ def test_a_frame_torn_at_the_datagram_end_is_counted() -> None:
         assert ep.counters.bad_data == 1 and ep.counters.messages == 1
     finally:
         tx.close()
+        ep.close()
+
+
+def test_lockstep_odometry_frames_are_the_encoders_frames() -> None:
+    """OdometryFrames packs, from the plant's state, the very bytes the ODOMETRY encoders'
+    records framed by the link give, for the vehicle and the payload tracker."""
+    rng = np.random.default_rng(11)
+    ep = Endpoint("offboard", 0, 9, 7)
+    frames = OdometryFrames(ep.sysid)
+    try:
+        for k in range(200):
+            q = rng.normal(size=4)
+            s = [*rng.normal(size=6) * 10.0 ** (k % 5 - 2), *(q / np.linalg.norm(q)),
+                 *rng.normal(size=9)]
+            s = [float(v) for v in s]
+            t = k * 0.004 + rng.uniform(0, 1e-3)
+            snap = _snapshot(t=t, position=s[0:3], velocity=s[3:6], quat=s[6:10], rates=s[10:13],
+                             load_position=s[13:16], load_velocity=s[16:19])
+            t_us = int(round(t * 1e6))
+            for comp, encode, build in ((AUTOPILOT_COMPID, odometry, frames.vehicle),
+                                        (PAYLOAD_COMPID, payload_odometry, frames.payload)):
+                enc = ep.encoder(comp)
+                want = CODEC.pack(encode(snap), enc)
+                assert build(t_us, s, ep.next_seq(comp)) == want
+                assert enc.seq == (k + 1) % 256
+    finally:
         ep.close()
