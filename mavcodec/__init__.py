@@ -149,7 +149,8 @@ class _Layout:
             a, n = starts[k], cls.array_lengths[k]
             fields.append("None" if k in skipped else f"v[{a}:{a + n}]" if n else f"v[{a}]")
             wire[k] = (i, name, n)
-        scope = {"_pack": packer.pack, "_unpack": self.reader.unpack, "_new": tuple.__new__,
+        scope = {"_pack": packer.pack, "_unpack": self.reader.unpack,
+                 "_unpack_from": self.reader.unpack_from, "_new": tuple.__new__,
                  "_R": self.record, "_head": _HEADER.pack, "_crc": _CRC.pack,
                  "checksum": checksum, "_extra": self.extra, "_mcrf4xx": _MCRF4XX}
         # the checksum of data: with fastcrc one call of it, as checksum makes
@@ -185,10 +186,11 @@ class _Layout:
             f"    if len(frame) != {_HEADER_LEN + _CRC_LEN} + frame[1] or "
             f"{crc.format(f'frame[1:-{_CRC_LEN}]')} != frame[-2] | frame[-1] << 8:\n"
             "        return None\n"
-            f"    p = frame[{_HEADER_LEN}:-{_CRC_LEN}]\n"
-            f"    if len(p) != {size}:  # MAVLink 2 cuts trailing zeros; a newer sender adds\n"
-            f"        p = p[:{size}] + bytes(max(0, {size} - len(p)))\n"
-            "    v = _unpack(p)\n"
+            f"    if frame[1] == {size}:\n"
+            f"        v = _unpack_from(frame, {_HEADER_LEN})\n"
+            "    else:  # MAVLink 2 cuts trailing zeros; a newer sender adds fields\n"
+            f"        p = frame[{_HEADER_LEN}:-{_CRC_LEN}]\n"
+            f"        v = _unpack(p[:{size}] + bytes(max(0, {size} - len(p))))\n"
             f"    return _new(_R, ({', '.join(fields)}, frame[5], frame[6], frame[4]))\n",
             scope)
 
