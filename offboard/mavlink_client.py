@@ -82,6 +82,7 @@ _CODEC = Codec([mavlink.MAVLink_odometry_message,
                                                         "velocity_covariance")})
 _ActuatorTarget = record_type(mavlink.MAVLink_set_actuator_control_target_message)
 _Odometry = record_type(mavlink.MAVLink_odometry_message)  # what _CODEC decodes it to
+SPIN_YIELD_EVERY = 16  # polls between looks at the clock and sched_yield while spinning (~25 us)
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
@@ -161,16 +162,21 @@ class UdpLink:
         """Block until a datagram is waiting or ``timeout`` s (wall) have passed; True if one
         is. With :attr:`spin_s` > 0 it first polls without sleeping for up to that long (a
         lockstep peer on another core answers in tens of microseconds, sooner than the
-        scheduler wakes a sleeping process)."""
+        scheduler wakes a sleeping process); every :data:`SPIN_YIELD_EVERY` polls it looks at
+        the clock and gives way to a peer on this same core."""
         poll = self._poller.poll
         if self.spin_s > 0.0:
             end = time.perf_counter() + min(self.spin_s, timeout)
+            n = 0
             while True:
                 if poll(0):
                     return True
-                if time.perf_counter() >= end:
-                    break
-                os.sched_yield()  # a peer on this same core gets it (else this returns at once)
+                n += 1
+                if n == SPIN_YIELD_EVERY:
+                    if time.perf_counter() >= end:
+                        break
+                    os.sched_yield()  # returns at once unless a peer waits for this core
+                    n = 0
             timeout -= self.spin_s
         return bool(poll(max(0.0, timeout) * 1e3))
 

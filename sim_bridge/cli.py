@@ -37,6 +37,7 @@ from sim_bridge.telemetry import (
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
 LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
+SPIN_YIELD_EVERY = 16  # polls between looks at the clock and sched_yield while spinning
 MAX_OFFSET_M = 10000.0  # --position, --altitude: how far from the origin a start may be, m
 
 
@@ -272,16 +273,22 @@ class SimRunner:
         return ticked
 
     def _spin(self) -> list[Endpoint]:
-        """Poll without sleeping for up to :attr:`spin_s` (wall); the links with data."""
+        """Poll without sleeping for up to :attr:`spin_s` (wall); the links with data. Every
+        :data:`SPIN_YIELD_EVERY` polls it looks at the clock and gives way to a peer on this
+        same core."""
         poll, clock = self._poller.poll, time.perf_counter
         end = clock() + self.spin_s
+        n = 0
         while True:
             events = poll(0)
             if events:
                 return [self._by_fd[fd] for fd, _ in events]
-            if clock() >= end:
-                return []
-            os.sched_yield()  # a peer on this same core gets it (else this returns at once)
+            n += 1
+            if n == SPIN_YIELD_EVERY:
+                if clock() >= end:
+                    return []
+                os.sched_yield()  # returns at once unless a peer waits for this core
+                n = 0
 
     def run(self) -> int:
         """Serve until stopped (signal or ``duration``); the exit status."""
