@@ -196,34 +196,32 @@ class OdometryFrames:
     def __init__(self, sysid: int) -> None:
         cls = mavlink.MAVLink_odometry_message
         payload = cls.unpacker.format.lstrip("<")
-        cov = struct.calcsize("<21f")
         if "21f21f" not in payload:
             raise RuntimeError(f"unexpected ODOMETRY layout {cls.unpacker.format}")
-        head = ("<BBBBBBBHB", 0xFD, cls.unpacker.size, 0, 0)
-        self._pack = struct.Struct(head[0] + payload.replace("21f21f", f"{2 * cov}s")).pack
-        self._head = head[1:]
-        self._ids = (cls.id & 0xFFFF, cls.id >> 16)
+        self._pack = struct.Struct("<BBBBBBBHB" + payload.replace("21f21f", "168s")).pack
+        self._size, self._id, self._id_top = cls.unpacker.size, cls.id & 0xFFFF, cls.id >> 16
         self._extra = bytes((cls.crc_extra,))
         self._cov = struct.pack("<21f", *_NO_COV) * 2
         self.sysid = sysid
 
-    def _frame(self, seq: int, compid: int, *values: Any) -> bytes:
-        f = self._pack(*self._head, seq, self.sysid, compid, *self._ids, *values)
-        return f + checksum(f[1:], self._extra).to_bytes(2, "little")
-
     def vehicle(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
         """The autopilot's ODOMETRY (as :func:`odometry`)."""
         bx, by, bz = _to_body(s[6:10], s[3:6])
-        return self._frame(seq, AUTOPILOT_COMPID, t_us, s[0], s[1], s[2], s[6], s[7], s[8],
-                           s[9], bx, by, bz, s[10], s[11], s[12], self._cov, _LOCAL_NED,
-                           _BODY_FRD, 0, _NAIVE, 100)
+        f = self._pack(0xFD, self._size, 0, 0, seq, self.sysid, AUTOPILOT_COMPID, self._id,
+                       self._id_top, t_us, s[0], s[1], s[2], s[6], s[7], s[8], s[9], bx, by, bz,
+                       s[10], s[11], s[12], self._cov, _LOCAL_NED, _BODY_FRD, 0, _NAIVE, 100)
+        return f + _CRC(checksum(f[1:], self._extra))
 
     def payload(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
         """The payload tracker's ODOMETRY (as :func:`payload_odometry`)."""
         nan = math.nan
-        return self._frame(seq, PAYLOAD_COMPID, t_us, s[13], s[14], s[15], nan, 0.0, 0.0, 0.0,
-                           s[16], s[17], s[18], nan, nan, nan, self._cov, _LOCAL_NED,
-                           _LOCAL_NED, 0, _MOCAP, 100)
+        f = self._pack(0xFD, self._size, 0, 0, seq, self.sysid, PAYLOAD_COMPID, self._id,
+                       self._id_top, t_us, s[13], s[14], s[15], nan, 0.0, 0.0, 0.0, s[16], s[17],
+                       s[18], nan, nan, nan, self._cov, _LOCAL_NED, _LOCAL_NED, 0, _MOCAP, 100)
+        return f + _CRC(checksum(f[1:], self._extra))
+
+
+_CRC = struct.Struct("<H").pack
 
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
