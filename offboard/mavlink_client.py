@@ -681,8 +681,8 @@ class MavlinkClient:
         self._resend = lambda: guidance.output.send(cmd)
         rec = guidance.record()
         self.log.write("step", self.tel.t, phase=self.phase, tau=tau, x=est.values,
-                       cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
-                       mode=self.tel.mode_name, **rec)
+                      cable_angle=est.cable_angle, slack=est.slack, singular=est.singular,
+                      mode=self.tel.mode_name, **rec)
         if progress is not None:
             progress(self.tel.t, self.tel.mode_name, rec)
         if next_tau is not None:

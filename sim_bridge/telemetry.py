@@ -179,6 +179,7 @@ def payload_odometry(s: Snapshot) -> tuple:
 
 #: the streams of a lockstep client's tick (both ODOMETRY every tick), in ENCODERS order
 ODOMETRY_PAIR = ["ODOMETRY", PAYLOAD_STREAM]
+_CRC = struct.Struct("<H").pack  # a frame's checksum bytes
 
 
 class OdometryFrames:
@@ -219,9 +220,6 @@ class OdometryFrames:
                        self._id_top, t_us, s[13], s[14], s[15], nan, 0.0, 0.0, 0.0, s[16], s[17],
                        s[18], nan, nan, nan, self._cov, _LOCAL_NED, _LOCAL_NED, 0, _MOCAP, 100)
         return f + _CRC(checksum(f[1:], self._extra))
-
-
-_CRC = struct.Struct("<H").pack
 
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
