@@ -33,8 +33,8 @@ def _median_call_us(fn, calls: int, batch: int = 100) -> float:
 WARM = """
 import time
 t = time.perf_counter()
-from mixer.airframe import Body
-from offboard.tracking import sls_law
+from airframe import Body
+from offboard.control.tracking import sls_law
 law = sls_law(Body())
 print(time.perf_counter() - t)
 """
@@ -49,13 +49,13 @@ def main() -> None:
     os.environ["SLS_CACHE_DIR"] = cache
 
     t = time.perf_counter()
-    from offboard.systems import slung_load_system
+    from offboard.control.systems import slung_load_system
     system = slung_load_system()
     t_model = time.perf_counter() - t
     print(f"model derivation from the Lagrangian (empty cache, once per machine): {t_model:.2f} s")
 
-    from offboard.codegen import compile_system, generate_law, law_expressions
-    from offboard.dea import dynamic_extension
+    from offboard.dea.algorithm import dynamic_extension
+    from offboard.dea.codegen import compile_system, generate_law, law_expressions
 
     t = time.perf_counter()
     result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
@@ -66,8 +66,8 @@ def main() -> None:
     print(f"cold DEA: {t_dea:.2f} s, code generation ({law.backend}): {t_gen:.2f} s, "
           f"total {t_dea + t_gen:.2f} s  [target <= 5 s]")
 
-    from mixer.airframe import Body
-    from offboard.tracking import sls_law
+    from airframe import Body
+    from offboard.control.tracking import sls_law
 
     compile_system(system.f, system.g, system.h, system.x, system.x0)  # populate the caches
     sls_law(Body())

@@ -9,7 +9,7 @@ and prints, for each OFFBOARD phase, simulated seconds per wall-clock second (th
 real time), then their median and best. One more flight, with timers around the client's parts,
 gives the mean wall time per control cycle split into the wait for the next sample (the
 simulator's tick and the UDP hops while the client is idle) and the client's own work: receive
-and parse the datagrams (mavcodec, pymavlink), telemetry bookkeeping, estimation, law, mixer,
+and parse the datagrams (mavwire.codec, pymavlink), telemetry bookkeeping, estimation, law, mixer,
 send (encode, UDP, the log lines of the samples and the command) and the rest (the step's log
 line, the next step's reference, bookkeeping). The timers cost about a microsecond each, so that
 flight is slower than the others. Both processes get a core each once they have started
@@ -31,10 +31,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mixer.airframe import Airframe, load_airframe
-from offboard import fly
-from offboard.flight_log import FlightLog
-from offboard.mavlink_client import ActuatorOutput, MavlinkClient, PositionTargetOutput, UdpLink
+from airframe import Airframe, load_airframe
+from offboard.flight import fly
+from offboard.flight.client import ActuatorOutput, MavlinkClient, PositionTargetOutput, UdpLink
+from offboard.flight.log import FlightLog
 
 NAMES = {"wait": "wait for the sample (simulator tick, UDP)",
          "receive": "receive + parse (recvfrom, decode)", "telemetry": "telemetry bookkeeping",

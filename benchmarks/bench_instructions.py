@@ -28,10 +28,10 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from mixer.airframe import load_airframe
-from offboard import fly
-from offboard.flight_log import FlightLog
-from offboard.mavlink_client import ActuatorOutput, MavlinkClient, UdpLink
+from airframe import load_airframe
+from offboard.flight import fly
+from offboard.flight.client import ActuatorOutput, MavlinkClient, UdpLink
+from offboard.flight.log import FlightLog
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.cli import SimRunner
 from sim_bridge.link import LOCALHOST, Endpoint

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mixer.airframe import load_airframe
+from airframe import load_airframe
 from mixer.mixer import mixer_for
 
 

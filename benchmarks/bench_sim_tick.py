@@ -28,7 +28,7 @@ import sys
 import time
 from collections.abc import Callable
 
-from mixer.airframe import load_airframe
+from airframe import load_airframe
 from sim_bridge.autopilot import MAIN_OFFBOARD, Autopilot, StartOptions
 from sim_bridge.cli import SimRunner
 from sim_bridge.link import LOCALHOST, Endpoint, mavlink

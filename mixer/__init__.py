@@ -1,6 +1,6 @@
 """Cross-configuration mixer (thesis eq. 2.4), airframe files and the mixer calibration tool."""
 
-from mixer.airframe import Airframe, AirframeError, Body, Rotors, load_airframe
+from airframe import Airframe, AirframeError, Body, Rotors, load_airframe
 from mixer.mixer import (
     ROTOR_SPIN,
     Mixer,

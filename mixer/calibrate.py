@@ -363,7 +363,7 @@ def hover(cal: Calibration, mass: float, rotors: int = 4, g: float = 9.81) -> Ho
 
 
 def airframe_toml(cal: Calibration) -> str:
-    """The ``[rotors]`` section with the fitted keys of ``mixer/airframe.py``."""
+    """The ``[rotors]`` section with the fitted keys of ``airframe/__init__.py``."""
     lines = [f"# Rotor constants fitted by `sls calibrate` from {cal.data.source}",
              f"# thrust = k_u W~^2, W~ = (W - pwm_min)/(pwm_max - pwm_min); R^2 = "
              f"{cal.quality.r2:.5f}, max residual {cal.quality.max_residual:.4g} N",

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mixer.airframe import Rotors
+from airframe import Rotors
 
 #: Spin of motors 1..4 seen from above: +1 counter-clockwise (PX4 KM > 0), −1 clockwise.
 ROTOR_SPIN: tuple[int, int, int, int] = (1, 1, -1, -1)

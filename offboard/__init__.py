@@ -1,1 +1,2 @@
-"""Controller side: slung-load model, DEA toolbox, code generation, controllers, MAVLink client."""
+"""The controller side (companion computer): the DEA toolbox (`dea`), the slung-load controllers
+and trajectories (`control`), the MAVLink flight client (`flight`), learning (`learning`), `sls`."""

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import expm
 
-from mixer.airframe import Airframe, load_airframe
-from offboard.cli_args import ArgumentParser
-from offboard.control import step_metrics
-from offboard.gains import chain_matrices
-from offboard.tracking import DEAController, DEAGains, lqr_gains, spec_gains
-from offboard.trajectory import hold, thesis_tracking
+from airframe import Airframe, load_airframe
+from offboard.cli.args import ArgumentParser
+from offboard.control.gains import chain_matrices
+from offboard.control.interface import step_metrics
+from offboard.control.tracking import DEAController, DEAGains, lqr_gains, spec_gains
+from offboard.control.trajectory import hold, thesis_tracking
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float,
         gains = case_gains(case, design)
         return DEAController(airframe.body, traj, rate_hz=rate_hz, gains=gains), traj
     if kind == "geometric":
-        from offboard.geometric import GeometricController
+        from offboard.control.geometric import GeometricController
         return GeometricController(airframe.body, traj, rate_hz=rate_hz), traj
     raise ValueError(f"unknown controller {kind!r} (dea, geometric)")
 

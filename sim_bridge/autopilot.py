@@ -21,7 +21,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mixer.airframe import Airframe
+from airframe import Airframe
+from mavwire.px4 import (
+    ALTCTL,
+    HOLD,
+    LAND,
+    MAIN_ACRO,
+    MAIN_ALTCTL,
+    MAIN_AUTO,
+    MAIN_MANUAL,
+    MAIN_OFFBOARD,
+    MAIN_POSCTL,
+    MAIN_STABILIZED,
+    MODE_NAMES,
+    OFFBOARD,
+    POSCTL,
+    RTL,
+    SUB_MISSION,
+    TAKEOFF,
+    pack_custom_mode,
+)
 from mixer.mixer import effectiveness_matrix
 from mixer.mixer import inverse as mix_inverse
 from sim_bridge.link import LinkCounters, mavlink
@@ -43,22 +62,10 @@ from sim_bridge.telemetry import (
     stream_for,
 )
 
-# px4_custom_mode.h: main mode in bits 16-23, sub mode (AUTO only) in bits 24-31.
-MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
-    1, 2, 3, 4, 5, 6, 7)
-SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
 # AUTO sub modes PX4 1.14 flies that the emulator does not (0 selects Mission): mission, follow
 # target, precision land, VTOL take-off
 SUB_NOT_EMULATED = (0, SUB_MISSION, 8, 9, 10)
-HOLD = (MAIN_AUTO, SUB_LOITER)
-TAKEOFF = (MAIN_AUTO, SUB_TAKEOFF)
-LAND = (MAIN_AUTO, SUB_LAND)
-RTL = (MAIN_AUTO, SUB_RTL)
-POSCTL = (MAIN_POSCTL, 0)
-ALTCTL = (MAIN_ALTCTL, 0)
-OFFBOARD = (MAIN_OFFBOARD, 0)
-MODE_NAMES = {HOLD: "Hold", TAKEOFF: "Takeoff", LAND: "Land", RTL: "Return",
-              POSCTL: "Position", ALTCTL: "Altitude", OFFBOARD: "Offboard"}
+EMULATED_MODES = (HOLD, TAKEOFF, LAND, RTL, POSCTL, ALTCTL, OFFBOARD)
 FORCE_MAGIC = 21196
 
 OFFBOARD_MIN_RATE_HZ = 2.0
@@ -100,16 +107,6 @@ REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 DENIED = mavlink.MAV_RESULT_DENIED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 FAILED = mavlink.MAV_RESULT_FAILED
-
-
-def pack_custom_mode(main: int, sub: int) -> int:
-    """``custom_mode`` of a PX4 main and sub mode."""
-    return (main << 16) | (sub << 24)
-
-
-def unpack_custom_mode(custom_mode: int) -> tuple[int, int]:
-    """PX4 (main, sub) mode of a heartbeat's ``custom_mode``."""
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
 def int_to_param_float(v: int) -> float:
@@ -470,7 +467,7 @@ class Autopilot:
             target = (main, 0)
         else:
             return DENIED
-        if target not in MODE_NAMES:
+        if target not in EMULATED_MODES:
             self.say("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
             return REJECTED
         if target == OFFBOARD and not self.offboard_available():

@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import select
 import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
 
-from mixer.airframe import load_airframe
+from airframe import load_airframe
+from mavwire.spin import lockstep_spin, spin
 from sim_bridge.autopilot import Autopilot, StartOptions
 from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan, mavlink
 from sim_bridge.telemetry import (
@@ -36,8 +36,6 @@ from sim_bridge.telemetry import (
 )
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
-LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
-SPIN_YIELD_EVERY = 16  # polls between looks at the clock and sched_yield while spinning
 MAX_OFFSET_M = 10000.0  # --position, --altitude: how far from the origin a start may be, m
 
 
@@ -200,7 +198,7 @@ class SimRunner:
         self._offboard = endpoints[0][0]
         # lockstep with a core to spare: wait for the next tick message by polling, not
         # sleeping (the client on the other core answers sooner than a wake-up takes)
-        self.spin_s = LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
+        self.spin_s = lockstep_spin(lockstep)
         self._odometry = {ep: OdometryFrames(ep.sysid) for ep, _ in endpoints}
         self._poller = select.poll()  # for spinning: cheaper per call than select.select
         self._by_fd = {ep.fileno(): ep for ep, _ in endpoints}
@@ -273,22 +271,10 @@ class SimRunner:
         return ticked
 
     def _spin(self) -> list[Endpoint]:
-        """Poll without sleeping for up to :attr:`spin_s` (wall); the links with data. Every
-        :data:`SPIN_YIELD_EVERY` polls it looks at the clock and gives way to a peer on this
-        same core."""
-        poll, clock = self._poller.poll, time.perf_counter
-        end = clock() + self.spin_s
-        n = 0
-        while True:
-            events = poll(0)
-            if events:
-                return [self._by_fd[fd] for fd, _ in events]
-            n += 1
-            if n == SPIN_YIELD_EVERY:
-                if clock() >= end:
-                    return []
-                os.sched_yield()  # returns at once unless a peer waits for this core
-                n = 0
+        """The links with data after polling for up to :attr:`spin_s` (:func:`mavwire.spin.spin`).
+        """
+        return [self._by_fd[fd] for fd, _ in spin(self._poller.poll, self.spin_s)]
+
 
     def run(self) -> int:
         """Serve until stopped (signal or ``duration``); the exit status."""

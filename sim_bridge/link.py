@@ -21,13 +21,15 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from mavcodec import Codec  # noqa: E402
+from mavwire.codec import Codec  # noqa: E402
+from mavwire.px4 import (  # noqa: E402, F401 (the ports are this module's too)
+    GCS_BIND_PORT,
+    GCS_REMOTE_PORT,
+    OFFBOARD_BIND_PORT,
+    OFFBOARD_REMOTE_PORT,
+    SIMULATOR_PORT,
+)
 
-OFFBOARD_BIND_PORT = 14580
-OFFBOARD_REMOTE_PORT = 14540
-GCS_BIND_PORT = 18570
-GCS_REMOTE_PORT = 14550
-SIMULATOR_PORT = 4560
 LOCALHOST = "127.0.0.1"
 _MAX_DATAGRAM = 65535
 BATCH_BYTES = 1200  # most bytes of telemetry frames put into one datagram
@@ -39,7 +41,7 @@ _FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and checksum of a MAVLink 
 _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 #: A covariance the autopilot does not know (MAVLink: NaN in the first element).
 UNKNOWN_COVARIANCE = (math.nan,) + (0.0,) * 20
-#: What goes over the link every tick, framed by :mod:`mavcodec` (the rest by pymavlink): the
+#: What goes over the link every tick, framed by :mod:`mavwire.codec` (the rest by pymavlink): the
 #: offboard commands in, the telemetry streams out (ODOMETRY's unknown covariances packed once).
 CODEC = Codec([mavlink.MAVLink_set_actuator_control_target_message,
                mavlink.MAVLink_set_position_target_local_ned_message,
@@ -179,7 +181,7 @@ class Endpoint:
         if (n > 2 and data[0] == _MARKER_V2 and not flags & ~_IFLAG_SIGNED
                 and n == _FRAME_OVERHEAD + data[1] + (_SIGNATURE_LEN if flags else 0)):
             # exactly one MAVLink 2 frame (the usual datagram): a per-tick command decoded by
-            # mavcodec unless the link verifies signatures, else as parse_buffer would, without
+            # mavwire.codec unless the link verifies signatures, else as parse_buffer would, without
             # its byte-stream bookkeeping
             if self._key is None and (m := CODEC.decode(data)) is not None:
                 c.messages += 1

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mixer.airframe import Airframe, Body, load_airframe
+from airframe import Airframe, Body, load_airframe
 from sim_bridge import frames
 from sim_bridge.rigid_body import (
     STATE_SIZE,

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from mixer.airframe import Airframe
+from airframe import Airframe
 from sim_bridge.link import LOCALHOST, mavlink
 from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
 from sim_bridge.telemetry import Snapshot, highres_imu

@@ -19,12 +19,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mavcodec import checksum, record_type
+from mavwire.codec import checksum, record_type
+from mavwire.px4 import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: F401 (re-exported)
 from sim_bridge.link import UNKNOWN_COVARIANCE as _NO_COV
 from sim_bridge.link import mavlink
 
-AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
-PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 PAYLOAD_STREAM = "PAYLOAD_ODOMETRY"
 PAYLOAD_HEARTBEAT = "PAYLOAD_HEARTBEAT"
 
@@ -153,7 +152,7 @@ def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
         s.time_boot_ms, *map(_f, s.position), *map(_f, s.velocity))
 
 
-# the streams sent every tick are built as mavcodec records: cheaper than pymavlink's messages,
+# the streams sent every tick are built as mavwire.codec records: cheaper than pymavlink's messages,
 # the same frames; made from all their values at once (the record's own constructor is a Python
 # call), header fields (source ids, sequence) 0: the sender fills them in
 _Odometry = record_type(mavlink.MAVLink_odometry_message)
@@ -288,7 +287,7 @@ def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
         [cell] * _CELLS + [65535] * 6, -1, -1, -1, int(round(s.battery_remaining * 100)))
 
 
-#: Snapshot -> message: a pymavlink message, or a mavcodec record for the per-tick streams
+#: Snapshot -> message: a pymavlink message, or a mavwire.codec record for the per-tick streams
 Encoder = Callable[[Snapshot], Any]
 
 # stream name -> (message id, source component, encoder)

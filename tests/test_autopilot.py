@@ -24,7 +24,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from sim_bridge.autopilot import (  # noqa: E402
+from mavwire.px4 import (  # noqa: E402
     HOLD,
     LAND,
     MAIN_AUTO,
@@ -33,8 +33,10 @@ from sim_bridge.autopilot import (  # noqa: E402
     OFFBOARD,
     SUB_LOITER,
     pack_custom_mode,
-    param_float_to_int,
     unpack_custom_mode,
+)
+from sim_bridge.autopilot import (  # noqa: E402
+    param_float_to_int,
 )
 from sim_bridge.telemetry import PAYLOAD_COMPID  # noqa: E402
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mixer.airframe import airframe_from_dict
+from airframe import airframe_from_dict
 from mixer.calibrate import (
     CalibrationError,
     calibrate,

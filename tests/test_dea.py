@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from offboard.codegen import generate_law, law_expressions
-from offboard.dea import DEAError, dynamic_extension
-from offboard.model import slung_load
-from offboard.systems import get_system, spacecraft
+from offboard.control.model import slung_load
+from offboard.control.systems import get_system, spacecraft
+from offboard.dea.algorithm import DEAError, dynamic_extension
+from offboard.dea.codegen import generate_law, law_expressions
 
 EXPECTED = {
     # name: (relative-degree history, pivots, full-state linearizable)
@@ -121,7 +121,7 @@ def test_tracking_step_monitors_are_the_expressions(results):
     """Monitors of the state come out of a compiled tracking step as their own values (here
     on the quadrotor, which no law of the product uses), after the usual outputs; an
     expression of anything but the state is refused."""
-    from offboard.codegen import generate_tracking_step
+    from offboard.dea.codegen import generate_tracking_step
 
     system, result = results["quadrotor"]
     phi, theta = system.x[3:5]
@@ -259,7 +259,7 @@ def test_cli_derives_a_users_own_system(tmp_path):
     """A system the toolbox does not ship (planar VTOL), given as FILE.py:FUNCTION."""
     (tmp_path / "pvtol.py").write_text(
         "import sympy as sp\n"
-        "from offboard.systems import System\n\n"
+        "from offboard.control.systems import System\n\n"
         "def pvtol():\n"
         "    y, z, th, vy, vz, w = sp.symbols('y z theta v_y v_z omega', real=True)\n"
         "    x = [y, z, th, vy, vz, w]\n"

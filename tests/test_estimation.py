@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from offboard.estimation import cable_angles, estimate, euler_zyx, quat_to_rotation
+from offboard.flight.estimation import cable_angles, estimate, euler_zyx, quat_to_rotation
 
 
 def _direction(alpha: float, beta: float) -> np.ndarray:

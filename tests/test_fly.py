@@ -22,9 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offboard.flight_log import FlightLog, read_log
-from offboard.fly import format_summary, summarize
-from offboard.mavlink_client import (
+from offboard.flight.client import (
     ActuatorOutput,
     FlightError,
     MavlinkClient,
@@ -33,7 +31,9 @@ from offboard.mavlink_client import (
     mavlink,
     parse_url,
 )
-from offboard.tlog import Tlog, read_tlog
+from offboard.flight.fly import format_summary, summarize
+from offboard.flight.log import FlightLog, read_log
+from offboard.flight.tlog import Tlog, read_tlog
 
 ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
 CASCADED_MAX_ERROR_M = 1.5  # documented bound for the stock cascaded flight
@@ -228,8 +228,8 @@ def test_reference_serves_the_control_grid_from_blocks() -> None:
     flight (times as the client works them out: whole microseconds of the autopilot clock
     minus the OFFBOARD entry time), evaluating one block per ``block`` steps, and at any
     other time its own value."""
-    from offboard import trajectory as tr
-    from offboard.fly import Reference, make_plan
+    from offboard.control import trajectory as tr
+    from offboard.flight.fly import Reference, make_plan
 
     traj = make_plan("figure8", None, 20.0, np.array([0.1, 0.2, -0.5]), 0.3).traj
     calls = []

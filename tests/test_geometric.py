@@ -7,10 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from mixer.airframe import Body
-from offboard.control import ControlOutput, simulate, step_metrics
-from offboard.geometric import GeometricController, GeometricGains, attitude_command, rotation_zyx
-from offboard.trajectory import hold, thesis_tracking
+from airframe import Body
+from offboard.control.geometric import (
+    GeometricController,
+    GeometricGains,
+    attitude_command,
+    rotation_zyx,
+)
+from offboard.control.interface import ControlOutput, simulate, step_metrics
+from offboard.control.trajectory import hold, thesis_tracking
 from sim_bridge.physics import SlungLoadPlant
 
 BODY = Body()

@@ -1,5 +1,5 @@
-"""mavcodec against pymavlink: the same frames byte for byte, the same decoded fields, and every
-frame it does not take (other types, MAVLink 1, signed, torn, corrupt) left to pymavlink."""
+"""mavwire.codec against pymavlink: the same frames byte for byte, the same decoded fields, and
+every frame it does not take (other types, MAVLink 1, signed, torn, corrupt) left to pymavlink."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from mavcodec import Codec, record_type  # noqa: E402
-from offboard.mavlink_client import _CODEC as CLIENT_CODEC  # noqa: E402
+from mavwire.codec import Codec, record_type  # noqa: E402
+from offboard.flight.client import _CODEC as CLIENT_CODEC  # noqa: E402
 from sim_bridge.link import CODEC as SIM_CODEC  # noqa: E402
 
 CLASSES = sorted({*CLIENT_CODEC.classes, *SIM_CODEC.classes}, key=lambda c: c.msgname)
@@ -174,11 +174,11 @@ def test_the_emulator_verifies_signatures_whatever_the_type() -> None:
 
 
 def test_the_checksum_without_fastcrc(monkeypatch: pytest.MonkeyPatch) -> None:
-    import mavcodec
+    import mavwire.codec
 
     msg = random_message(mav.MAVLink_odometry_message, random.Random(8))
     frame = msg.pack(mav.MAVLink(None, 1, 1))
-    monkeypatch.setattr(mavcodec, "_MCRF4XX", None)  # pymavlink's pure-Python CRC then
+    monkeypatch.setattr(mavwire.codec, "_MCRF4XX", None)  # pymavlink's pure-Python CRC then
     codec = Codec([mav.MAVLink_odometry_message])  # (a codec chooses its CRC when it is built)
     assert codec.pack(msg, mav.MAVLink(None, 1, 1)) == frame
     assert codec.decode(frame) is not None

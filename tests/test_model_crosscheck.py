@@ -1,5 +1,5 @@
 """Two independent derivations agree: the simulator's Newton–Euler plant, mapped to thesis
-coordinates, against the controller's Lagrangian model ``offboard.model`` (thesis eq. 2.17).
+coordinates, against the controller's Lagrangian model ``offboard.control.model`` (thesis eq. 2.17).
 
 The test lives outside both packages: neither imports the other.
 """
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mixer.airframe import load_airframe
-from offboard.model import slung_load
+from airframe import load_airframe
+from offboard.control.model import slung_load
 from sim_bridge.physics import thesis_xdot
 
 N_SAMPLES = 1000

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mixer.airframe import Airframe, load_airframe
+from airframe import Airframe, load_airframe
 from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands, clamp_motor_list
 from sim_bridge.rigid_body import compiled_taut_function
 

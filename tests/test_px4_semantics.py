@@ -11,13 +11,15 @@ import struct
 import pytest
 from pymavlink.generator.mavcrc import x25crc
 
-from mixer.airframe import load_airframe
-from sim_bridge.autopilot import (
+from airframe import load_airframe
+from mavwire.px4 import (
     LAND,
     MAIN_AUTO,
     MAIN_OFFBOARD,
     OFFBOARD,
     SUB_LOITER,
+)
+from sim_bridge.autopilot import (
     Autopilot,
     StartOptions,
     int_to_param_float,
@@ -390,7 +392,7 @@ def test_heading_step_settles_without_large_overshoot(packaged_gains: bool) -> N
 def test_airframe_px4_table_sets_parameter_defaults(tmp_path) -> None:
     """An airframe's [px4] table sets the autopilot's parameter defaults; a name the emulator
     does not know, a read-only one or a value out of range is refused naming it."""
-    from mixer.airframe import AirframeError, airframe_from_dict
+    from airframe import AirframeError, airframe_from_dict
 
     ap = Autopilot(airframe_from_dict({"px4": {"MC_YAWRATE_P": 0.7, "COM_OBL_RC_ACT": 5}}))
     assert ap.params["MC_YAWRATE_P"].value == 0.7 and ap.params["COM_OBL_RC_ACT"].value == 5

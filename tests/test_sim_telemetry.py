@@ -19,12 +19,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from mixer.airframe import load_airframe  # noqa: E402
-from sim_bridge.autopilot import (  # noqa: E402
+from airframe import load_airframe  # noqa: E402
+from mavwire.px4 import (  # noqa: E402
     MAIN_ALTCTL,
     MAIN_AUTO,
     MAIN_POSCTL,
     SUB_LOITER,
+)
+from sim_bridge.autopilot import (  # noqa: E402
     Autopilot,
     StartOptions,
 )

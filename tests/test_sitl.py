@@ -13,7 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from mixer.airframe import load_airframe  # noqa: E402
+from airframe import load_airframe  # noqa: E402
 from sim_bridge.sitl import SitlSimulator  # noqa: E402
 
 ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED | mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

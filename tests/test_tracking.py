@@ -8,12 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from mixer.airframe import load_airframe
-from offboard.control import step_metrics
-from offboard.gains import design_channel, offset_response
+from airframe import load_airframe
+from offboard.control.gains import design_channel, offset_response
+from offboard.control.interface import step_metrics
+from offboard.control.tracking import DEAController
+from offboard.control.trajectory import hold
 from offboard.reproduce import CASES, axis_metrics, case_gains, lti_deviation, simulate
-from offboard.tracking import DEAController
-from offboard.trajectory import hold
 
 AIRFRAME = load_airframe()
 
@@ -79,7 +79,7 @@ def test_tracking_converges():
 def test_compiled_step_matches_the_python_step():
     """The generated tracking step (one LLVM call) and the same step in Python around the
     generated law agree along 20 noisy runs: u, compensator and integral states."""
-    from offboard.trajectory import thesis_tracking
+    from offboard.control.trajectory import thesis_tracking
 
     fast = DEAController(AIRFRAME.body, thesis_tracking())
     ref = DEAController(AIRFRAME.body, thesis_tracking(), compiled_step=False)
@@ -103,7 +103,7 @@ def test_compiled_margins_match_the_geometry():
     """The singularity margins the compiled step returns with the law are those the Python
     step computes, and q . R e3 is the cosine between the cable and the thrust axis, here from
     rotation matrices (an independent formulation), over wide random states."""
-    from offboard.trajectory import thesis_tracking
+    from offboard.control.trajectory import thesis_tracking
 
     fast = DEAController(AIRFRAME.body, thesis_tracking())
     ref = DEAController(AIRFRAME.body, thesis_tracking(), compiled_step=False)
@@ -174,12 +174,12 @@ def test_bad_airframe_is_one_line_naming_the_field(tmp_path, toml, field):
 
 def test_cached_law_starts_without_symbolic_packages():
     """The second start loads the compiled law without importing sympy or scipy."""
-    from offboard.tracking import sls_law
+    from offboard.control.tracking import sls_law
 
     sls_law(AIRFRAME.body)  # make sure it is cached
     code = ("import sys, numpy as np\n"
-            "from mixer.airframe import Body\n"
-            "from offboard.tracking import sls_law\n"
+            "from airframe import Body\n"
+            "from offboard.control.tracking import sls_law\n"
             "u = sls_law(Body()).evaluate(np.zeros(20)).u\n"
             "assert 'sympy' not in sys.modules and 'scipy' not in sys.modules\n"
             "print(u[0])\n")

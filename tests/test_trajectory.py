@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from offboard import trajectory as tr
+from offboard.control import trajectory as tr
 
 T = sp.Symbol("t", real=True)
 
@@ -134,7 +134,7 @@ def test_bad_input(make, match):
 
 
 def _all_kinds() -> dict[str, tr.Trajectory]:
-    from offboard.fly import make_plan
+    from offboard.flight.fly import make_plan
 
     p0 = np.array([0.1, 0.2, -0.5])
     return {"hold": tr.hold((1.0, 2.0, -3.0), 0.3),

@@ -17,8 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from offboard.control import step_metrics  # noqa: E402
-from offboard.flight_log import read_log  # noqa: E402
+from offboard.control.interface import step_metrics  # noqa: E402
+from offboard.flight.log import read_log  # noqa: E402
 
 CONTROLLERS = ("dea", "geometric", "cascaded")
 

@@ -4,7 +4,7 @@ Every line is one JSON object with a ``kind`` and the simulated/autopilot time `
 
 - ``header``: what was flown (controller, trajectory, rate, cable length, command line).
 - ``tel``: one low-rate telemetry message as received, decoded (HEARTBEAT, EXTENDED_SYS_STATE,
-  HOME_POSITION, COMMAND_ACK, STATUSTEXT; see :mod:`offboard.mavlink_client`).
+  HOME_POSITION, COMMAND_ACK, STATUSTEXT; see :mod:`offboard.flight.client`).
 - ``cmd``: one COMMAND_LONG sent: ``msg``, ``command`` and ``params``.
 - ``step``: one control step: ``phase``, thesis state ``x`` (16,), load reference ``ref``
   (p1, p2, p3, ψ), tracking error ``err`` (m), controller input ``u`` (4,) or vehicle setpoint,
@@ -14,7 +14,8 @@ Every line is one JSON object with a ``kind`` and the simulated/autopilot time `
 
 Every MAVLink frame received and sent — each telemetry sample (vehicle and load ODOMETRY at the
 control rate) and each command (SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED) —
-goes raw into the ``.tlog`` of the same name (:mod:`offboard.tlog`), which MAVLink tools read.
+goes raw into the ``.tlog`` of the same name (:mod:`offboard.flight.tlog`), which MAVLink tools
+read.
 
 Numbers are written as the shortest text that reads back to the same float (so a log read back
 holds exactly what the client computed), non-finite ones as ``null`` so that every line is strict
@@ -27,7 +28,7 @@ Durability: records and frames are collected in memory and handed to the operati
 exception, Ctrl-C, an abort or a dead simulator therefore loses nothing; a hard kill of the
 client process itself (SIGKILL, SIGTERM without a handler, a power cut) loses at most the last
 :data:`FLUSH_S` and can leave a torn last line or frame, which :func:`read_log` and
-:func:`offboard.tlog.read_tlog` skip.
+:func:`offboard.flight.tlog.read_tlog` skip.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 import orjson
 
-from offboard.tlog import Tlog
+from offboard.flight.tlog import Tlog
 
 FORMAT = "sls-flight-log/1"
 FLUSH_S = 0.1  # wall-clock s: the longest a record waits in memory

@@ -1,10 +1,10 @@
 """What every controller shares: its output type, its interface, and a closed-loop simulation.
 
-A controller is built with the vehicle's :class:`~mixer.airframe.Body`, a trajectory (see
-:mod:`offboard.trajectory`) and a rate; ``reset(t, x)`` starts it at a thesis state ``x`` (16,),
-and ``ctrl(t, x)`` returns a :class:`ControlOutput`. :func:`simulate` closes the loop around any
-plant with the thesis-state interface (``set_thesis_state``, ``thesis_state``,
-``step(dt, wrench=u)``), e.g. :class:`ModelPlant` here or the independent simulator's plant.
+A controller is built with the vehicle's :class:`~airframe.Body`, a trajectory (see
+:mod:`offboard.control.trajectory`) and a rate; ``reset(t, x)`` starts it at a thesis state ``x``
+(16,), and ``ctrl(t, x)`` returns a :class:`ControlOutput`. :func:`simulate` closes the loop around
+any plant with the thesis-state interface (``set_thesis_state``, ``thesis_state``, ``step(dt,
+wrench=u)``), e.g. :class:`ModelPlant` here or the independent simulator's plant.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
-from mixer.airframe import Body
+from airframe import Body
 
 _FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (identity is the cheap test)
 
@@ -75,14 +75,14 @@ class Plant(Protocol):
 
 
 class ModelPlant:
-    """``offboard.model``'s SLS (2.17) integrated with fixed-step RK4 (``substep`` s).
+    """``offboard.control.model``'s SLS (2.17) integrated with fixed-step RK4 (``substep`` s).
 
     The controller's own model as a plant: for fast gain studies; the independent simulator
     (``sim_bridge``) is the plant to trust for results.
     """
 
     def __init__(self, body: Body | None = None, substep: float = 0.002) -> None:
-        from offboard.model import slung_load
+        from offboard.control.model import slung_load
 
         self._model = slung_load(body)
         self._h = float(substep)

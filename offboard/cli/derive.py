@@ -10,11 +10,11 @@ import time
 
 import numpy as np
 
-from mixer.airframe import load_airframe
-from offboard.cli_args import ArgumentParser
-from offboard.codegen import BACKENDS, generate_law
-from offboard.dea import DEAError, DEAResult, DEAStep, dynamic_extension
-from offboard.systems import SYSTEMS, get_system, slung_load_system
+from airframe import load_airframe
+from offboard.cli.args import ArgumentParser
+from offboard.control.systems import SYSTEMS, get_system, slung_load_system
+from offboard.dea.algorithm import DEAError, DEAResult, DEAStep, dynamic_extension
+from offboard.dea.codegen import BACKENDS, generate_law
 
 _WIDTH = 60
 

@@ -2,19 +2,19 @@
 
 Without ``--connect`` the command starts ``sls sim --lockstep`` (``python -m sim_bridge``) as a
 separate process on loopback, on free UDP ports, and stops it at the end. The flight plan is
-:meth:`offboard.mavlink_client.MavlinkClient.fly`: take-off until the load hangs settled, a
-smooth transfer (:func:`offboard.trajectory.point_to_point`) from where the load is to the
+:meth:`offboard.flight.client.MavlinkClient.fly`: take-off until the load hangs settled, a
+smooth transfer (:func:`offboard.control.trajectory.point_to_point`) from where the load is to the
 trajectory's start, the trajectory, LAND, disarm.
 
-Controllers: ``dea`` (:class:`offboard.tracking.DEAController`) and ``geometric``
-(:class:`offboard.geometric.GeometricController`) map the thesis state to (ū, τ); the mixer turns
-that into motor commands W̃ sent as SET_ACTUATOR_CONTROL_TARGET. ``cascaded`` is the stock PX4
-way: the vehicle's position target a cable length above the load's reference, with velocity
-and acceleration feed-forward, flown by the autopilot's own controller.
+Controllers: ``dea`` (:class:`offboard.control.tracking.DEAController`) and ``geometric``
+(:class:`offboard.control.geometric.GeometricController`) map the thesis state to (ū, τ); the mixer
+turns that into motor commands W̃ sent as SET_ACTUATOR_CONTROL_TARGET. ``cascaded`` is the stock PX4
+way: the vehicle's position target a cable length above the load's reference, with velocity and
+acceleration feed-forward, flown by the autopilot's own controller.
 
-Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight_log`), ``flight.tlog`` (every MAVLink
-frame, :mod:`offboard.tlog`), ``summary.json``, PNG plots
-(:mod:`offboard.flight_plots`) and ``sim.log`` (the embedded simulator's messages).
+Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight.log`), ``flight.tlog`` (every MAVLink
+frame, :mod:`offboard.flight.tlog`), ``summary.json``, PNG plots
+(:mod:`offboard.flight.plots`) and ``sim.log`` (the embedded simulator's messages).
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ import gc
 import importlib
 import json
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -37,14 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mixer.airframe import Airframe, load_airframe
+from airframe import Airframe, load_airframe
+from mavwire.spin import lockstep_spin
 from mixer.mixer import mixer_for
-from offboard import trajectory as tr
-from offboard.cli_args import ArgumentParser
-from offboard.control import Controller
-from offboard.estimation import Estimate
-from offboard.flight_log import FlightLog, read_log
-from offboard.mavlink_client import (
+from offboard.cli.args import ArgumentParser
+from offboard.control import trajectory as tr
+from offboard.control.interface import Controller
+from offboard.flight.client import (
     ActuatorOutput,
     FlightError,
     MavlinkClient,
@@ -53,12 +51,13 @@ from offboard.mavlink_client import (
     UdpLink,
     parse_url,
 )
+from offboard.flight.estimation import Estimate
+from offboard.flight.log import FlightLog, read_log
 
 TRANSIENT_S = 3.0  # s after the transfer (or step) excluded from the tracking figures
 STEP_HOLD_S = 1.0  # setpoint: hold this long before the step
 RAMP_S = 4.0  # figure-8 amplitude fade-in, s (half the thesis period)
 SIM_START_S = 20.0  # wall clock allowed for the embedded simulator to answer
-LOCKSTEP_SPIN_S = 0.002  # wall s the client polls before sleeping (see lockstep_spin)
 
 
 # --------------------------------------------------------------------------- reference plans
@@ -104,8 +103,8 @@ def start_point(kind: str, target: Sequence[float] | None) -> np.ndarray | None:
 class Reference:
     """A trajectory served from blocks of samples on the control grid: at a time that is not
     in the current block, ``block`` samples from it on, ``step`` s apart (the control period),
-    are evaluated in one pass (:func:`offboard.trajectory.sample`). A loop whose sample times
-    are known ahead, as a lockstep one's, then pays for one numpy evaluation per block instead
+    are evaluated in one pass (:func:`offboard.control.trajectory.sample`). A loop whose sample
+    times are known ahead, as a lockstep one's, then pays for one numpy evaluation per block instead
     of one Python evaluation per step; a time within 1 ns of a grid time gets that time's value.
     ``step`` None: every time is evaluated on its own (and the latest one remembered)."""
 
@@ -209,8 +208,8 @@ class CascadedGuidance:
 def controller_factory(name: str, airframe: Airframe,
                        rate_hz: float) -> Callable[[tr.Trajectory], Controller]:
     """A constructor ``make(trajectory)`` of the ``dea`` or ``geometric`` controller."""
-    module, cls_name = {"dea": ("offboard.tracking", "DEAController"),
-                        "geometric": ("offboard.geometric", "GeometricController")}[name]
+    module, cls_name = {"dea": ("offboard.control.tracking", "DEAController"),
+                        "geometric": ("offboard.control.geometric", "GeometricController")}[name]
     try:
         cls = getattr(importlib.import_module(module), cls_name)
     except (ImportError, AttributeError) as exc:
@@ -229,7 +228,7 @@ def controller_factory(name: str, airframe: Airframe,
 # --------------------------------------------------------------------------- summary
 def summarize(records: list[dict], metrics_from: float) -> dict:
     """The flight's figures from its ``step`` records (see the module docstring of
-    :mod:`offboard.flight_log`): tracking errors after ``metrics_from`` s of OFFBOARD, etc."""
+    :mod:`offboard.flight.log`): tracking errors after ``metrics_from`` s of OFFBOARD, etc."""
     steps = [r for r in records if r["kind"] == "step" and r["phase"] == "offboard"]
     if not steps:
         return {"steps": 0}
@@ -317,10 +316,6 @@ def _raise_signalled(signum: int, frame: object) -> None:
     raise Signalled(signum)
 
 
-def lockstep_spin(lockstep: bool) -> float:
-    """How long the client polls before sleeping (s): :data:`LOCKSTEP_SPIN_S` against the
-    embedded lockstep simulator when there is a core for each process, else 0."""
-    return LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
 
 
 def stop_sim(proc: subprocess.Popen) -> None:
@@ -414,7 +409,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     make = None if ns.controller == "cascaded" else controller_factory(ns.controller, airframe,
                                                                        ns.rate)
     if ns.controller == "dea":
-        from offboard.tracking import spec_gains
+        from offboard.control.tracking import spec_gains
 
         print("DEA gains, closed-loop poles of the error dynamics (3.15):\n"
               + spec_gains().describe())
@@ -510,7 +505,7 @@ def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidanc
     (out / "summary.json").write_text(json.dumps(written, indent=1) + "\n")
     print(format_summary(summary))
     if not no_plots:
-        from offboard.flight_plots import plot_flight
+        from offboard.flight.plots import plot_flight
 
         for path in plot_flight(records, log.tlog.path, out):
             print(f"wrote {path}")

@@ -1,7 +1,7 @@
 """A generated DEA law at run time: the compiled function and the layout of its output.
 
 Kept free of sympy so that loading a cached law (the fast start) imports only numpy and
-symengine; :mod:`offboard.codegen` builds these objects.
+symengine; :mod:`offboard.dea.codegen` builds these objects.
 """
 
 from __future__ import annotations

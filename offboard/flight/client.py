@@ -41,21 +41,20 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from mavcodec import Codec, record_type  # noqa: E402
-from offboard.estimation import Estimate, estimate_from_euler, euler_zyx, rotate  # noqa: E402
-from offboard.flight_log import FlightLog  # noqa: E402
-from offboard.tlog import Tlog  # noqa: E402
-
-AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
-PAYLOAD_COMPID = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # the payload tracker (197)
-CLIENT_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-
-# PX4 custom modes (px4_custom_mode.h): main mode bits 16-23, sub mode bits 24-31.
-MAIN_AUTO, MAIN_OFFBOARD = 4, 6
-SUB_TAKEOFF, SUB_LOITER, SUB_LAND = 2, 3, 6
-MODE_NAMES = {(1, 0): "Manual", (2, 0): "Altitude", (3, 0): "Position", (5, 0): "Acro",
-              (6, 0): "Offboard", (7, 0): "Stabilized", (4, 1): "Ready", (4, 2): "Takeoff",
-              (4, 3): "Hold", (4, 4): "Mission", (4, 5): "Return", (4, 6): "Land"}
+from mavwire.codec import Codec, record_type  # noqa: E402
+from mavwire.px4 import (  # noqa: E402
+    AUTOPILOT_COMPID,
+    CLIENT_COMPID,
+    MAIN_AUTO,
+    MAIN_OFFBOARD,
+    MODE_NAMES,
+    PAYLOAD_COMPID,
+    SUB_TAKEOFF,
+)
+from mavwire.spin import spin  # noqa: E402
+from offboard.flight.estimation import Estimate, estimate_from_euler, euler_zyx, rotate  # noqa: E402
+from offboard.flight.log import FlightLog  # noqa: E402
+from offboard.flight.tlog import Tlog  # noqa: E402
 
 HEARTBEAT_TIMEOUT_S = 3.0  # s without an autopilot heartbeat (autopilot clock), or without
 #                            any autopilot message (wall clock): link lost
@@ -72,9 +71,9 @@ SETTLE_SPEED = 0.15  # m/s: load counts as settled after take-off below this spe
 SETTLE_S = 1.0  # ... for this long (simulated s)
 
 _UNUSED_CONTROLS = (0.0,) * 4  # controls[4..7] of SET_ACTUATOR_CONTROL_TARGET
-#: What goes over the link every control step, framed by :mod:`mavcodec` (the rest by pymavlink);
-#: ODOMETRY's covariances, which the estimate does not use, are left undecoded (the tlog has
-#: the whole frames).
+#: What goes over the link every control step, framed by :mod:`mavwire.codec` (the rest by
+#: pymavlink); ODOMETRY's covariances, which the estimate does not use, are left undecoded (the tlog
+#: has the whole frames).
 _CODEC = Codec([mavlink.MAVLink_odometry_message,
                 mavlink.MAVLink_set_actuator_control_target_message,
                 mavlink.MAVLink_set_position_target_local_ned_message],
@@ -82,7 +81,6 @@ _CODEC = Codec([mavlink.MAVLink_odometry_message,
                                                         "velocity_covariance")})
 _ActuatorTarget = record_type(mavlink.MAVLink_set_actuator_control_target_message)
 _Odometry = record_type(mavlink.MAVLink_odometry_message)  # what _CODEC decodes it to
-SPIN_YIELD_EVERY = 16  # polls between looks at the clock and sched_yield while spinning (~25 us)
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
 _PVA_YAW = 0b0000_1000_0000_0000  # position, velocity, acceleration, yaw; ignore yaw rate
 
@@ -107,7 +105,7 @@ def parse_url(url: str) -> tuple[str, str, int]:
 class UdpLink:
     """One UDP MAVLink 2 link: binds ``bind`` and sends to ``remote`` (or, listening, to the
     latest sender). Each datagram is parsed on its own. The per-step messages are framed by
-    :mod:`mavcodec`, everything else by pymavlink."""
+    :mod:`mavwire.codec`, everything else by pymavlink."""
 
     def __init__(self, bind: tuple[str, int], remote: tuple[str, int] | None,
                  sysid: int = 1) -> None:
@@ -144,7 +142,7 @@ class UdpLink:
         return int(self.sock.getsockname()[1])
 
     def send(self, msg: Any) -> None:
-        """Encode and send a pymavlink message or a mavcodec record (dropped while no peer is
+        """Encode and send a pymavlink message or a mavwire.codec record (dropped while no peer is
         known)."""
         if self.remote is None:
             return
@@ -160,23 +158,12 @@ class UdpLink:
 
     def wait(self, timeout: float) -> bool:
         """Block until a datagram is waiting or ``timeout`` s (wall) have passed; True if one
-        is. With :attr:`spin_s` > 0 it first polls without sleeping for up to that long (a
-        lockstep peer on another core answers in tens of microseconds, sooner than the
-        scheduler wakes a sleeping process); every :data:`SPIN_YIELD_EVERY` polls it looks at
-        the clock and gives way to a peer on this same core."""
+        is. With :attr:`spin_s` > 0 it first polls without sleeping for up to that long
+        (:func:`mavwire.spin.spin`)."""
         poll = self._poller.poll
         if self.spin_s > 0.0:
-            end = time.perf_counter() + min(self.spin_s, timeout)
-            n = 0
-            while True:
-                if poll(0):
-                    return True
-                n += 1
-                if n == SPIN_YIELD_EVERY:
-                    if time.perf_counter() >= end:
-                        break
-                    os.sched_yield()  # returns at once unless a peer waits for this core
-                    n = 0
+            if spin(poll, min(self.spin_s, timeout)):
+                return True
             timeout -= self.spin_s
         return bool(poll(max(0.0, timeout) * 1e3))
 
@@ -198,7 +185,7 @@ class UdpLink:
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """The valid messages of one datagram. A datagram of whole MAVLink 2 frames (what PX4
         and the emulator send) is cut at the frame lengths and each frame decoded (the
-        per-step types by :mod:`mavcodec` as named-tuple records, the others by pymavlink);
+        per-step types by :mod:`mavwire.codec` as named-tuple records, the others by pymavlink);
         anything else goes through pymavlink's byte-stream parser."""
         p = self._rx
         fast = _CODEC.decode if p.signing.secret_key is None else None  # pymavlink verifies

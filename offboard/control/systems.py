@@ -1,81 +1,24 @@
-"""Example systems for the DEA toolbox, each a regression test of its relative-degree history.
+"""The vehicle examples for the DEA toolbox, and the registry ``sls derive`` picks from.
 
-The first four are the models shipped with the thesis' Maple toolbox (Isidori Ex. 5.4.1, the
-underactuated rigid spacecraft, the translational pendulum with force input, the slung-load
-system); the fifth is the 12-state quadrotor with outputs (x, y, z, psi).
+The translational pendulum with force input and the slung-load system are models shipped with
+the thesis' Maple toolbox; the 12-state quadrotor has outputs (x, y, z, psi). With the textbook
+examples of :mod:`offboard.dea.systems` each is a regression test of its relative-degree history.
 """
 
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
 
 import sympy as sp
 
-from mixer.airframe import Body
-from offboard.model import (
+from airframe import Body
+from offboard.control.model import (
     euler_rate_matrix,
     pendulum_symbolic,
     rotation_zyx,
     slung_load,
 )
-
-
-@dataclass(frozen=True)
-class System:
-    """A square control-affine system x_dot = f + g u, y = h, with the point x0 for the DEA."""
-
-    name: str
-    description: str
-    f: sp.Matrix
-    g: sp.Matrix
-    h: sp.Matrix
-    x: list[sp.Symbol]
-    x0: dict[sp.Symbol, float]
-    #: expressions of the state a generated tracking step evaluates with the law
-    monitors: tuple[sp.Expr, ...] = ()
-
-
-def _states(names: str) -> list[sp.Symbol]:
-    return list(sp.symbols(names, real=True))
-
-
-def isidori_5_4_1(lam: float = 1.0) -> System:
-    """Isidori (1995) Example 5.4.1: x2' = x4 + x3 u1, x3' = lam x3 + x4, x4' = u2; y = (x1, x2)."""
-    x = _states("x1:5")
-    f = sp.Matrix([0, x[3], sp.nsimplify(lam) * x[2] + x[3], 0])
-    g = sp.Matrix([[1, 0], [x[2], 0], [0, 0], [0, 1]])
-    h = sp.Matrix([x[0], x[1]])
-    return System("isidori", "Isidori, Nonlinear Control Systems, Example 5.4.1", f, g, h, x,
-                  dict.fromkeys(x, 0.0))
-
-
-def spacecraft(spin: float = 0.5) -> System:
-    """Underactuated rigid spacecraft (two torques), outputs two attitude angles (Aguilar 2005).
-
-    ``spin`` is the body rate x3 about the unactuated axis at x0.
-    """
-    x = _states("x1:7")
-    x1, x2, x3, x4, x5, _ = x
-    f = sp.Matrix([
-        0,
-        0,
-        -x1 * x2,
-        x1 + x2 * sp.sin(x4) + x3 * sp.cos(x4) + x5,
-        x2 * sp.cos(x4) - x3 * sp.sin(x4),
-        (x2 * sp.sin(x4) + x3 * sp.cos(x4)) / sp.cos(x5),
-    ])
-    g = sp.zeros(6, 2)
-    g[0, 0] = 1
-    g[1, 1] = 1
-    h = sp.Matrix([x[4], x[5]])
-    # At the origin the extended decoupling matrix drops rank (singular x0); spinning about the
-    # unactuated axis (x3 != 0) the DEA converges.
-    x0 = dict.fromkeys(x, 0.0)
-    x0[x3] = spin
-    return System("spacecraft", "underactuated rigid spacecraft, outputs (x5, x6)", f, g, h, x, x0)
+from offboard.dea.systems import System, isidori_5_4_1, spacecraft, states, system_from_file
 
 
 def translational_pendulum(body: Body | None = None) -> System:
@@ -85,7 +28,7 @@ def translational_pendulum(body: Body | None = None) -> System:
     """
     body = body or Body()
     names = "p1 p2 p3 alpha beta v1 v2 v3 gamma_alpha gamma_beta".split()
-    x = _states(" ".join(names))
+    x = states(" ".join(names))
     s = dict(zip(names, x))
     drift, gain = pendulum_symbolic()
     sym = {str(v): v for v in drift.free_symbols | gain.free_symbols}
@@ -121,7 +64,7 @@ def sls_margins(x: list[sp.Symbol]) -> tuple[sp.Expr, ...]:
 def quadrotor(body: Body | None = None) -> System:
     """12-state quadrotor x = [p, eta, v, omega], inputs (thrust, tau), outputs (x, y, z, psi)."""
     body = body or Body()
-    x = _states("x y z phi theta psi u v w omega1 omega2 omega3")
+    x = states("x y z phi theta psi u v w omega1 omega2 omega3")
     phi, theta, psi = x[3:6]
     omega = sp.Matrix(x[9:12])
     J = sp.diag(*[sp.Float(j) for j in body.J])
@@ -148,9 +91,9 @@ SYSTEMS: dict[str, Callable[[], System]] = {
 
 def get_system(name: str) -> System:
     """The example system called ``name`` (see :data:`SYSTEMS`), or ``FILE.py:FUNCTION``: a
-    function in your own file returning a :class:`System`."""
+    function in your own file returning a :class:`~offboard.dea.System`."""
     if ":" in name:
-        return _user_system(name)
+        return system_from_file(name)
     try:
         return SYSTEMS[name]()
     except KeyError:
@@ -158,24 +101,5 @@ def get_system(name: str) -> System:
                          "or FILE.py:FUNCTION)") from None
 
 
-def _user_system(spec: str) -> System:
-    path, _, func = spec.rpartition(":")
-    file = Path(path)
-    if not file.is_file():
-        raise ValueError(f"{path}: no such file")
-    loader = importlib.util.spec_from_file_location(file.stem, file)
-    module = importlib.util.module_from_spec(loader)
-    try:
-        loader.loader.exec_module(module)
-    except Exception as exc:  # a user's file: any error is reported in one line
-        raise ValueError(f"{path}: cannot load ({type(exc).__name__}: {exc})") from None
-    make = getattr(module, func, None)
-    if not callable(make):
-        raise ValueError(f"{path}: no function {func!r}")
-    system = make()
-    if not isinstance(system, System):
-        raise ValueError(f"{spec} must return offboard.systems.System, got {type(system).__name__}")
-    return system
-
-
-__all__ = ["SYSTEMS", "System", "get_system"]
+__all__ = ["SYSTEMS", "get_system", "quadrotor", "slung_load_system", "sls_margins",
+           "translational_pendulum"]

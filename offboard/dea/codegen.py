@@ -21,8 +21,8 @@ import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
 from offboard.cache import cache_dir, load_pickle, store_pickle
-from offboard.dea import DEAResult, dynamic_extension, lie_derivative
-from offboard.law import GeneratedLaw, LawOutput, Layout, StepLayout, TrackingStep
+from offboard.dea.algorithm import DEAResult, dynamic_extension, lie_derivative
+from offboard.dea.law import GeneratedLaw, LawOutput, Layout, StepLayout, TrackingStep
 
 FORMAT_VERSION = "1"
 BACKENDS = ("auto", "llvm", "python")

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard.cache import cache_dir, load_pickle, store_pickle
-from offboard.control import step_metrics
+from offboard.control.interface import step_metrics
 
 MAX_POLE = 12.0  # rad/s, the fastest pole the spec search may place
 

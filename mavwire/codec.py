@@ -93,7 +93,7 @@ def record_type(cls: type) -> type:
 def _function(name: str, source: str, scope: dict[str, Any]) -> Any:
     """The function ``name`` defined by ``source`` in ``scope``: the field accesses of one
     message type written out once, as :func:`collections.namedtuple` builds its ``__new__``."""
-    exec(compile(source, f"<mavcodec {name}>", "exec"), scope)
+    exec(compile(source, f"<mavwire.codec {name}>", "exec"), scope)
     return scope[name]
 
 

@@ -28,12 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from mixer.airframe import Airframe, Body
+from airframe import Airframe, Body
 from offboard.cache import cache_dir, load_pickle, store_pickle
-from offboard.control import ControlOutput
-from offboard.gains import ChannelDesign, design_channel, lqr_channel
-from offboard.law import GeneratedLaw, TrackingStep
-from offboard.trajectory import ORDER
+from offboard.control.gains import ChannelDesign, design_channel, lqr_channel
+from offboard.control.interface import ControlOutput
+from offboard.control.trajectory import ORDER
+from offboard.dea.law import GeneratedLaw, TrackingStep
 
 Trajectory = Callable[[float], np.ndarray]  # t -> (4, 7): outputs x derivative orders 0..6
 _ZERO_V = [0.0] * 4  # v_r for the evaluation that only reads the Lie derivatives
@@ -41,7 +41,7 @@ _ZERO_V = [0.0] * 4  # v_r for the evaluation that only reads the Lie derivative
 
 def _margins(x: Sequence[float]) -> tuple[float, float, float, float]:
     """cos θ, cos β, cos φ and q · R e3 at the thesis state x (16,): the margins
-    :func:`offboard.systems.sls_margins` writes symbolically (the compiled step returns them
+    :func:`offboard.control.systems.sls_margins` writes symbolically (the compiled step returns them
     with the law)."""
     alpha, beta, phi, theta, psi = x[3:8]
     ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
@@ -57,8 +57,8 @@ def _all_finite(values: list[float]) -> bool:
 
 
 # the modules whose source decides the slung-load law (part of its cache key)
-_LAW_SOURCES = ("offboard.model", "offboard.dea", "offboard.codegen", "offboard.law",
-                "offboard.systems")
+_LAW_SOURCES = ("offboard.control.model", "offboard.dea.algorithm", "offboard.dea.codegen",
+                "offboard.dea.law", "offboard.dea.systems", "offboard.control.systems")
 
 
 def _law_key(body: Body) -> str:
@@ -88,8 +88,8 @@ def sls_law(body: Body) -> GeneratedLaw:
     the DEA and compiles the law (seconds; the model derivation once per machine).
     """
     def build() -> GeneratedLaw:
-        from offboard.codegen import compile_system
-        from offboard.systems import slung_load_system
+        from offboard.control.systems import slung_load_system
+        from offboard.dea.codegen import compile_system
 
         system = slung_load_system(body)
         return compile_system(system.f, system.g, system.h, system.x, system.x0)
@@ -105,9 +105,9 @@ def sls_tracking_step(body: Body) -> TrackingStep | None:
     """The compiled tracking step of the slung-load law for ``body`` (error integrals on the
     load position), or None where symengine has no LLVM backend. Cached as :func:`sls_law`."""
     def build() -> TrackingStep | None:
-        from offboard.codegen import generate_tracking_step
-        from offboard.dea import dynamic_extension
-        from offboard.systems import slung_load_system
+        from offboard.control.systems import slung_load_system
+        from offboard.dea.algorithm import dynamic_extension
+        from offboard.dea.codegen import generate_tracking_step
 
         system = slung_load_system(body)
         result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)

@@ -170,7 +170,7 @@ def _px4_params(table: dict[str, Any]) -> tuple[tuple[str, float], ...]:
 def load_airframe(path: str | Path | None = None) -> Airframe:
     """Read and validate an airframe TOML file; ``None`` gives the packaged default (Table 3.1)."""
     if path is None:
-        text = resources.files("mixer.airframes").joinpath(DEFAULT_AIRFRAME).read_text("utf-8")
+        text = resources.files("airframe.files").joinpath(DEFAULT_AIRFRAME).read_text("utf-8")
         source = f"<packaged {DEFAULT_AIRFRAME}>"
     else:
         p = Path(path)

@@ -1,8 +1,8 @@
 """PNG plots of a flight log (matplotlib, Agg): path, tracking error, motor commands, modes.
 
 The vehicle's and the load's positions come from the ODOMETRY frames of the ``.tlog``
-(:mod:`offboard.tlog`); errors, references and motor commands from the ``step`` records of
-:mod:`offboard.flight_log`, the flight mode from its HEARTBEAT records. Axes are in the
+(:mod:`offboard.flight.tlog`); errors, references and motor commands from the ``step`` records of
+:mod:`offboard.flight.log`, the flight mode from its HEARTBEAT records. Axes are in the
 autopilot's clock (s) and NED metres (plotted with "up" upwards).
 """
 
@@ -16,9 +16,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from offboard.flight_log import column  # noqa: E402
-from offboard.mavlink_client import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: E402
-from offboard.tlog import read_tlog  # noqa: E402
+from offboard.flight.client import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: E402
+from offboard.flight.log import column  # noqa: E402
+from offboard.flight.tlog import read_tlog  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:

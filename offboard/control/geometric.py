@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from mixer.airframe import Body
-from offboard.control import ControlOutput, hover_output
-from offboard.trajectory import Trajectory
+from airframe import Body
+from offboard.control.interface import ControlOutput, hover_output
+from offboard.control.trajectory import Trajectory
 
 E3 = np.array([0.0, 0.0, 1.0])
 MIN_FORCE = 1e-3  # N: below this the thrust direction is undefined
@@ -270,9 +270,9 @@ def stabilization_metrics(gains: GeometricGains, p0: tuple[float, float, float],
                           body: Body | None = None,
                           duration: float = 12.0) -> list[tuple[float, float]]:  # fmt: skip
     """(10 % settling time s, overshoot fraction) per load axis, from rest at ``p0`` to y_d = 0,
-    simulated on the controller's own model (:class:`~offboard.control.ModelPlant`)."""
-    from offboard.control import ModelPlant, simulate, step_metrics
-    from offboard.trajectory import hold
+    simulated on the controller's own model (:class:`~offboard.control.interface.ModelPlant`)."""
+    from offboard.control.interface import ModelPlant, simulate, step_metrics
+    from offboard.control.trajectory import hold
 
     body = body if body is not None else Body()
     x0 = np.zeros(16)
@@ -320,11 +320,13 @@ def _report(gains: GeometricGains) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m offboard.geometric [--search]``: the default gains' figures, or a grid search
-    over the outer-loop gains (k_x, k_v) for the 3 s / 15 % spec and the figures of its result."""
+    """``python -m offboard.control.geometric [--search]``: the default gains' figures, or a grid
+    search over the outer-loop gains (k_x, k_v) for the 3 s / 15 % spec and the figures of its
+    result."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m offboard.geometric", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m offboard.control.geometric",
+                                 description=main.__doc__)
     ap.add_argument("--search", action="store_true", help="grid-search k_x, k_v first")
     args = ap.parse_args(argv)
     gains = GeometricGains()

@@ -1,0 +1,41 @@
+"""Lockstep polling: wait for a datagram by polling, not sleeping, for a short while.
+
+A lockstep peer on another core answers within tens of microseconds, sooner than the scheduler
+wakes a sleeping process, so each side polls for up to :data:`LOCKSTEP_SPIN_S` before it sleeps.
+Every :data:`SPIN_YIELD_EVERY` polls it looks at the clock and calls ``sched_yield``, so that two
+processes the scheduler put on one core still take turns.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+LOCKSTEP_SPIN_S = 0.002  # wall s of polling before sleeping (lockstep, two or more cores)
+SPIN_YIELD_EVERY = 16  # polls between looks at the clock and sched_yield (about 25 us)
+
+
+def lockstep_spin(lockstep: bool) -> float:
+    """How long to poll before sleeping (s): :data:`LOCKSTEP_SPIN_S` in lockstep on a machine
+    with two or more cores for this process, else 0 (polling would only take the peer's core)."""
+    return LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
+
+
+def spin(poll: Callable[[int], list[Any]], spin_s: float) -> list[Any]:
+    """Poll ``poll(0)`` (a :class:`select.poll` object's ``poll``) without sleeping for up to
+    ``spin_s`` wall seconds; the first non-empty answer, or ``[]`` when none came in time."""
+    clock = time.perf_counter
+    end = clock() + spin_s
+    n = 0
+    while True:
+        events = poll(0)
+        if events:
+            return events
+        n += 1
+        if n == SPIN_YIELD_EVERY:
+            if clock() >= end:
+                return []
+            os.sched_yield()  # returns at once unless a peer waits for this core
+            n = 0

@@ -1,0 +1,258 @@
+"""The slung-load system (SLS) in pendulum coordinates, derived from its Lagrangian (thesis ch. 2).
+
+Nothing here is typed in from the thesis' closed forms (2.15)-(2.17): the pendulum equations come
+from the Euler-Lagrange equations (2.9)-(2.12) with the vehicle force as generalized force, the
+Euler-angle kinematics from R^T dR/dt = S(omega). (Doing so exposes the sign typo in row 1 of
+(2.17), which should read as (2.15).) The derivation keeps the parameters symbolic and is cached
+on disk, so only the first start pays for it.
+
+State (thesis 2.17): x = [p (load position, NED), alpha, beta, phi, theta, psi, v = dp/dt,
+gamma_alpha, gamma_beta, omega (FRD body rates)]; input u = [ubar (N), tau (N m)]; output
+y = [p, psi]; disturbance d_q (N) is a force on the vehicle (2.3b).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+import symengine as se
+import sympy as sp
+
+from airframe import Airframe, Body
+from offboard.cache import cache_dir, load_pickle, store_pickle
+
+STATE_NAMES = tuple(
+    "p1 p2 p3 alpha beta phi theta psi v1 v2 v3 gamma_alpha gamma_beta omega1 omega2 omega3".split()
+)
+INPUT_NAMES = ("ubar", "tau1", "tau2", "tau3")
+PARAM_NAMES = ("m_q", "m_p", "L", "J1", "J2", "J3", "g")
+T = TypeVar("T")
+
+
+def _rot_x(t: sp.Expr) -> sp.Matrix:
+    return sp.Matrix([[1, 0, 0], [0, sp.cos(t), -sp.sin(t)], [0, sp.sin(t), sp.cos(t)]])
+
+
+def _rot_y(t: sp.Expr) -> sp.Matrix:
+    return sp.Matrix([[sp.cos(t), 0, sp.sin(t)], [0, 1, 0], [-sp.sin(t), 0, sp.cos(t)]])
+
+
+def _rot_z(t: sp.Expr) -> sp.Matrix:
+    return sp.Matrix([[sp.cos(t), -sp.sin(t), 0], [sp.sin(t), sp.cos(t), 0], [0, 0, 1]])
+
+
+def rotation_zyx(phi: sp.Expr, theta: sp.Expr, psi: sp.Expr) -> sp.Matrix:
+    """Body (FRD) to world (NED) rotation R = R3(psi) R2(theta) R1(phi), thesis (2.2)."""
+    return _rot_z(psi) * _rot_y(theta) * _rot_x(phi)
+
+
+def cable_direction(alpha: sp.Expr, beta: sp.Expr) -> sp.Matrix:
+    """Unit vector from vehicle to load, R_x(alpha) R_y(beta) e3 = [sb, -sa cb, ca cb] (2.7)."""
+    return _rot_x(alpha) * _rot_y(beta) * sp.Matrix([0, 0, 1])
+
+
+def _simplify(e: sp.Expr) -> sp.Expr:
+    return sp.factor(sp.expand_trig(sp.trigsimp(sp.factor(e))))
+
+
+def derive_pendulum(force: sp.Matrix, symbols: dict[str, sp.Symbol]) -> tuple[sp.Matrix, sp.Matrix]:
+    """Accelerations of q = [p, alpha, beta] from the Lagrangian (2.9)-(2.12).
+
+    ``force`` (3x1) is the external force on the vehicle (world frame) written in generalized
+    force placeholders; returns (drift (5x1), B (5x3)) with  q_ddot = drift + B force.
+    The mass matrix' top-left block is checked to be (m_q + m_p) I and eliminated by its Schur
+    complement, which keeps the expressions small.
+    """
+    s = symbols
+    p = sp.Matrix([s["p1"], s["p2"], s["p3"]])
+    q = sp.Matrix([*p, s["alpha"], s["beta"]])
+    dq = sp.Matrix([s["v1"], s["v2"], s["v3"], s["gamma_alpha"], s["gamma_beta"]])
+    m_q, m_p, L, g = s["m_q"], s["m_p"], s["L"], s["g"]
+    pbar = p - L * cable_direction(s["alpha"], s["beta"])  # vehicle position
+    jac = pbar.jacobian(q)
+    pbar_dot = jac * dq
+    kinetic = (m_q * pbar_dot.dot(pbar_dot) + m_p * dq[:3, :].dot(dq[:3, :])) / 2
+    potential = -g * (m_q * pbar[2] + m_p * p[2])  # NED: height is -z
+    lag = kinetic - potential
+    dl_dq = sp.Matrix([sp.diff(lag, v) for v in q])
+    dl_ddq = sp.Matrix([sp.diff(lag, v) for v in dq])
+    mass = dl_ddq.jacobian(dq).applyfunc(sp.trigsimp)
+    rhs = jac.T * force - (dl_ddq.jacobian(q) * dq - dl_dq)  # Q - (dM/dt dq - dL/dq)
+    m = mass[0, 0]
+    if sp.simplify(mass[:3, :3] - m * sp.eye(3)) != sp.zeros(3):
+        raise AssertionError("unexpected mass matrix structure")
+    b_blk, d_blk = mass[:3, 3:], mass[3:, 3:]
+    schur = (d_blk - b_blk.T * b_blk / m).applyfunc(lambda e: sp.factor(sp.trigsimp(e)))
+    ang = schur.inv().applyfunc(sp.factor) * (rhs[3:, :] - b_blk.T * rhs[:3, :] / m)
+    acc = sp.Matrix([*((rhs[:3, :] - b_blk * ang) / m), *ang])
+    drift = sp.zeros(5, 1)
+    gain = sp.zeros(5, 3)
+    for i, e in enumerate(acc):
+        e = sp.expand(e)
+        drift[i] = _simplify(e.subs({fi: 0 for fi in force}))
+        for j, fj in enumerate(force):
+            gain[i, j] = _simplify(e.coeff(fj))
+    return drift, gain
+
+
+def euler_rate_matrix(phi: sp.Expr, theta: sp.Expr, psi: sp.Expr) -> sp.Matrix:
+    """W(eta) with eta_dot = W omega, derived from S(omega) = R^T dR/dt (thesis 2.6)."""
+    s = _symbols()
+    W = _cached("euler-rates", lambda: _derive_euler_rates(s["phi"], s["theta"], s["psi"]))
+    return W.xreplace({s["phi"]: phi, s["theta"]: theta, s["psi"]: psi})
+
+
+def _derive_euler_rates(phi: sp.Symbol, theta: sp.Symbol, psi: sp.Symbol) -> sp.Matrix:
+    t = sp.Symbol("t")
+    fs = [sp.Function(n)(t) for n in ("phi_", "theta_", "psi_")]
+    rates = sp.symbols("dphi dtheta dpsi")
+    R = rotation_zyx(*fs)
+    skew = (R.T * R.diff(t)).subs({sp.Derivative(f, t): r for f, r in zip(fs, rates)})
+    skew = skew.subs(dict(zip(fs, (phi, theta, psi)))).applyfunc(sp.trigsimp)
+    omega = sp.Matrix([skew[2, 1], skew[0, 2], skew[1, 0]])
+    E = omega.jacobian(sp.Matrix(rates))
+    det = sp.trigsimp(E.det())
+    return (E.adjugate() / det).applyfunc(lambda e: sp.factor(sp.trigsimp(e)))
+
+
+@dataclass(frozen=True)
+class _Symbolic:
+    """The parameter-symbolic SLS model: xdot = f + g u + w d_q."""
+
+    f: sp.Matrix
+    g: sp.Matrix
+    w: sp.Matrix
+
+
+def _symbols() -> dict[str, sp.Symbol]:
+    names = STATE_NAMES + INPUT_NAMES + PARAM_NAMES + ("d1", "d2", "d3")
+    return {n: sp.Symbol(n, real=True) for n in names}
+
+
+FORCE_SYMBOLS = sp.Matrix(sp.symbols("F1:4", real=True))
+
+
+def pendulum_symbolic() -> tuple[sp.Matrix, sp.Matrix]:
+    """(drift, B) of :func:`derive_pendulum` with symbolic parameters, cached on disk."""
+    return _cached("pendulum", lambda: derive_pendulum(FORCE_SYMBOLS, _symbols()))
+
+
+def _derive_symbolic() -> _Symbolic:
+    s = _symbols()
+    x = [s[n] for n in STATE_NAMES]
+    phi, theta, psi = s["phi"], s["theta"], s["psi"]
+    drift, gain = pendulum_symbolic()
+    R = rotation_zyx(phi, theta, psi)
+    thrust_dir = -R * sp.Matrix([0, 0, 1])  # force per unit ubar
+    omega = sp.Matrix([s["omega1"], s["omega2"], s["omega3"]])
+    J = sp.diag(s["J1"], s["J2"], s["J3"])
+    f = sp.Matrix([
+        *x[8:13],
+        *(euler_rate_matrix(phi, theta, psi) * omega),
+        *drift,
+        *(-J.inv() * omega.cross(J * omega)),
+    ])
+    g = sp.zeros(16, 4)
+    g[8:13, 0] = (gain * thrust_dir).applyfunc(_simplify)
+    g[13:16, 1:4] = J.inv()
+    w = sp.zeros(16, 3)
+    w[8:13, :] = gain
+    return _Symbolic(f=f, g=g, w=w)
+
+
+def _cached(name: str, derive: Callable[[], T]) -> T:
+    """``derive()``, memoized on disk under a key of this file's source and the sympy version."""
+    key = hashlib.sha256(Path(__file__).read_bytes() + sp.__version__.encode()).hexdigest()[:16]
+    path = cache_dir() / f"{name}-{key}.pkl"
+    value = load_pickle(path)
+    if value is None:
+        print(f"deriving {name} (first start on this machine; cached in {cache_dir()})",
+              file=sys.stderr, flush=True)
+        value = derive()
+        store_pickle(path, value)
+    return value
+
+
+def _symbolic_cached() -> _Symbolic:
+    return _cached("sls-model", _derive_symbolic)
+
+
+def _body_of(params: Body | Airframe | None) -> Body:
+    if params is None:
+        return Body()
+    if isinstance(params, Airframe):
+        return params.body
+    if isinstance(params, Body):
+        return params
+    raise TypeError(f"params must be a Body or Airframe, got {type(params).__name__}")
+
+
+@dataclass(frozen=True)
+class SLSModel:
+    """The SLS as a control-affine system with numeric parameters.
+
+    ``f`` (16x1), ``g`` (16x4), ``w`` (16x3, disturbance field), ``h`` (4x1) are sympy matrices in
+    the symbols ``x``; ``xdot`` evaluates the model numerically.
+    """
+
+    f: sp.Matrix
+    g: sp.Matrix
+    w: sp.Matrix
+    h: sp.Matrix
+    x: list[sp.Symbol]
+    u: list[sp.Symbol]
+    params: Body
+
+    @cached_property
+    def _numeric(self) -> se.Lambdify:
+        fields = [*self.f, *self.g, *self.w]
+        return se.Lambdify([se.sympify(v) for v in self.x], [se.sympify(e) for e in fields],
+                           backend="llvm", cse=True)
+
+    def fields(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f(x) (16,), g(x) (16, 4), w(x) (16, 3) at the state x (16,)."""
+        out = np.asarray(self._numeric(np.asarray(x, dtype=float))).ravel()
+        return out[:16], out[16:80].reshape(16, 4), out[80:].reshape(16, 3)
+
+    def xdot(self, x: np.ndarray, u: np.ndarray, d_q: np.ndarray | None = None) -> np.ndarray:
+        """State derivative (16,) for state x (16,), input u = [ubar, tau] (4,), force d_q (3,)."""
+        f, g, w = self.fields(x)
+        out = f + g @ np.asarray(u, dtype=float)
+        if d_q is not None:
+            out = out + w @ np.asarray(d_q, dtype=float)
+        return out
+
+
+def slung_load(params: Body | Airframe | None = None) -> SLSModel:
+    """The SLS model (2.17) with output (2.19), parameters from an airframe (default Table 3.1)."""
+    body = _body_of(params)
+    sym = _symbolic_cached()
+    s = _symbols()
+    values = {s["m_q"]: body.m_q, s["m_p"]: body.m_p, s["L"]: body.L, s["g"]: body.g,
+              s["J1"]: body.J[0], s["J2"]: body.J[1], s["J3"]: body.J[2]}
+    values = {k: sp.Float(v) if not float(v).is_integer() else sp.Integer(int(v))
+              for k, v in values.items()}
+    x = [s[n] for n in STATE_NAMES]
+    return SLSModel(
+        f=sym.f.xreplace(values), g=sym.g.xreplace(values), w=sym.w.xreplace(values),
+        h=sp.Matrix([s["p1"], s["p2"], s["p3"], s["psi"]]), x=x,
+        u=[s[n] for n in INPUT_NAMES], params=body,
+    )
+
+
+__all__ = [
+    "SLSModel",
+    "cable_direction",
+    "derive_pendulum",
+    "euler_rate_matrix",
+    "pendulum_symbolic",
+    "rotation_zyx",
+    "slung_load",
+]

@@ -1,0 +1,1 @@
+"""Learning a correction to the nominal linearizing law (thesis Chapter 4)."""
