@@ -1,0 +1,324 @@
+"""The mode and arming state machine: PX4's pre-arm checks, mode changes, the offboard entry and
+loss rules, the ``COM_OBL_RC_ACT`` failsafe, flight termination, take-off, return and land
+progress (land detection, disarm after ``COM_DISARM_LAND``), and the setpoint each mode flies.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mavwire.px4 import (
+    ALTCTL,
+    HOLD,
+    LAND,
+    MAIN_ACRO,
+    MAIN_ALTCTL,
+    MAIN_AUTO,
+    MAIN_MANUAL,
+    MAIN_OFFBOARD,
+    MAIN_POSCTL,
+    MAIN_STABILIZED,
+    MODE_NAMES,
+    OFFBOARD,
+    POSCTL,
+    RTL,
+    SUB_MISSION,
+    TAKEOFF,
+)
+from sim_bridge.autopilot.replies import ACCEPTED, DENIED, REJECTED, UNSUPPORTED
+from sim_bridge.autopilot.state import AutopilotState
+from sim_bridge.link import mavlink
+from sim_bridge.px4_control import AttitudeSetpoint, Setpoint
+from sim_bridge.telemetry import HOME_ALT_M
+
+# AUTO sub modes PX4 1.14 flies that the emulator does not (0 selects Mission): mission, follow
+# target, precision land, VTOL take-off
+SUB_NOT_EMULATED = (0, SUB_MISSION, 8, 9, 10)
+EMULATED_MODES = (HOLD, TAKEOFF, LAND, RTL, POSCTL, ALTCTL, OFFBOARD)
+
+OFFBOARD_MIN_RATE_HZ = 2.0
+OFFBOARD_ENTRY_S = 1.0
+LAND_DETECT_S = 0.3
+TAKEOFF_REACHED_M = 0.15
+RTL_REACHED_M = 0.5
+BATTERY_ENDURANCE_S = 1200.0
+
+# COM_OBL_RC_ACT values
+OBL_ACTIONS = {0: POSCTL, 1: ALTCTL, 2: POSCTL, 3: RTL, 4: LAND, 5: HOLD}
+OBL_TERMINATE, OBL_DISARM = 6, 7
+
+
+class ModeMachine(AutopilotState):
+    """Modes, arming and failsafe of the emulated autopilot (a mixin of ``Autopilot``)."""
+
+    # ------------------------------------------------------------------ offboard stream
+    def offboard_available(self) -> bool:
+        """The setpoint stream has run faster than 2 Hz for at least 1 s (simulated time).
+
+        Returns
+        -------
+        bool
+            OFFBOARD may be entered (or armed in) now.
+        """
+        if self._sp_last_t is None:
+            return False
+        fresh = self.t - self._sp_last_t <= 1.0 / OFFBOARD_MIN_RATE_HZ
+        return fresh and self.t - self._sp_stream_start >= OFFBOARD_ENTRY_S - 1e-9
+
+    def _setpoint_received(self) -> None:
+        """An offboard setpoint arrived now: it continues the stream, or starts a new one after
+        a gap longer than 1 / OFFBOARD_MIN_RATE_HZ."""
+        t = self.t
+        if self._sp_last_t is None or t - self._sp_last_t > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            self._sp_stream_start = t
+        self._sp_last_t = t
+
+    @property
+    def last_setpoint_time(self) -> float | None:
+        """Simulated time of the last offboard setpoint (s), or None."""
+        return self._sp_last_t
+
+    # ------------------------------------------------------------------ modes and arming
+    def _enter(self, mode: tuple[int, int]) -> None:
+        """Switch to ``mode``; Hold, Position and Altitude hold where the vehicle is now."""
+        if mode == self.mode and mode != HOLD:
+            return
+        pos = self.plant.vehicle_position()
+        if mode in (HOLD, POSCTL, ALTCTL):
+            self._hold_sp = Setpoint(position=tuple(pos), yaw=self._yaw())
+        if mode == LAND:
+            self._landed_since = None
+        self.mode = mode
+        if mode != OFFBOARD:
+            self._offboard_sp = None
+            self._offboard_motors = None
+
+    def prearm_failure(self, mode: tuple[int, int] | None = None) -> str | None:
+        """Why arming is refused now (PX4's pre-arm checks as far as they apply here).
+
+        Parameters
+        ----------
+        mode : tuple of (int, int) or None
+            PX4 (main, sub) mode to check arming in; None: the current one.
+
+        Returns
+        -------
+        str or None
+            The STATUSTEXT PX4 would send, or None when arming would pass.
+        """
+        mode = self.mode if mode is None else mode
+        if mode in (POSCTL, ALTCTL):
+            return "Arming denied: no manual control input"
+        if mode in (LAND, RTL):
+            return f"Arming denied: not in {MODE_NAMES[mode]} mode"
+        if mode == OFFBOARD and not self.offboard_available():
+            return "Arming denied: offboard signal lost"
+        if not self.landed and self.opts.start != "airborne":
+            return "Arming denied: vehicle not landed"
+        R33 = 1.0 - 2.0 * float(np.sum(self.plant.quaternion()[1:3] ** 2))
+        if math.cos(math.radians(60.0)) > R33:
+            return "Arming denied: vehicle attitude"
+        if self._armed_time >= BATTERY_ENDURANCE_S:
+            return "Arming denied: battery empty"
+        return None
+
+    def arm(self, force: bool = False) -> int:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM param1 = 1).
+
+        Parameters
+        ----------
+        force : bool
+            Skip the pre-arm checks (param2 = 21196).
+
+        Returns
+        -------
+        int
+            MAV_RESULT: ACCEPTED, or TEMPORARILY_REJECTED with a STATUSTEXT saying why.
+        """
+        if self.armed:
+            return ACCEPTED
+        why = None if force else self.prearm_failure()
+        if why is not None:
+            self.say(why, mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        self.armed = True
+        self.failsafe = self.terminated = False
+        self.ctrl.reset()
+        if self.mode in (HOLD, POSCTL):
+            self._enter(HOLD)
+        self.say("Armed")
+        return ACCEPTED
+
+    def disarm(self, force: bool = False, reason: str = "") -> int:
+        """Disarm (refused in the air unless forced) and clear the failsafe, as PX4 does on
+        disarming.
+
+        Parameters
+        ----------
+        force : bool
+            Disarm in the air too (param2 = 21196).
+        reason : str
+            Added to the "Disarmed" STATUSTEXT.
+
+        Returns
+        -------
+        int
+            MAV_RESULT: ACCEPTED, or TEMPORARILY_REJECTED in the air.
+        """
+        if not self.armed:
+            return ACCEPTED
+        if not force and not self.landed:
+            self.say("Disarming denied: not landed", mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        self.armed = False
+        self.failsafe = False
+        self._motors = np.zeros(4)
+        self.ctrl.reset()
+        self.say("Disarmed" + (f" ({reason})" if reason else ""))
+        return ACCEPTED
+
+    def set_mode(self, main: int, sub: int) -> int:
+        """DO_SET_MODE with a PX4 custom mode (AUTO sub mode 0 is Mission, as in PX4's
+        commander).
+
+        Parameters
+        ----------
+        main, sub : int
+            PX4 main and sub mode (``px4_custom_mode.h``).
+
+        Returns
+        -------
+        int
+            MAV_RESULT: UNSUPPORTED for a mode the emulator does not fly, TEMPORARILY_REJECTED
+            for another AUTO sub mode or OFFBOARD without a setpoint stream, DENIED for an
+            unknown main mode.
+        """
+        if (main in (MAIN_MANUAL, MAIN_ACRO, MAIN_STABILIZED)
+                or (main == MAIN_AUTO and sub in SUB_NOT_EMULATED)):
+            self.say("Mode not supported by the emulator", mavlink.MAV_SEVERITY_WARNING)
+            return UNSUPPORTED
+        if main == MAIN_AUTO:
+            target = (MAIN_AUTO, sub)
+        elif main in (MAIN_POSCTL, MAIN_ALTCTL, MAIN_OFFBOARD):
+            target = (main, 0)
+        else:
+            return DENIED
+        if target not in EMULATED_MODES:
+            self.say("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        if target == OFFBOARD and not self.offboard_available():
+            self.say("Switching to Offboard is currently not possible",
+                     mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        if target == TAKEOFF:
+            return self.takeoff(math.nan)
+        self._enter(target)
+        self.failsafe = False
+        return ACCEPTED
+
+    def takeoff(self, altitude_amsl: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF: climb to ``altitude_amsl``.
+
+        Parameters
+        ----------
+        altitude_amsl : float
+            Take-off altitude, m above mean sea level; NaN: ``MIS_TAKEOFF_ALT`` above home.
+
+        Returns
+        -------
+        int
+            MAV_RESULT: TEMPORARILY_REJECTED when disarmed, DENIED for an altitude not above
+            home.
+        """
+        if not self.armed:
+            self.say("Takeoff denied: disarmed", mavlink.MAV_SEVERITY_CRITICAL)
+            return REJECTED
+        if math.isfinite(altitude_amsl):
+            rel = altitude_amsl - (HOME_ALT_M - float(self.home[2]))
+        else:
+            rel = self.params["MIS_TAKEOFF_ALT"].value
+        if rel <= 0.0:
+            return DENIED
+        pos = self.plant.vehicle_position()
+        self._takeoff_z = float(self.home[2]) - rel
+        self._hold_sp = Setpoint(position=(float(pos[0]), float(pos[1]), self._takeoff_z),
+                                 yaw=self._yaw())
+        self.mode = TAKEOFF
+        self.failsafe = False
+        return ACCEPTED
+
+    # ------------------------------------------------------------------ failsafe and progress
+    def _terminate(self) -> None:
+        """Flight termination: motors off, disarmed, latched (PX4 keeps the mode)."""
+        self.armed = False
+        self._motors = np.zeros(4)
+        self.failsafe = self.terminated = True
+        self.say("Flight termination", mavlink.MAV_SEVERITY_EMERGENCY)
+
+    def _offboard_lost(self) -> None:
+        """Offboard signal lost: STATUSTEXT, failsafe flag and the COM_OBL_RC_ACT action."""
+        action = int(self.params["COM_OBL_RC_ACT"].value)
+        self.say("Failsafe: offboard signal lost", mavlink.MAV_SEVERITY_CRITICAL)
+        self.failsafe = True
+        if action == OBL_TERMINATE:
+            self._terminate()
+        elif action == OBL_DISARM:
+            self.disarm(force=True, reason="offboard lost")
+            self._enter(HOLD)
+        else:
+            self._enter(OBL_ACTIONS[action])
+
+    def _state_machine(self) -> None:
+        """Offboard loss, take-off and return progress, land detection; nothing while
+        disarmed (PX4 takes no failsafe action then)."""
+        if not self.armed:
+            return
+        t = self.t
+        if (self.mode == OFFBOARD and self._sp_last_t is not None
+                and t - self._sp_last_t >= self.params["COM_OF_LOSS_T"].value - 1e-9):
+            self._offboard_lost()
+        mode = self.mode
+        if mode in (TAKEOFF, RTL):
+            pos = self.plant.vehicle_position()
+            if mode == TAKEOFF and abs(pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M:
+                self.mode = HOLD  # keeps the take-off setpoint as the hold point
+                self.say("Takeoff complete")
+            home_dist = math.hypot(pos[0] - self.home[0], pos[1] - self.home[1])
+            if self.mode == RTL and home_dist < RTL_REACHED_M:
+                self._enter(LAND)
+        if self.mode == LAND:
+            if self.landed:
+                if self._landed_since is None:
+                    self._landed_since = t
+                    self.say("Landing detected")
+                delay = self.params["COM_DISARM_LAND"].value
+                if delay >= 0 and t - self._landed_since >= LAND_DETECT_S + delay - 1e-9:
+                    self.disarm(reason="landed")
+                    self._enter(HOLD)
+            else:
+                self._landed_since = None
+
+    def _setpoint(self) -> Setpoint | AttitudeSetpoint | None:
+        """The cascaded controller's setpoint in the current mode, or None when the motors
+        idle."""
+        mode = self.mode
+        if mode == OFFBOARD:
+            return self._offboard_sp
+        if mode == TAKEOFF:
+            sp = self._hold_sp
+            return Setpoint(position=sp.position, yaw=sp.yaw,
+                            max_up=self.params["MPC_TKO_SPEED"].value)
+        if self.landed and mode in (HOLD, POSCTL, ALTCTL, LAND, RTL):
+            return None
+        if mode == LAND:
+            pos = self.plant.vehicle_position()
+            speed = self.params["MPC_LAND_SPEED"].value
+            return Setpoint(position=(float(pos[0]), float(pos[1]), math.nan),
+                            velocity=(0.0, 0.0, speed), yaw=self._hold_sp.yaw, max_down=speed)
+        if mode == RTL:
+            z = self._hold_sp.position[2]
+            return Setpoint(position=(float(self.home[0]), float(self.home[1]), z),
+                            yaw=self._hold_sp.yaw)
+        return self._hold_sp

@@ -1,0 +1,70 @@
+"""The control period: state machine, then the cascaded controller (or the offboard motor
+command), then the plant's physics with the wind and gust disturbance."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from mavwire.px4 import OFFBOARD
+from mixer.mixer import inverse as mix_inverse
+from sim_bridge.autopilot.modes import ModeMachine
+from sim_bridge.px4_control import VehicleState
+
+
+class PhysicsTick(ModeMachine):
+    """One control period of the simulated vehicle (a mixin of ``Autopilot``)."""
+
+    def _measure(self) -> VehicleState:
+        """The controller's measurement: the plant's state, with accelerations differenced over
+        the last tick."""
+        s = self.plant.state
+        s0, s1 = self._kinematics
+        dt = self.tick_s
+        return VehicleState(position=s.vehicle_position, velocity=s.vehicle_velocity,
+                            acceleration=(np.array(s1[3:6]) - s0[3:6]) / dt, quat=s.quaternion,
+                            rates=s.body_rates,
+                            angular_accel=(np.array(s1[10:13]) - s0[10:13]) / dt)
+
+    def _disturbance(self) -> np.ndarray | tuple[float, float, float]:
+        """The force on the vehicle this tick, N, NED: steady wind plus a first-order
+        Gauss-Markov gust."""
+        o = self.opts
+        if o.gust > 0.0:
+            a = math.exp(-self.tick_s / o.gust_time)
+            noise = self._rng.standard_normal(3)
+            self._gust = a * self._gust + o.gust * math.sqrt(1 - a * a) * noise
+            return np.asarray(o.wind, float) + self._gust
+        return o.wind
+
+    def tick(self, on_substep: Callable[[], None] | None = None) -> None:
+        """Advance one control period: state machine, controller or offboard motors, physics.
+
+        Parameters
+        ----------
+        on_substep : callable or None
+            Called at each physics substep within the tick (telemetry faster than the tick, see
+            :meth:`SlungLoadPlant.step`).
+        """
+        dt = self.tick_s
+        self._state_machine()
+        if not self.armed:
+            self._motors = np.zeros(4)
+        elif self.mode == OFFBOARD and self._offboard_motors is not None:
+            self._motors = self._offboard_motors
+        else:
+            sp = self._setpoint()
+            if sp is None:
+                self.ctrl.reset()
+                self._motors = np.zeros(4)
+            else:
+                thr, torque = self.ctrl.update(dt, self._measure(), sp)
+                self._motors = mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W
+        plant = self.plant
+        s0 = plant.raw_state()
+        plant.step(dt, motors=self._motors, d_q=self._disturbance(), on_substep=on_substep)
+        self._kinematics = (s0, plant.raw_state())
+        if self.armed:
+            self._armed_time += dt
