@@ -1,10 +1,11 @@
 """``sls fly`` end to end: ``sls sim --lockstep`` in its own process, the client over UDP loopback.
 
 The DEA flight is the product's main test: take-off with the load on the ground, smooth transfer
-to the start of the figure-8 (thesis 3.19 shape), 20 s of it, land, disarm; the load stays
-within 5 cm of its reference once the transient has decayed. The cascaded flight (the stock
-PX4 way) has a loose bound: flown through the autopilot's position controller the load swings
-by tens of centimetres (see docs/comparison.md). Every process started here is killed.
+to the start of the figure-8 (thesis 3.19 shape), 20 s of it, land, disarm; once the transient
+has decayed the load stays within 1.2 cm of its reference, 0.35 cm RMS (docs/comparison.md:
+0.73 cm, 0.19 cm). The cascaded flight (the stock PX4 way) has a loose bound: flown through the
+autopilot's position controller the load swings by tens of centimetres (92 cm at most, see
+docs/comparison.md). Every process started here is killed.
 """
 
 from __future__ import annotations
@@ -22,21 +23,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offboard.flight.client import (
-    ActuatorOutput,
-    FlightError,
-    MavlinkClient,
-    PositionTargetOutput,
-    UdpLink,
-    mavlink,
-    parse_url,
-)
-from offboard.flight.fly import format_summary, summarize
+from offboard.flight.client import FlightError, MavlinkClient
+from offboard.flight.link import UdpLink, mavlink, parse_url
 from offboard.flight.log import FlightLog, read_log
+from offboard.flight.outputs import ActuatorOutput, PositionTargetOutput
+from offboard.flight.summary import format_summary, summarize
 from offboard.flight.tlog import Tlog, read_tlog
 
 ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
-CASCADED_MAX_ERROR_M = 1.5  # documented bound for the stock cascaded flight
+CASCADED_MAX_ERROR_M = 1.5  # documented bound for the stock cascaded flight (measured 0.92 m)
+DEA_MAX_ERROR_M, DEA_RMS_ERROR_M = 0.012, 0.0035  # documented 0.73 cm and 0.19 cm
 
 
 def _fly(out: Path, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
@@ -60,13 +56,14 @@ def _check_landed_and_complete(records: list[dict]) -> dict:
     return summary
 
 
+@pytest.mark.slow
 def test_dea_figure8_flight(tmp_path: Path) -> None:
     res = _fly(tmp_path, "--controller", "dea", "--trajectory", "figure8", "--duration", "20")
     assert res.returncode == 0, res.stderr[-2000:]
     assert "Traceback" not in res.stderr
     records = read_log(tmp_path / "flight.jsonl")
     s = _check_landed_and_complete(records)
-    assert s["max_error_m"] <= 0.05, s
+    assert s["max_error_m"] <= DEA_MAX_ERROR_M and s["rms_error_m"] <= DEA_RMS_ERROR_M, s
     assert s["offboard_s"] >= 20.0
     steps = [r for r in records if r["kind"] == "step" and r["phase"] == "offboard"]
     # the figure-8 was flown: the reference spans the thesis curve (4 m tall, 3 m long)
@@ -89,6 +86,7 @@ def test_dea_figure8_flight(tmp_path: Path) -> None:
     assert "load error RMS" in res.stdout
 
 
+@pytest.mark.slow
 def test_cascaded_flight(tmp_path: Path) -> None:
     res = _fly(tmp_path, "--controller", "cascaded", "--duration", "10", "--no-plots")
     assert res.returncode == 0, res.stderr[-2000:]
@@ -114,7 +112,9 @@ def test_simulator_refusing_the_airframe_is_one_line_at_once(tmp_path: Path) -> 
     """The embedded simulator exits on a [px4] parameter it does not have: sls fly says why
     in one line, without waiting out the connect timeout."""
     airframe = tmp_path / "af.toml"
-    airframe.write_text("[px4]\nNO_SUCH_PARAM = 1.0\n")
+    packaged = Path(__file__).parents[1] / "airframe" / "files" / "default.toml"
+    text = packaged.read_text("utf-8").replace("[px4]\n", "[px4]\nNO_SUCH_PARAM = 1.0\n")
+    airframe.write_text(text, "utf-8")
     start = time.monotonic()
     res = _fly(tmp_path, "--airframe", str(airframe), "--no-plots", timeout=60)
     assert time.monotonic() - start < 15.0
@@ -123,6 +123,7 @@ def test_simulator_refusing_the_airframe_is_one_line_at_once(tmp_path: Path) -> 
     assert len(lines) == 1 and "px4.NO_SUCH_PARAM" in lines[0], res.stderr
 
 
+@pytest.mark.slow
 def test_autopilot_killed_mid_flight(tmp_path: Path) -> None:
     """The simulator dies in OFFBOARD: the client aborts, exits 1, and the log parses."""
     log = tmp_path / "flight.jsonl"
@@ -171,6 +172,7 @@ def _pid_alive(pid: int) -> bool:
         f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
 def test_stopped_mid_flight_leaves_no_simulator(tmp_path: Path, how: str) -> None:
     """SIGTERM to sls fly in OFFBOARD: it hands over to LAND, stops its simulator, writes the
@@ -229,7 +231,7 @@ def test_reference_serves_the_control_grid_from_blocks() -> None:
     minus the OFFBOARD entry time), evaluating one block per ``block`` steps, and at any
     other time its own value."""
     from offboard.control import trajectory as tr
-    from offboard.flight.fly import Reference, make_plan
+    from offboard.flight.guidance import Reference, make_plan
 
     traj = make_plan("figure8", None, 20.0, np.array([0.1, 0.2, -0.5]), 0.3).traj
     calls = []

@@ -55,6 +55,7 @@ def test_point_to_point_against_sympy_and_rest_to_rest():
         np.testing.assert_allclose(y[:, 1:], 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_figure8_ramp_starts_at_rest_and_matches_the_plain_curve_later():
     ramped = tr.figure8(ramp=4.0)
     y0 = ramped(0.0)
@@ -134,7 +135,7 @@ def test_bad_input(make, match):
 
 
 def _all_kinds() -> dict[str, tr.Trajectory]:
-    from offboard.flight.fly import make_plan
+    from offboard.flight.guidance import make_plan
 
     p0 = np.array([0.1, 0.2, -0.5])
     return {"hold": tr.hold((1.0, 2.0, -3.0), 0.3),

@@ -17,7 +17,7 @@ from offboard.cli.args import ArgumentParser
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "derive": ("offboard.cli.derive", "run the Dynamic Extension Algorithm and generate the law"),
     "reproduce": ("offboard.reproduce", "reproduce a thesis Chapter 3 case in-process"),
-    "fly": ("offboard.flight.fly", "fly a trajectory over MAVLink (embedded simulator by default)"),
+    "fly": ("offboard.cli.fly", "fly a trajectory over MAVLink (embedded simulator by default)"),
     "sim": ("sim_bridge.cli", "run the simulated vehicle with its emulated PX4 autopilot"),
     "calibrate": ("mixer.calibrate_cli", "fit rotor constants from thrust-stand CSV files"),
 }

@@ -1,2 +1,15 @@
-"""The MAVLink flight client: link, telemetry and state estimation, output stages, the flight
-plan and its state machine, the flight log and tlog, plots, and ``sls fly``."""
+"""The MAVLink flight client and what it flies, one module per job.
+
+- :mod:`~offboard.flight.link`: the UDP MAVLink 2 link (transport, frame splitting, parsing).
+- :mod:`~offboard.flight.telemetry`: the latest vehicle and load samples and autopilot state.
+- :mod:`~offboard.flight.estimation`: the thesis state x16 from those samples.
+- :mod:`~offboard.flight.client`: :class:`~offboard.flight.client.MavlinkClient`, commands and
+  the flight plan (arm, take off, OFFBOARD, land).
+- :mod:`~offboard.flight.guidance`: the load's reference plan and what turns it into commands.
+- :mod:`~offboard.flight.outputs`: output stages, how a command goes out on the wire.
+- :mod:`~offboard.flight.simproc`: the embedded simulator's process.
+- :mod:`~offboard.flight.log`, :mod:`~offboard.flight.tlog`, :mod:`~offboard.flight.summary`,
+  :mod:`~offboard.flight.plots`: the flight's record and figures.
+
+The ``sls fly`` command line is :mod:`offboard.cli.fly`.
+"""

@@ -24,6 +24,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+#: Where the load's position (m, NED) and the heading ψ (rad) are in the thesis state x16.
+LOAD_POS, YAW = slice(0, 3), 7
 #: Cable counts as slack when the measured distance is below this fraction of L.
 SLACK_RATIO = 0.98
 #: |cos β| below this is treated as the pendulum-angle singularity.
@@ -137,7 +139,7 @@ def estimate_from_euler(euler: Sequence[float], rates: Sequence[float],
         p_vehicle, v_vehicle, p_load, v_load, L)
     phi, theta, psi = euler
     values = [*p_load, alpha, beta, phi, theta, psi, *v_load, alpha_d, beta_d, *rates]
-    if type(values[0]) is not float or type(values[13]) is not float:  # e.g. numpy scalars
+    if type(p_load[0]) is not float or type(rates[0]) is not float:  # e.g. numpy scalars
         values = [float(v) for v in values]
     # the cable's angle from the downward vertical: cos = q3 = cos(alpha) cos(beta)
     tilt = math.acos(max(-1.0, min(1.0, q3)))

@@ -4,7 +4,7 @@ Every line is one JSON object with a ``kind`` and the simulated/autopilot time `
 
 - ``header``: what was flown (controller, trajectory, rate, cable length, command line).
 - ``tel``: one low-rate telemetry message as received, decoded (HEARTBEAT, EXTENDED_SYS_STATE,
-  HOME_POSITION, COMMAND_ACK, STATUSTEXT; see :mod:`offboard.flight.client`).
+  HOME_POSITION, COMMAND_ACK, STATUSTEXT; see :mod:`offboard.flight.telemetry`).
 - ``cmd``: one COMMAND_LONG sent: ``msg``, ``command`` and ``params``.
 - ``step``: one control step: ``phase``, thesis state ``x`` (16,), load reference ``ref``
   (p1, p2, p3, ψ), tracking error ``err`` (m), controller input ``u`` (4,) or vehicle setpoint,

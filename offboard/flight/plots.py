@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from offboard.flight.client import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: E402
+from mavwire.px4 import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: E402
 from offboard.flight.log import column  # noqa: E402
 from offboard.flight.tlog import read_tlog  # noqa: E402
 
