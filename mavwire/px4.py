@@ -44,12 +44,36 @@ MODE_NAMES: dict[tuple[int, int], str] = {
 
 
 def pack_custom_mode(main: int, sub: int) -> int:
-    """The HEARTBEAT ``custom_mode`` of a PX4 main and sub mode."""
+    """Pack a PX4 main and sub mode into a HEARTBEAT's ``custom_mode``.
+
+    Parameters
+    ----------
+    main : int
+        PX4 main mode (``MAIN_*``), bits 16-23.
+    sub : int
+        PX4 sub mode (``SUB_*``, AUTO only; 0 otherwise), bits 24-31.
+
+    Returns
+    -------
+    int
+        The ``custom_mode`` field.
+    """
     return (main << 16) | (sub << 24)
 
 
 def unpack_custom_mode(custom_mode: int) -> tuple[int, int]:
-    """The PX4 ``(main, sub)`` mode of a HEARTBEAT's ``custom_mode``."""
+    """Unpack the PX4 ``(main, sub)`` mode of a HEARTBEAT's ``custom_mode``.
+
+    Parameters
+    ----------
+    custom_mode : int
+        The HEARTBEAT's ``custom_mode`` field.
+
+    Returns
+    -------
+    tuple of int
+        ``(main, sub)``, as the mode constants of this module (e.g. :data:`HOLD`).
+    """
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 

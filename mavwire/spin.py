@@ -18,14 +18,37 @@ SPIN_YIELD_EVERY = 16  # polls between looks at the clock and sched_yield (about
 
 
 def lockstep_spin(lockstep: bool) -> float:
-    """How long to poll before sleeping (s): :data:`LOCKSTEP_SPIN_S` in lockstep on a machine
-    with two or more cores for this process, else 0 (polling would only take the peer's core)."""
+    """Return how long to poll before sleeping.
+
+    Parameters
+    ----------
+    lockstep : bool
+        Whether the peer runs in lockstep with this process.
+
+    Returns
+    -------
+    float
+        :data:`LOCKSTEP_SPIN_S` (s) in lockstep on a machine with two or more cores for this
+        process, else 0 (polling would only take the peer's core).
+    """
     return LOCKSTEP_SPIN_S if lockstep and len(os.sched_getaffinity(0)) >= 2 else 0.0
 
 
 def spin(poll: Callable[[int], list[Any]], spin_s: float) -> list[Any]:
-    """Poll ``poll(0)`` (a :class:`select.poll` object's ``poll``) without sleeping for up to
-    ``spin_s`` wall seconds; the first non-empty answer, or ``[]`` when none came in time."""
+    """Poll without sleeping for up to ``spin_s`` wall seconds.
+
+    Parameters
+    ----------
+    poll : callable
+        Called as ``poll(0)``: a :class:`select.poll` object's ``poll`` method.
+    spin_s : float
+        Wall time to keep polling, s.
+
+    Returns
+    -------
+    list
+        The first non-empty answer of ``poll(0)``, or ``[]`` when none came in time.
+    """
     clock = time.perf_counter
     end = clock() + spin_s
     n = 0

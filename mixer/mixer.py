@@ -27,10 +27,20 @@ _EPS = 1e-12  # tolerance on W̃² ∈ [0, 1] for a request to count as reachabl
 
 
 def rotor_angles_deg(rotors: Rotors) -> tuple[float, float, float, float]:
-    """Azimuth of motors 1..4 in degrees from b1 (front) towards b2 (right), PX4 order.
+    """Return the azimuth of motors 1..4 from b1 (front) towards b2 (right), PX4 order.
 
     Quad X uses the arm angle Θ (``arm_angle_deg``): 1 at Θ, 2 at 180°+Θ, 3 at −Θ, 4 at 180°−Θ.
     Quad + puts the arms on the body axes (1 right, 2 left, 3 front, 4 rear) and ignores Θ.
+
+    Parameters
+    ----------
+    rotors : airframe.Rotors
+        Rotor geometry.
+
+    Returns
+    -------
+    tuple of float, shape (4,)
+        Azimuths, degrees.
     """
     if rotors.configuration == "+":
         return (90.0, 270.0, 0.0, 180.0)
@@ -39,17 +49,38 @@ def rotor_angles_deg(rotors: Rotors) -> tuple[float, float, float, float]:
 
 
 def rotor_positions(rotors: Rotors) -> np.ndarray:
-    """Rotor hub positions in the FRD body frame, m, shape (4, 3), PX4 motor order."""
+    """Return the rotor hub positions in the FRD body frame, PX4 motor order.
+
+    Parameters
+    ----------
+    rotors : airframe.Rotors
+        Rotor geometry.
+
+    Returns
+    -------
+    ndarray, shape (4, 3)
+        Hub positions, m; row i is motor i + 1.
+    """
     ang = np.radians(rotor_angles_deg(rotors))
     ell = rotors.arm_length
     return np.column_stack([ell * np.cos(ang), ell * np.sin(ang), np.zeros(4)])
 
 
 def effectiveness_matrix(rotors: Rotors) -> np.ndarray:
-    """B, shape (4, 4): [ū (N), τ1, τ2, τ3 (N·m, FRD)] = B · [W̃1², …, W̃4²].
+    """Build the effectiveness matrix B: [ū (N), τ1, τ2, τ3 (N·m, FRD)] = B · [W̃1², …, W̃4²].
 
     Column i is rotor i's contribution at W̃ᵢ = 1: thrust fᵢ = −K_u b3 at rᵢ gives ū = K_u and
     τ = rᵢ × fᵢ = K_u (−yᵢ, xᵢ, 0); the reaction torque adds ``spin · K_τ`` about b3.
+
+    Parameters
+    ----------
+    rotors : airframe.Rotors
+        Rotor geometry and constants.
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        B; rows in N (thrust) and N·m (torques).
     """
     r = rotor_positions(rotors)
     ku, kt = rotors.k_u, rotors.k_tau
@@ -64,12 +95,23 @@ def effectiveness_matrix(rotors: Rotors) -> np.ndarray:
 class MixResult(NamedTuple):
     """What the mixer sends and what it achieves.
 
-    W: normalized commands W̃ (4,), always finite and in [0, 1]. pwm_us: W_min + W̃ (W_max − W_min)
-    (4,). achieved: forward(W) = [ū, τ1, τ2, τ3] actually produced (4,). deficit: achieved −
-    requested per axis (4,), zero where the request was met (not finite where the request was
-    not). thrust_scale, roll_pitch_scale, yaw_scale: the factors in [0, 1] the desaturation kept
-    of the requested thrust, (τ1, τ2) and τ3. saturated: the request was not met exactly.
-    nonfinite_input: the request held NaN/inf; the output is then all motors at W̃ = 0.
+    Attributes
+    ----------
+    W : ndarray, shape (4,)
+        Normalized commands W̃, always finite and in [0, 1].
+    pwm_us : ndarray, shape (4,)
+        Pulse widths W_min + W̃ (W_max − W_min), µs.
+    achieved : ndarray, shape (4,)
+        forward(W) = [ū (N), τ1, τ2, τ3 (N·m)] actually produced.
+    deficit : ndarray, shape (4,)
+        achieved − requested per axis, zero where the request was met (not finite where the
+        request was not).
+    saturated : bool
+        The request was not met exactly.
+    nonfinite_input : bool
+        The request held NaN/inf; the output is then all motors at W̃ = 0.
+    thrust_scale, roll_pitch_scale, yaw_scale : float
+        The factors in [0, 1] the desaturation kept of the requested thrust, (τ1, τ2) and τ3.
     """
 
     W: np.ndarray
@@ -120,7 +162,20 @@ def _desaturate(base: list[float], d: list[float], e: list[float]) -> tuple[floa
 
 
 class Mixer:
-    """Precomputed mixer for one rotor set; :func:`forward` and :func:`inverse` cache these."""
+    """Precomputed mixer for one rotor set; :func:`forward` and :func:`inverse` cache these.
+
+    Parameters
+    ----------
+    rotors : airframe.Rotors
+        Rotor geometry and constants.
+
+    Attributes
+    ----------
+    B : ndarray, shape (4, 4)
+        The :func:`effectiveness_matrix`.
+    thrust_max : float
+        Thrust of all four rotors at W̃ = 1, N.
+    """
 
     def __init__(self, rotors: Rotors) -> None:
         self.rotors = rotors
@@ -138,19 +193,43 @@ class Mixer:
         self.pwm_span = rotors.pwm_max - rotors.pwm_min
 
     def forward(self, W: np.ndarray) -> np.ndarray:
-        """[ū, τ1, τ2, τ3] (4,) from commands W̃ (4,); commands are clipped to [0, 1] as an ESC
-        saturates."""
+        """Compute the thrust and torque that commands produce.
+
+        Parameters
+        ----------
+        W : ndarray, shape (4,)
+            Normalized commands W̃, clipped to [0, 1] as an ESC saturates.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            [ū (N), τ1, τ2, τ3 (N·m)].
+        """
         w = np.clip(W, 0.0, 1.0)
         return self.B @ (w * w)
 
     def pwm(self, W: np.ndarray) -> np.ndarray:
-        """PWM pulse widths, µs (4,), for normalized commands W̃ (4,)."""
+        """Convert normalized commands to PWM pulse widths.
+
+        Parameters
+        ----------
+        W : ndarray, shape (4,)
+            Normalized commands W̃.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            Pulse widths, µs.
+        """
         return self.pwm_min + np.asarray(W, dtype=float) * self.pwm_span
 
     def _desaturated(self, u0: float, u1: float, u2: float, u3: float
                      ) -> tuple[list[float], float, float, float]:
-        """y = W̃² (4,) for a finite request, desaturated (see :func:`inverse`), and what it
-        kept of the request: the thrust, the factor of (τ1, τ2) and the factor of τ3."""
+        """Return y = W̃² (4,) for a finite request, desaturated (see :func:`inverse`).
+
+        Also returns what it kept of the request: the thrust, the factor of (τ1, τ2) and the
+        factor of τ3.
+        """
         # 1. Thrust: clipped to what four rotors can give, never traded for torque.
         thrust = u0 if 0.0 <= u0 <= self.thrust_max else min(max(u0, 0.0), self.thrust_max)
         # 2. Roll/pitch: the largest common scale s of (τ1, τ2) for which some yaw scale
@@ -181,9 +260,24 @@ class Mixer:
         return y, thrust, s * c, t * t3 / u3 if u3 != 0.0 else 1.0
 
     def commands(self, u: np.ndarray | list[float]) -> tuple[list[float], bool]:
-        """The commands W̃ (4 floats in [0, 1]) for [ū, τ1, τ2, τ3] and whether the request
-        was saturated: :meth:`inverse`'s ``W`` and ``saturated`` alone, the per-step path of
-        a flight (nothing but plain floats). NaN or inf anywhere gives all motors 0."""
+        """Compute the commands for a request, as plain floats.
+
+        :meth:`inverse`'s ``W`` and ``saturated`` alone: the per-step path of a flight (nothing
+        but plain floats).
+
+        Parameters
+        ----------
+        u : ndarray or list of float, shape (4,)
+            Requested [ū (N), τ1, τ2, τ3 (N·m)].
+
+        Returns
+        -------
+        W : list of float
+            The commands W̃ (4 floats in [0, 1]); NaN or inf anywhere in ``u`` gives all
+            motors 0.
+        saturated : bool
+            Whether the request was not met exactly.
+        """
         u0, u1, u2, u3 = u.tolist() if type(u) is np.ndarray else (float(v) for v in u)
         if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
                 and math.isfinite(u3)):
@@ -194,8 +288,18 @@ class Mixer:
                 thrust != u0 or rp_scale < 1.0 or yaw_scale < 1.0)
 
     def inverse(self, u: np.ndarray) -> MixResult:
-        """Commands W̃ for a requested [ū, τ1, τ2, τ3] (4,), desaturated as documented, with
-        what they achieve (see :class:`MixResult`)."""
+        """Compute the commands for a request, desaturated as :func:`inverse` documents.
+
+        Parameters
+        ----------
+        u : ndarray, shape (4,)
+            Requested [ū (N), τ1, τ2, τ3 (N·m)].
+
+        Returns
+        -------
+        MixResult
+            The commands W̃ and what they achieve.
+        """
         u0, u1, u2, u3 = u.tolist() if type(u) is np.ndarray else (float(v) for v in u)
         if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
                 and math.isfinite(u3)):
@@ -221,25 +325,94 @@ class Mixer:
 
 @lru_cache(maxsize=32)
 def mixer_for(rotors: Rotors) -> Mixer:
-    """The cached :class:`Mixer` of a rotor set (``Rotors`` is frozen, hence a cache key)."""
+    """Return the cached :class:`Mixer` of a rotor set.
+
+    Parameters
+    ----------
+    rotors : airframe.Rotors
+        Rotor geometry and constants (frozen, hence a cache key).
+
+    Returns
+    -------
+    Mixer
+        The mixer, built on first use.
+
+    Examples
+    --------
+    >>> from airframe import Rotors
+    >>> mixer = mixer_for(Rotors())  # quad X, K_u = 8 N per rotor
+    >>> mixer.thrust_max
+    32.0
+    >>> W, saturated = mixer.commands([16.0, 0.0, 0.0, 0.0])
+    >>> [round(w, 4) for w in W], saturated
+    ([0.7071, 0.7071, 0.7071, 0.7071], False)
+    """
     return Mixer(rotors)
 
 
 def forward(W: np.ndarray, rotors: Rotors) -> np.ndarray:
-    """[ū (N), τ1, τ2, τ3 (N·m)] (4,) produced by normalized commands W̃ (4,), clipped to [0, 1]."""
+    """Compute the thrust and torque that normalized commands produce.
+
+    Parameters
+    ----------
+    W : ndarray, shape (4,)
+        Normalized commands W̃, clipped to [0, 1].
+    rotors : airframe.Rotors
+        Rotor geometry and constants.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        [ū (N), τ1, τ2, τ3 (N·m)].
+    """
     return mixer_for(rotors).forward(W)
 
 
 def inverse(u: np.ndarray, rotors: Rotors) -> MixResult:
-    """Normalized commands for a requested [ū, τ1, τ2, τ3] (4,); see :class:`MixResult`.
+    """Compute the normalized commands for a requested thrust and torque.
 
     Desaturation priorities: (1) thrust ū, clipped to [0, 4 K_u]; (2) roll/pitch (τ1, τ2),
     scaled by one common factor so their direction is kept; (3) yaw τ3 gets the room left.
-    NaN or inf anywhere in ``u`` gives all motors W̃ = 0 and ``nonfinite_input=True``.
+
+    Parameters
+    ----------
+    u : ndarray, shape (4,)
+        Requested [ū (N), τ1, τ2, τ3 (N·m)]. NaN or inf anywhere gives all motors W̃ = 0 and
+        ``nonfinite_input=True``.
+    rotors : airframe.Rotors
+        Rotor geometry and constants.
+
+    Returns
+    -------
+    MixResult
+        The commands W̃ and what they achieve.
+
+    Examples
+    --------
+    >>> from airframe import Rotors
+    >>> result = inverse(np.array([16.0, 0.0, 0.0, 0.0]), Rotors())
+    >>> result.W.round(4), result.saturated
+    (array([0.7071, 0.7071, 0.7071, 0.7071]), False)
+    >>> result = inverse(np.array([40.0, 0.0, 0.0, 0.0]), Rotors())  # beyond 4 K_u = 32 N
+    >>> result.W, result.saturated, result.thrust_scale
+    (array([1., 1., 1., 1.]), True, 0.8)
     """
     return mixer_for(rotors).inverse(u)
 
 
 def pwm_us(W: np.ndarray, rotors: Rotors) -> np.ndarray:
-    """PWM pulse widths W = W_min + W̃ (W_max − W_min), µs (4,)."""
+    """Convert normalized commands to PWM pulse widths W = W_min + W̃ (W_max − W_min).
+
+    Parameters
+    ----------
+    W : ndarray, shape (4,)
+        Normalized commands W̃.
+    rotors : airframe.Rotors
+        Rotors, for ``pwm_min`` and ``pwm_max``.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Pulse widths, µs.
+    """
     return mixer_for(rotors).pwm(W)

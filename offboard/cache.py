@@ -13,7 +13,14 @@ from typing import Any
 
 
 def cache_dir() -> Path:
-    """The cache folder, created on first use."""
+    """Return the cache folder, created on first use.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$SLS_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/slung-load`` (``~/.cache/slung-load``
+        without ``XDG_CACHE_HOME``).
+    """
     root = os.environ.get("SLS_CACHE_DIR")
     if root:
         path = Path(root)
@@ -25,7 +32,18 @@ def cache_dir() -> Path:
 
 
 def load_pickle(path: Path) -> Any | None:
-    """The cached object at ``path``, or None if absent or unreadable (a stale cache is ignored)."""
+    """Load a cached object.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The cache entry (a pickle).
+
+    Returns
+    -------
+    object or None
+        The object, or None if the entry is absent or unreadable (a stale cache is ignored).
+    """
     try:
         with path.open("rb") as fh:
             return pickle.load(fh)
@@ -34,7 +52,15 @@ def load_pickle(path: Path) -> Any | None:
 
 
 def store_pickle(path: Path, obj: Any) -> None:
-    """Write ``obj`` atomically (a crash never leaves a half-written cache entry)."""
+    """Write ``obj`` to the cache atomically (a crash never leaves a half-written entry).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The cache entry; its folder must exist.
+    obj : object
+        Any picklable object.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:

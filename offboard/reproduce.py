@@ -27,7 +27,23 @@ from offboard.control.trajectory import hold, thesis_tracking
 
 @dataclass(frozen=True)
 class Case:
-    """One thesis simulation: initial load position, reference, disturbance, duration."""
+    """One thesis simulation: initial load position, reference, disturbance, duration.
+
+    Parameters
+    ----------
+    name : str
+        The case's name (a key of :data:`CASES`).
+    p0 : tuple of float, shape (3,)
+        Initial load position, m, NED (at rest).
+    tracking : bool
+        Track the thesis' reference (3.19) instead of holding the origin.
+    d_q : tuple of float, shape (3,), or None
+        Constant disturbance force on the vehicle, N.
+    duration : float
+        Simulated time, s.
+    tracking_design : bool
+        Use the faster-integral design (see docs/thesis-reproduction.md).
+    """
 
     name: str
     p0: tuple[float, float, float]
@@ -48,7 +64,21 @@ COLUMNS = ["t", "p1", "p2", "p3", "alpha", "beta", "phi", "theta", "psi",
 
 
 def case_gains(case: Case, design: str = "spec") -> DEAGains:
-    """The DEA gains a case uses: the 3 s / 15 % spec or the tracking design, or LQR."""
+    """Return the DEA gains a case uses.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    design : {"spec", "lqr"}
+        ``"spec"``: the 3 s / 15 % spec or the tracking design, as the case says; ``"lqr"``:
+        LQR.
+
+    Returns
+    -------
+    DEAGains
+        The gains.
+    """
     if design == "lqr":
         return lqr_gains()
     return spec_gains(slow_integral=0.3) if case.tracking_design else spec_gains()
@@ -56,7 +86,33 @@ def case_gains(case: Case, design: str = "spec") -> DEAGains:
 
 def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float,
                     design: str = "spec"):
-    """The controller ``kind`` (dea | geometric) for ``case``."""
+    """Build a controller for a case.
+
+    Parameters
+    ----------
+    kind : {"dea", "geometric"}
+        Which controller.
+    airframe : airframe.Airframe
+        The vehicle.
+    case : Case
+        The case.
+    rate_hz : float
+        Control rate, Hz.
+    design : {"spec", "lqr"}
+        The DEA gains (see :func:`case_gains`).
+
+    Returns
+    -------
+    controller : DEAController or GeometricController
+        The controller.
+    trajectory : Trajectory
+        Its reference.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``kind``.
+    """
     traj = thesis_tracking() if case.tracking else hold((0.0, 0.0, 0.0))
     if kind == "dea":
         gains = case_gains(case, design)
@@ -70,7 +126,30 @@ def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float,
 def simulate(kind: str, case: Case, airframe: Airframe, rate_hz: float = 500.0,
              duration: float | None = None, design: str = "spec"
              ) -> tuple[np.ndarray, dict[str, float]]:
-    """Run one case; returns the log (rows of COLUMNS) and the margins seen."""
+    """Run one case with a controller on the independent plant.
+
+    Parameters
+    ----------
+    kind : {"dea", "geometric"}
+        Which controller.
+    case : Case
+        The case.
+    airframe : airframe.Airframe
+        The vehicle (controller and plant).
+    rate_hz : float
+        Control rate, Hz.
+    duration : float, optional
+        Simulated time, s; default the case's.
+    design : {"spec", "lqr"}
+        The DEA gains (see :func:`case_gains`).
+
+    Returns
+    -------
+    log : ndarray, shape (K, 18)
+        One row of :data:`COLUMNS` per control step.
+    margins : dict of str to float
+        The smallest thrust (N) and margins to the singular points seen.
+    """
     from sim_bridge.physics import SlungLoadPlant  # in-process composition point
 
     controller, traj = make_controller(kind, airframe, case, rate_hz, design)
@@ -104,12 +183,38 @@ def simulate(kind: str, case: Case, airframe: Airframe, rate_hz: float = 500.0,
 
 
 def axis_metrics(log: np.ndarray) -> list[tuple[float, float]]:
-    """(10 % settling time, overshoot past the target) of each position axis of a log."""
+    """Measure each position axis of a log.
+
+    Parameters
+    ----------
+    log : ndarray, shape (K, 18)
+        A log of :func:`simulate`.
+
+    Returns
+    -------
+    list of tuple of float
+        (10 % settling time s, overshoot past the target, a fraction) per axis.
+    """
     return [step_metrics(log[:, 0], log[:, 13 + i]) for i in range(3)]
 
 
 def lti_deviation(log: np.ndarray, gains: DEAGains, p0: tuple[float, float, float]) -> float:
-    """Max |e(t) - e_LTI(t)| over the position axes, e_LTI from (3.15) for the same start."""
+    """Compute the deviation from the designed LTI error dynamics (3.15).
+
+    Parameters
+    ----------
+    log : ndarray, shape (K, 18)
+        A log of :func:`simulate` (every 10th row is compared).
+    gains : DEAGains
+        The gains the log was flown with.
+    p0 : tuple of float, shape (3,)
+        The initial load position, m.
+
+    Returns
+    -------
+    float
+        Max |e(t) - e_LTI(t)| over the position axes, m, e_LTI for the same start.
+    """
     t = log[:, 0]
     worst = 0.0
     for i in range(3):
@@ -123,7 +228,15 @@ def lti_deviation(log: np.ndarray, gains: DEAGains, p0: tuple[float, float, floa
 
 
 def write_csv(path: Path, log: np.ndarray) -> None:
-    """The log as CSV with a header of COLUMNS."""
+    """Write a log as CSV with a header of :data:`COLUMNS`.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    log : ndarray, shape (K, 18)
+        A log of :func:`simulate`.
+    """
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(COLUMNS)
@@ -131,7 +244,17 @@ def write_csv(path: Path, log: np.ndarray) -> None:
 
 
 def plot_case(path: Path, logs: dict[str, np.ndarray], case: Case) -> None:
-    """Figure like thesis Figs 3.8-3.15: position, errors, angles, inputs, 3-D load path."""
+    """Plot a figure like thesis Figs 3.8-3.15: position, errors, angles, inputs, 3-D load path.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The image file.
+    logs : dict of str to ndarray
+        Logs of :func:`simulate` by controller kind.
+    case : Case
+        The case.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -171,7 +294,24 @@ def plot_case(path: Path, logs: dict[str, np.ndarray], case: Case) -> None:
 
 
 def summarize(kind: str, case: Case, log: np.ndarray, margins: dict[str, float]) -> str:
-    """Printed figures for one run."""
+    """Summarize one run in the figures the thesis claims.
+
+    Parameters
+    ----------
+    kind : str
+        The controller kind.
+    case : Case
+        The case.
+    log : ndarray, shape (K, 18)
+        A log of :func:`simulate`.
+    margins : dict of str to float
+        The margins :func:`simulate` returned.
+
+    Returns
+    -------
+    str
+        The lines to print.
+    """
     t = log[:, 0]
     lines = [f"{case.name} [{kind}]"]
     if not case.tracking and case.d_q is None:
@@ -194,7 +334,18 @@ def summarize(kind: str, case: Case, log: np.ndarray, margins: dict[str, float])
 
 
 def main(argv: list[str]) -> int:
-    """Entry point of ``sls reproduce``."""
+    """Run ``sls reproduce``.
+
+    Parameters
+    ----------
+    argv : list of str
+        Command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit status (0; bad arguments exit through the parser).
+    """
     parser = ArgumentParser(prog="sls reproduce", description=__doc__.splitlines()[0])
     parser.add_argument("case", choices=[*CASES, "all"])
     parser.add_argument("--controller", choices=["dea", "geometric", "both"], default="both")

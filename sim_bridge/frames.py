@@ -17,7 +17,18 @@ import numpy as np
 
 
 def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3), body FRD to NED, of a unit quaternion ``(w, x, y, z)``."""
+    """Convert a unit quaternion to its rotation matrix.
+
+    Parameters
+    ----------
+    quat : array_like, shape (4,)
+        Unit quaternion ``(w, x, y, z)``, body FRD to NED.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rotation matrix R, body FRD to NED (``v_ned = R @ v_body``).
+    """
     w, x, y, z = (float(c) for c in quat)
     return np.array(
         [
@@ -29,7 +40,18 @@ def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
 
 
 def quat_from_euler(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Quaternion ``(w, x, y, z)`` of ZYX Euler angles (rad), ``R = Rz(psi) Ry(theta) Rx(phi)``."""
+    """Convert ZYX Euler angles to a quaternion, ``R = Rz(psi) Ry(theta) Rx(phi)``.
+
+    Parameters
+    ----------
+    phi, theta, psi : float
+        Roll, pitch and yaw, rad.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Unit quaternion ``(w, x, y, z)``, body FRD to NED.
+    """
     cr, sr = math.cos(phi / 2), math.sin(phi / 2)
     cp, sp = math.cos(theta / 2), math.sin(theta / 2)
     cy, sy = math.cos(psi / 2), math.sin(psi / 2)
@@ -44,16 +66,39 @@ def quat_from_euler(phi: float, theta: float, psi: float) -> np.ndarray:
 
 
 def euler_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
-    """ZYX Euler angles ``(phi, theta, psi)`` (rad) of a rotation matrix; theta in [-pi/2, pi/2]."""
+    """Extract the ZYX Euler angles of a rotation matrix.
+
+    Parameters
+    ----------
+    R : ndarray, shape (3, 3)
+        Rotation matrix, body FRD to NED.
+
+    Returns
+    -------
+    tuple of float
+        ``(phi, theta, psi)``, rad, with theta in [-pi/2, pi/2].
+    """
     theta = -math.asin(min(1.0, max(-1.0, float(R[2, 0]))))
     return math.atan2(R[2, 1], R[2, 2]), theta, math.atan2(R[1, 0], R[0, 0])
 
 
 def euler_rates(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
-    """Euler-angle rates (3,) (rad/s) from a rotation matrix ``R`` and its rate ``Rd`` (1/s).
+    """Compute the Euler-angle rates from a rotation matrix and its rate.
 
     Differentiates the angle extraction of :func:`euler_from_rotation`, so no Euler-rate matrix is
     used; singular at ``theta = +-pi/2``.
+
+    Parameters
+    ----------
+    R : ndarray, shape (3, 3)
+        Rotation matrix, body FRD to NED.
+    Rd : ndarray, shape (3, 3)
+        Its time derivative, 1/s.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``(phi_d, theta_d, psi_d)``, rad/s.
     """
     phi_d = (R[2, 2] * Rd[2, 1] - R[2, 1] * Rd[2, 2]) / (R[2, 1] ** 2 + R[2, 2] ** 2)
     theta_d = -Rd[2, 0] / math.sqrt(1.0 - R[2, 0] ** 2)
@@ -62,7 +107,20 @@ def euler_rates(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
 
 
 def quat_rotation_rate(quat: np.ndarray, quat_d: np.ndarray) -> np.ndarray:
-    """Rate (3, 3) of :func:`quat_to_rotation` along a quaternion derivative ``quat_d`` (4,)."""
+    """Compute the rate of :func:`quat_to_rotation` along a quaternion derivative.
+
+    Parameters
+    ----------
+    quat : array_like, shape (4,)
+        Unit quaternion ``(w, x, y, z)``.
+    quat_d : array_like, shape (4,)
+        Its time derivative, 1/s.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        dR/dt, 1/s.
+    """
     w, x, y, z = (float(c) for c in quat)
     wd, xd, yd, zd = (float(c) for c in quat_d)
     xy, xz, yz = xd * y + x * yd, xd * z + x * zd, yd * z + y * zd
@@ -77,18 +135,53 @@ def quat_rotation_rate(quat: np.ndarray, quat_d: np.ndarray) -> np.ndarray:
 
 
 def skew(v: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrix (3, 3) with ``skew(a) @ b == cross(a, b)``."""
+    """Build the skew-symmetric matrix of a 3-vector.
+
+    Parameters
+    ----------
+    v : array_like, shape (3,)
+        The vector.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        ``S`` with ``S @ b == cross(v, b)``.
+    """
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def cable_direction(alpha: float, beta: float) -> np.ndarray:
-    """Unit cable direction (3,) from vehicle to load for the thesis' angles (rad), eq. 2.7."""
+    """Compute the unit cable direction from vehicle to load, eq. 2.7.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        The thesis' cable angles, rad.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``q = [sin b, -sin a cos b, cos a cos b]`` (NED).
+    """
     sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
     return np.array([sb, -sa * cb, ca * cb])
 
 
 def cable_direction_rate(alpha: float, beta: float, alpha_d: float, beta_d: float) -> np.ndarray:
-    """Time derivative (3,) (1/s) of :func:`cable_direction` for angle rates (rad/s)."""
+    """Compute the time derivative of :func:`cable_direction`.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Cable angles, rad.
+    alpha_d, beta_d : float
+        Their rates, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        dq/dt, 1/s.
+    """
     sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
     return np.array(
         [cb * beta_d, -ca * cb * alpha_d + sa * sb * beta_d, -sa * cb * alpha_d - ca * sb * beta_d]
@@ -96,15 +189,38 @@ def cable_direction_rate(alpha: float, beta: float, alpha_d: float, beta_d: floa
 
 
 def cable_angles(q: np.ndarray) -> tuple[float, float]:
-    """Thesis cable angles ``(alpha, beta)`` (rad) of the unit cable direction ``q`` (3,)."""
+    """Compute the thesis' cable angles of a cable direction.
+
+    Parameters
+    ----------
+    q : array_like, shape (3,)
+        Unit cable direction, vehicle to load (NED).
+
+    Returns
+    -------
+    tuple of float
+        ``(alpha, beta)``, rad.
+    """
     beta = math.asin(min(1.0, max(-1.0, float(q[0]))))
     return math.atan2(-q[1], q[2]), beta
 
 
 def cable_angle_rates(q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
-    """Angle rates ``(alpha_d, beta_d)`` (rad/s) from the direction ``q`` and its rate ``qd`` (1/s).
+    """Compute the cable angle rates from the cable direction and its rate.
 
     From ``alpha = atan2(-q2, q3)`` and ``beta = asin(q1)``; singular at ``cos(beta) = 0``.
+
+    Parameters
+    ----------
+    q : array_like, shape (3,)
+        Unit cable direction.
+    qd : array_like, shape (3,)
+        Its rate, 1/s.
+
+    Returns
+    -------
+    tuple of float
+        ``(alpha_d, beta_d)``, rad/s.
     """
     rho2 = q[1] * q[1] + q[2] * q[2]  # cos(beta)^2
     alpha_d = (q[1] * qd[2] - q[2] * qd[1]) / rho2
@@ -112,9 +228,23 @@ def cable_angle_rates(q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
 
 
 def cable_angle_accels(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> tuple[float, float]:
-    """Angle accelerations ``(alpha_dd, beta_dd)`` (rad/s^2) from ``q``, ``qd`` and ``qdd`` (1/s^2).
+    """Compute the cable angle accelerations from the cable direction and its derivatives.
 
     Second derivatives of the maps in :func:`cable_angle_rates`.
+
+    Parameters
+    ----------
+    q : array_like, shape (3,)
+        Unit cable direction.
+    qd : array_like, shape (3,)
+        Its rate, 1/s.
+    qdd : array_like, shape (3,)
+        Its second derivative, 1/s^2.
+
+    Returns
+    -------
+    tuple of float
+        ``(alpha_dd, beta_dd)``, rad/s^2.
     """
     rho2 = q[1] * q[1] + q[2] * q[2]
     alpha_d, beta_d = cable_angle_rates(q, qd)

@@ -72,11 +72,25 @@ _NAN3 = (math.nan, math.nan, math.nan)
 class Setpoint:
     """A trajectory setpoint as PX4's ``trajectory_setpoint``: NaN components are unset.
 
-    Position, velocity and acceleration are NED (m, m/s, m/s²), each component on its own: a
-    finite position component is tracked with the velocity component as feed-forward; where the
-    position is NaN a finite velocity is tracked; the acceleration is added as feed-forward
-    where finite, and alone drives an axis with neither position nor velocity.
-    ``max_up``/``max_down`` further limit the vertical speed (m/s, e.g. take-off and landing).
+    Each component of position, velocity and acceleration acts on its own: a finite position
+    component is tracked with the velocity component as feed-forward; where the position is NaN
+    a finite velocity is tracked; the acceleration is added as feed-forward where finite, and
+    alone drives an axis with neither position nor velocity.
+
+    Parameters
+    ----------
+    position : tuple of float, shape (3,)
+        NED, m.
+    velocity : tuple of float, shape (3,)
+        NED, m/s.
+    acceleration : tuple of float, shape (3,)
+        NED, m/s².
+    yaw : float
+        Heading, rad (NaN: hold the current heading).
+    yaw_rate : float
+        Yaw-rate feed-forward, rad/s (NaN: none).
+    max_up, max_down : float
+        Further limits of the vertical speed, m/s (e.g. take-off and landing).
     """
 
     position: tuple[float, float, float] = _NAN3
@@ -96,10 +110,18 @@ FAILSAFE_SETPOINT = Setpoint(velocity=(0.0, 0.0, 0.0))
 class AttitudeSetpoint:
     """An attitude or body-rate setpoint as PX4 takes SET_ATTITUDE_TARGET.
 
-    ``quat`` (w, x, y, z, body FRD → NED, unit) is tracked by the attitude loop, with
-    ``yaw_rate`` (rad/s, NaN: none) as feed-forward; without ``quat`` the rate loop tracks
-    ``body_rates`` (rad/s; a NaN axis holds its current rate). ``thrust`` is PX4's normalized
-    collective thrust in [0, 1] (1: all motors at full command), passed to the mixer as is.
+    Parameters
+    ----------
+    thrust : float
+        PX4's normalized collective thrust in [0, 1] (1: all motors at full command), passed to
+        the mixer as is.
+    quat : tuple of float, shape (4,), optional
+        Attitude ``(w, x, y, z)``, body FRD → NED, unit; tracked by the attitude loop.
+    body_rates : tuple of float, shape (3,)
+        Body rates, rad/s, tracked by the rate loop when ``quat`` is None (a NaN axis holds its
+        current rate).
+    yaw_rate : float
+        Yaw-rate feed-forward to the attitude loop, rad/s (NaN: none).
     """
 
     thrust: float
@@ -110,7 +132,23 @@ class AttitudeSetpoint:
 
 @dataclass
 class VehicleState:
-    """What the controller measures (an ideal estimator): NED, FRD, SI units."""
+    """What the controller measures (an ideal estimator).
+
+    Parameters
+    ----------
+    position : ndarray, shape (3,)
+        NED, m.
+    velocity : ndarray, shape (3,)
+        NED, m/s.
+    acceleration : ndarray, shape (3,)
+        NED, m/s².
+    quat : ndarray, shape (4,)
+        Attitude ``(w, x, y, z)``, body FRD → NED.
+    rates : ndarray, shape (3,)
+        Body rates (FRD), rad/s.
+    angular_accel : ndarray, shape (3,)
+        Body angular acceleration (FRD), rad/s².
+    """
 
     position: np.ndarray
     velocity: np.ndarray
@@ -170,15 +208,29 @@ def _yaw_of(quat: np.ndarray) -> float:
 
 
 def _add_if_finite(base: np.ndarray, term: np.ndarray) -> np.ndarray:
-    """PX4's ``addIfNotNanVector3f``: ``base + term`` where ``term`` is finite (a NaN ``base``
-    counts as 0 there), ``base`` elsewhere."""
+    """Add ``term`` where it is finite, as PX4's ``addIfNotNanVector3f``.
+
+    ``base + term`` where ``term`` is finite (a NaN ``base`` counts as 0 there), ``base``
+    elsewhere.
+    """
     finite = np.isfinite(term)
     return np.where(finite, term + np.where(np.isfinite(base), base, 0.0), base)
 
 
 def input_valid(sp: Setpoint) -> bool:
-    """PX4's ``PositionControl::_inputValid``: every axis has a position, velocity or
-    acceleration setpoint, and x and y are set in pairs."""
+    """Check a setpoint as PX4's ``PositionControl::_inputValid``.
+
+    Parameters
+    ----------
+    sp : Setpoint
+        The setpoint.
+
+    Returns
+    -------
+    bool
+        True when every axis has a position, velocity or acceleration setpoint, and x and y
+        are set in pairs.
+    """
     pos, vel, acc = (np.isfinite(np.asarray(v, float))
                      for v in (sp.position, sp.velocity, sp.acceleration))
     return bool(np.all(pos | vel | acc)) and all(v[0] == v[1] for v in (pos, vel, acc))
@@ -187,8 +239,19 @@ def input_valid(sp: Setpoint) -> bool:
 class CascadedController:
     """PX4's position → velocity → attitude → rate cascade for one vehicle.
 
-    ``params`` is a live mapping (the autopilot's parameter table): gains are read on every
-    update, so PARAM_SET takes effect at once, as in PX4.
+    Parameters
+    ----------
+    params : dict of str to float
+        A live mapping of the :data:`DEFAULT_GAINS` names (the autopilot's parameter table):
+        gains are read on every update, so PARAM_SET takes effect at once, as in PX4.
+    hover_thrust : float
+        Normalized collective thrust that holds the vehicle and load still, in [0, 1].
+    thrust_max_n : float
+        Collective thrust at normalized thrust 1, N.
+    torque_max_nm : array_like, shape (3,)
+        Torque at normalized torque 1 on each body axis, N·m.
+    gravity : float
+        Gravitational acceleration, m/s².
     """
 
     def __init__(self, params: dict[str, float], *, hover_thrust: float,
@@ -209,7 +272,25 @@ class CascadedController:
 
     def update(self, dt: float, state: VehicleState,
                sp: Setpoint | AttitudeSetpoint) -> tuple[float, np.ndarray]:
-        """One control period: normalized collective thrust in [0, 1] and torque in [-1, 1]³."""
+        """Run one control period.
+
+        Parameters
+        ----------
+        dt : float
+            Control period, s.
+        state : VehicleState
+            The measured state.
+        sp : Setpoint or AttitudeSetpoint
+            The setpoint; an invalid :class:`Setpoint` (see :func:`input_valid`) is replaced by
+            :data:`FAILSAFE_SETPOINT`.
+
+        Returns
+        -------
+        thrust : float
+            Normalized collective thrust in [0, 1].
+        torque : ndarray, shape (3,)
+            Normalized torque in [-1, 1]³.
+        """
         if isinstance(sp, AttitudeSetpoint):
             return self._attitude_target(dt, state, sp)
         if not input_valid(sp):
@@ -234,8 +315,11 @@ class CascadedController:
         return sp.thrust, torque
 
     def _velocity_setpoint(self, state: VehicleState, sp: Setpoint) -> np.ndarray:
-        """PX4's ``_positionControl``: P on the finite position components plus the velocity
-        feed-forward, limited; NaN where neither is set."""
+        """Run PX4's ``_positionControl``: the velocity setpoint (3,), m/s.
+
+        P on the finite position components plus the velocity feed-forward, limited; NaN where
+        neither is set.
+        """
         p = self.p
         kp = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
         vel_sp = _add_if_finite(np.array(sp.velocity, float),
@@ -251,8 +335,10 @@ class CascadedController:
 
     def _position_velocity(self, dt: float, state: VehicleState,
                            sp: Setpoint) -> tuple[np.ndarray, float]:
-        """Position and velocity loops (PX4's ``_velocityControl``, velocity PID only on the axes
-        with a velocity setpoint) → thrust direction (unit, NED) and collective thrust."""
+        """Run the position and velocity loops: thrust direction (unit, NED) and collective thrust.
+
+        As PX4's ``_velocityControl``, velocity PID only on the axes with a velocity setpoint.
+        """
         p = self.p
         vel_err = self._velocity_setpoint(state, sp) - state.velocity
         kv = np.array([p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"]])
@@ -278,8 +364,22 @@ class CascadedController:
 
     def attitude_control(self, state: VehicleState, q_sp: np.ndarray,
                          yaw_rate_ff: float) -> np.ndarray:
-        """Quaternion attitude P loop: body-rate setpoint (rad/s) for attitude ``q_sp``, plus the
-        yaw-rate feed-forward where finite, limited to the MC_*RATE_MAX rates."""
+        """Run the quaternion attitude P loop.
+
+        Parameters
+        ----------
+        state : VehicleState
+            The measured state.
+        q_sp : ndarray, shape (4,)
+            Attitude setpoint ``(w, x, y, z)``.
+        yaw_rate_ff : float
+            Yaw-rate feed-forward, rad/s, added where finite.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Body-rate setpoint, rad/s, limited to the MC_*RATE_MAX rates.
+        """
         p = self.p
         q = state.quat
         q_err = _quat_mul(np.array([q[0], -q[1], -q[2], -q[3]]), q_sp)
@@ -292,7 +392,22 @@ class CascadedController:
         return np.clip(rate_sp, -rmax, rmax)
 
     def rate_control(self, dt: float, state: VehicleState, rate_sp: np.ndarray) -> np.ndarray:
-        """PX4's rate PID: normalized torque in [-1, 1]³ for a body-rate setpoint (rad/s)."""
+        """Run PX4's rate PID.
+
+        Parameters
+        ----------
+        dt : float
+            Control period, s.
+        state : VehicleState
+            The measured state.
+        rate_sp : ndarray, shape (3,)
+            Body-rate setpoint, rad/s.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Normalized torque in [-1, 1]³.
+        """
         p = self.p
         kp = np.array([p["MC_ROLLRATE_P"], p["MC_PITCHRATE_P"], p["MC_YAWRATE_P"]])
         ki = np.array([p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"]])
@@ -319,6 +434,19 @@ class CascadedController:
         return up * math.cos(max_tilt) + _cross(axis, up) * math.sin(max_tilt)
 
     def wrench(self, thrust_norm: float, torque_norm: np.ndarray) -> np.ndarray:
-        """Physical input ``u = [ū (N), τ (N·m)]`` of normalized thrust and torque."""
+        """Convert normalized thrust and torque to the physical input.
+
+        Parameters
+        ----------
+        thrust_norm : float
+            Normalized collective thrust.
+        torque_norm : array_like, shape (3,)
+            Normalized torque.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            ``u = [ū (N), τ1, τ2, τ3 (N·m)]``.
+        """
         return np.concatenate([[thrust_norm * self.thrust_max_n],
                                np.asarray(torque_norm) * self.torque_max_nm])

@@ -43,9 +43,21 @@ MIN_FORCE = 1e-3  # N: below this the thrust direction is undefined
 class GeometricGains:
     """Gains of the three loops (the paper's k_x, k_v, k_q, k_dq, k_r, k_omega) and the filter.
 
-    ``k_x`` (N/m), ``k_v`` (N s/m): load position PD on the total mass. ``k_q`` (N/rad),
-    ``k_dq`` (N s/rad): cable direction PD on m_q L. ``k_r`` (N m/rad), ``k_omega`` (N m s/rad):
-    attitude PD. ``filter_hz``: natural frequency of the derivative filters (Hz).
+    Parameters
+    ----------
+    k_x, k_v : float
+        Load position PD on the total mass, N/m and N s/m.
+    k_q, k_dq : float
+        Cable direction PD on m_q L, N/rad and N s/rad.
+    k_r, k_omega : float
+        Attitude PD, N m/rad and N m s/rad.
+    filter_hz : float
+        Natural frequency of the derivative filters, Hz.
+
+    Raises
+    ------
+    ValueError
+        When a value is not finite and > 0.
     """
 
     k_x: float = 3.73
@@ -57,6 +69,7 @@ class GeometricGains:
     filter_hz: float = 2.0
 
     def __post_init__(self) -> None:
+        """Check that every gain is finite and > 0."""
         for name, v in vars(self).items():
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"GeometricGains.{name} must be finite and > 0, got {v!r}")
@@ -67,7 +80,7 @@ def _hat(w: np.ndarray) -> np.ndarray:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for 3-vectors (np.cross is slow on single vectors)."""
+    """Return a x b for 3-vectors (np.cross is slow on single vectors)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])  # fmt: skip
 
@@ -77,7 +90,18 @@ def _vee(S: np.ndarray) -> np.ndarray:
 
 
 def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Body (FRD) to world (NED) rotation R3(psi) R2(theta) R1(phi), thesis (2.2)."""
+    """Build the body (FRD) to world (NED) rotation R3(psi) R2(theta) R1(phi), thesis (2.2).
+
+    Parameters
+    ----------
+    phi, theta, psi : float
+        ZYX Euler angles (roll, pitch, yaw), rad.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        R.
+    """
     cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
                               math.cos(psi), math.sin(psi))  # fmt: skip
     return np.array([
@@ -88,7 +112,22 @@ def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
 
 
 def cable(alpha: float, beta: float, d_alpha: float, d_beta: float) -> tuple[np.ndarray, ...]:
-    """Cable direction q (3,) = [sb, -sa cb, ca cb] (vehicle -> load) and its rate (3,)."""
+    """Compute the cable direction (vehicle -> load) and its rate.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Cable angles, rad.
+    d_alpha, d_beta : float
+        Their rates, rad/s.
+
+    Returns
+    -------
+    q : ndarray, shape (3,)
+        [sb, -sa cb, ca cb] (NED).
+    dq : ndarray, shape (3,)
+        dq/dt, 1/s.
+    """
     sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
     q = np.array([sb, -sa * cb, ca * cb])
     dq = np.array([0.0, -ca * cb, -sa * cb]) * d_alpha + np.array([cb, sa * sb, -ca * sb]) * d_beta
@@ -96,7 +135,18 @@ def cable(alpha: float, beta: float, d_alpha: float, d_beta: float) -> tuple[np.
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) rad of a rotation R (3, 3) with angle < pi (vee of log R)."""
+    """Compute the rotation vector of a rotation (vee of log R).
+
+    Parameters
+    ----------
+    R : ndarray, shape (3, 3)
+        Rotation with angle < pi.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Rotation vector, rad.
+    """
     c = min(1.0, max(-1.0, (float(np.trace(R)) - 1.0) / 2.0))
     angle = math.acos(c)
     scale = 0.5 if angle < 1e-6 else angle / (2.0 * math.sin(angle))
@@ -104,8 +154,20 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
 
 
 def attitude_command(b3c: np.ndarray, psi_d: float) -> np.ndarray | None:
-    """R_c (3, 3) with third axis ``b3c`` and ZYX yaw ``psi_d``; None when b3c is horizontal
-    along the heading's normal (no such rotation)."""
+    """Build the attitude command R_c from a third body axis and a ZYX yaw.
+
+    Parameters
+    ----------
+    b3c : ndarray, shape (3,)
+        Desired third body axis (unit, NED).
+    psi_d : float
+        Desired ZYX yaw, rad.
+
+    Returns
+    -------
+    ndarray, shape (3, 3), or None
+        R_c, or None when b3c is horizontal along the heading's normal (no such rotation).
+    """
     n = np.array([-math.sin(psi_d), math.cos(psi_d), 0.0])
     b1 = _cross(n, b3c)
     nb1 = float(np.linalg.norm(b1))
@@ -119,7 +181,8 @@ class _SecondOrderFilter:
     """Critically damped z'' = w^2 (u - z) - 2 w z' on a 3-vector, exact zero-order-hold steps.
 
     Gives a smoothed signal z, its rate z' and acceleration z'' (the derivatives of u, lagged by
-    about 2 / w)."""
+    about 2 / w).
+    """
 
     def __init__(self, omega: float, dt: float) -> None:
         self._w = omega
@@ -141,11 +204,35 @@ class _SecondOrderFilter:
 class GeometricController:
     """Load-position / cable-direction / attitude controller with the controllers' interface.
 
-    ``body``: parameters (Table 3.1 by default in :class:`Body`); ``trajectory``: y_d(t) (4, 7)
-    (uses derivatives 0..4 of p_d, psi_d itself); ``rate_hz``: the call rate (Hz) the derivative
-    filters are discretized for; ``gains``: :class:`GeometricGains` (defaults tuned for the
-    thesis' 3 s / 15 % spec, see docs/geometric.md). ``ctrl(t, x)`` takes the thesis state (16,)
-    and returns a :class:`ControlOutput`; call :meth:`reset` first.
+    ``ctrl(t, x)`` takes the thesis state (16,) and returns a :class:`ControlOutput`; call
+    :meth:`reset` first.
+
+    Parameters
+    ----------
+    body : airframe.Body
+        Parameters (Table 3.1 by default in :class:`Body`).
+    trajectory : Trajectory
+        y_d(t) (4, 7); uses derivatives 0..4 of p_d, psi_d itself.
+    rate_hz : float
+        The call rate the derivative filters are discretized for, Hz.
+    gains : GeometricGains, optional
+        Defaults tuned for the thesis' 3 s / 15 % spec (see docs/geometric.md).
+
+    Raises
+    ------
+    ValueError
+        When ``rate_hz`` is not finite and > 0.
+
+    Examples
+    --------
+    >>> from airframe import Body
+    >>> from offboard.control.trajectory import hold
+    >>> ctrl = GeometricController(Body(), hold((0.0, 0.0, 0.0)))
+    >>> x = np.zeros(16)  # thesis state: at rest at the target
+    >>> ctrl.reset(0.0, x)
+    >>> out = ctrl(0.0, x)
+    >>> out.u.round(4), out.degraded  # hover thrust (m_q + m_p) g (N), no torque
+    (array([17.2656,  0.    ,  0.    ,  0.    ]), False)
     """
 
     def __init__(self, body: Body, trajectory: Trajectory, rate_hz: float = 250.0,
@@ -166,8 +253,17 @@ class GeometricController:
         self._fresh = True  # the next call starts the filters
 
     def reset(self, t: float, x: np.ndarray) -> None:
-        """Start at time ``t`` (s) in state ``x`` (16,): the first call from then on sets the
-        derivative filters at its commands, at rest."""
+        """Start at a time and state.
+
+        The first call from then on sets the derivative filters at its commands, at rest.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray, shape (16,)
+            Thesis state.
+        """
         self._t_last = float(t) - 1.0 / self.rate_hz
         self._fresh = True
 
@@ -185,6 +281,21 @@ class GeometricController:
         return -A / nA, A
 
     def __call__(self, t: float, x: np.ndarray) -> ControlOutput:
+        """Compute the command for the measured state.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray, shape (16,)
+            Thesis state.
+
+        Returns
+        -------
+        ControlOutput
+            [ubar (N), tau (N m)]; the hover command, flagged degraded, for a non-finite
+            input or where no valid command exists.
+        """
         x = np.asarray(x, dtype=float).reshape(16)
         t = float(t)
         if not (np.all(np.isfinite(x)) and math.isfinite(t)):
@@ -196,8 +307,11 @@ class GeometricController:
         return u
 
     def _reference_cable(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The reference's cable direction q_d = u / |u|, u = g e3 - a_d, and its two
-        derivatives (3,) each, from the reference's jerk and snap (differential flatness)."""
+        """Return the reference's cable direction q_d = u / |u|, u = g e3 - a_d, and its rates.
+
+        Its two derivatives (3,) each come from the reference's jerk and snap (differential
+        flatness).
+        """
         yd = self.trajectory(t)
         u, du, ddu = self.body.g * E3 - yd[:3, 2], -yd[:3, 3], -yd[:3, 4]
         r = float(np.linalg.norm(u))
@@ -269,8 +383,31 @@ SPEC_SETTLING, SPEC_OVERSHOOT = 3.0, 0.15  # 10 % settling time (s) and overshoo
 def stabilization_metrics(gains: GeometricGains, p0: tuple[float, float, float],
                           body: Body | None = None,
                           duration: float = 12.0) -> list[tuple[float, float]]:  # fmt: skip
-    """(10 % settling time s, overshoot fraction) per load axis, from rest at ``p0`` to y_d = 0,
-    simulated on the controller's own model (:class:`~offboard.control.interface.ModelPlant`)."""
+    """Measure the stabilization from rest at ``p0`` to y_d = 0.
+
+    Simulated on the controller's own model (:class:`~offboard.control.interface.ModelPlant`).
+
+    Parameters
+    ----------
+    gains : GeometricGains
+        The gains.
+    p0 : tuple of float, shape (3,)
+        Initial load position, m, NED.
+    body : airframe.Body, optional
+        Parameters; default thesis Table 3.1.
+    duration : float
+        Simulated time, s.
+
+    Returns
+    -------
+    list of tuple of float
+        (10 % settling time s, overshoot fraction) per load axis.
+
+    Raises
+    ------
+    ValueError
+        When the simulation diverges (the plant state stops being finite).
+    """
     from offboard.control.interface import ModelPlant, simulate, step_metrics
     from offboard.control.trajectory import hold
 
@@ -283,7 +420,18 @@ def stabilization_metrics(gains: GeometricGains, p0: tuple[float, float, float],
 
 
 def spec_cost(metrics: list[tuple[float, float]]) -> float:
-    """Squared relative misses of the 3 s / 15 % spec, summed over the axes."""
+    """Sum the squared relative misses of the 3 s / 15 % spec over the axes.
+
+    Parameters
+    ----------
+    metrics : list of tuple of float
+        (settling time s, overshoot fraction) per axis, as :func:`stabilization_metrics`.
+
+    Returns
+    -------
+    float
+        The cost (0: the spec met exactly).
+    """
     return sum(((ts - SPEC_SETTLING) / SPEC_SETTLING) ** 2
                + ((os - SPEC_OVERSHOOT) / SPEC_OVERSHOOT) ** 2 for ts, os in metrics)  # fmt: skip
 
@@ -300,8 +448,24 @@ def _far_cost(gains: GeometricGains) -> float:
 
 
 def search_outer_gains(base: GeometricGains, k_x: np.ndarray, k_v: np.ndarray) -> GeometricGains:
-    """The (k_x, k_v) that best meet the spec in the far case, inner loops fixed: the best point
-    of the grid ``k_x`` x ``k_v``, refined by Nelder-Mead (40 evaluations)."""
+    """Search the (k_x, k_v) that best meet the spec in the far case, inner loops fixed.
+
+    The best point of the grid ``k_x`` x ``k_v``, refined by Nelder-Mead (40 evaluations).
+
+    Parameters
+    ----------
+    base : GeometricGains
+        The other gains.
+    k_x : ndarray, shape (P,)
+        Grid of k_x, N/m.
+    k_v : ndarray, shape (Q,)
+        Grid of k_v, N s/m.
+
+    Returns
+    -------
+    GeometricGains
+        ``base`` with the best k_x, k_v (rounded to 0.01).
+    """
     from scipy.optimize import minimize
 
     grid = [(_far_cost(_outer(base, kx, kv)), kx, kv) for kx in k_x for kv in k_v]
@@ -320,13 +484,23 @@ def _report(gains: GeometricGains) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m offboard.control.geometric [--search]``: the default gains' figures, or a grid
-    search over the outer-loop gains (k_x, k_v) for the 3 s / 15 % spec and the figures of its
-    result."""
+    """Run ``python -m offboard.control.geometric [--search]``.
+
+    Prints the default gains' figures, or a grid search over the outer-loop gains (k_x, k_v)
+    for the 3 s / 15 % spec and the figures of its result.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments; default ``sys.argv[1:]``.
+    """
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m offboard.control.geometric",
-                                 description=main.__doc__)
+                                 description="``python -m offboard.control.geometric "
+                                 "[--search]``: the default gains' figures, or a grid search "
+                                 "over the outer-loop gains (k_x, k_v) for the 3 s / 15 % spec "
+                                 "and the figures of its result.")
     ap.add_argument("--search", action="store_true", help="grid-search k_x, k_v first")
     args = ap.parse_args(argv)
     gains = GeometricGains()

@@ -24,10 +24,20 @@ _FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (identity is
 class ControlOutput:
     """One control decision.
 
-    ``u`` (4,): [ubar (N, thrust along -body z), tau1, tau2, tau3 (N m, FRD)], always finite
-    (given as any sequence of 4 numbers, kept as a float64 array).
-    ``degraded``: the law had to fall back (near a singular point, saturation, invalid input).
-    ``status``: "" or a short reason.
+    Parameters
+    ----------
+    u : array_like, shape (4,)
+        [ubar (N, thrust along -body z), tau1, tau2, tau3 (N m, FRD)], always finite (given as
+        any sequence of 4 numbers, kept as a float64 array).
+    degraded : bool
+        The law had to fall back (near a singular point, saturation, invalid input).
+    status : str
+        "" or a short reason.
+
+    Raises
+    ------
+    ValueError
+        When ``u`` is not finite.
     """
 
     u: np.ndarray
@@ -50,35 +60,112 @@ class ControlOutput:
 
 
 def hover_output(body: Body, status: str) -> ControlOutput:
-    """The trim input (ubar = (m_q + m_p) g, tau = 0), flagged degraded with ``status``."""
+    """Return the trim input (ubar = (m_q + m_p) g, tau = 0), flagged degraded.
+
+    Parameters
+    ----------
+    body : airframe.Body
+        Parameters.
+    status : str
+        The reason for the fallback.
+
+    Returns
+    -------
+    ControlOutput
+        The trim input with ``degraded`` True.
+    """
     return ControlOutput(np.array([(body.m_q + body.m_p) * body.g, 0.0, 0.0, 0.0]), True, status)
 
 
 class Controller(Protocol):
-    """The interface shared by the DEA and the geometric controllers."""
+    """The interface shared by the DEA and the geometric controllers.
+
+    Attributes
+    ----------
+    rate_hz : float
+        The rate the controller is called at, Hz.
+    """
 
     rate_hz: float
 
-    def reset(self, t: float, x: np.ndarray) -> None: ...
+    def reset(self, t: float, x: np.ndarray) -> None:
+        """Start at a time and state.
 
-    def __call__(self, t: float, x: np.ndarray) -> ControlOutput: ...
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray, shape (16,)
+            Thesis state.
+        """
+        ...
+
+    def __call__(self, t: float, x: np.ndarray) -> ControlOutput:
+        """Compute the command for a measured state.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray, shape (16,)
+            Thesis state.
+
+        Returns
+        -------
+        ControlOutput
+            [ubar (N), tau (N m)], always finite.
+        """
+        ...
 
 
 class Plant(Protocol):
     """A simulated vehicle in thesis coordinates."""
 
-    def set_thesis_state(self, x: np.ndarray) -> None: ...
+    def set_thesis_state(self, x: np.ndarray) -> None:
+        """Set the state.
 
-    def thesis_state(self) -> np.ndarray: ...
+        Parameters
+        ----------
+        x : ndarray, shape (16,)
+            Thesis state.
+        """
+        ...
 
-    def step(self, dt: float, *, wrench: np.ndarray) -> None: ...
+    def thesis_state(self) -> np.ndarray:
+        """Return the state.
+
+        Returns
+        -------
+        ndarray, shape (16,)
+            Thesis state.
+        """
+        ...
+
+    def step(self, dt: float, *, wrench: np.ndarray) -> None:
+        """Advance the state with the input held.
+
+        Parameters
+        ----------
+        dt : float
+            Time to advance, s.
+        wrench : ndarray, shape (4,)
+            Input [ubar (N), tau (N m)].
+        """
+        ...
 
 
 class ModelPlant:
-    """``offboard.control.model``'s SLS (2.17) integrated with fixed-step RK4 (``substep`` s).
+    """``offboard.control.model``'s SLS (2.17) integrated with fixed-step RK4.
 
     The controller's own model as a plant: for fast gain studies; the independent simulator
     (``sim_bridge``) is the plant to trust for results.
+
+    Parameters
+    ----------
+    body : airframe.Body, optional
+        Parameters; default thesis Table 3.1.
+    substep : float
+        The largest RK4 step, s.
     """
 
     def __init__(self, body: Body | None = None, substep: float = 0.002) -> None:
@@ -89,12 +176,35 @@ class ModelPlant:
         self._x = np.zeros(16)
 
     def set_thesis_state(self, x: np.ndarray) -> None:
+        """Set the state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (16,)
+            Thesis state.
+        """
         self._x = np.array(x, dtype=float).reshape(16)
 
     def thesis_state(self) -> np.ndarray:
+        """Return a copy of the state.
+
+        Returns
+        -------
+        ndarray, shape (16,)
+            Thesis state.
+        """
         return self._x.copy()
 
     def step(self, dt: float, *, wrench: np.ndarray) -> None:
+        """Advance the state with the input held.
+
+        Parameters
+        ----------
+        dt : float
+            Time to advance, s (split into equal RK4 steps of at most ``substep``).
+        wrench : ndarray, shape (4,)
+            Input [ubar (N), tau (N m)].
+        """
         f = self._model.xdot
         n = max(1, int(np.ceil(dt / self._h - 1e-9)))
         h = dt / n
@@ -110,8 +220,19 @@ class ModelPlant:
 
 @dataclass(frozen=True)
 class Run:
-    """A closed-loop run sampled at the control rate: ``t`` (N,) s, ``x`` (N, 16) thesis states,
-    ``u`` (N, 4) inputs applied from t[i] on, ``degraded`` (N,) flags."""
+    """A closed-loop run sampled at the control rate.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Times, s.
+    x : ndarray, shape (N, 16)
+        Thesis states.
+    u : ndarray, shape (N, 4)
+        Inputs applied from t[i] on, [ubar (N), tau (N m)].
+    degraded : ndarray, shape (N,)
+        The controller's degraded flags.
+    """
 
     t: np.ndarray
     x: np.ndarray
@@ -120,10 +241,31 @@ class Run:
 
 
 def simulate(controller: Controller, plant: Plant, x0: np.ndarray, duration: float) -> Run:
-    """Run ``controller`` on ``plant`` from thesis state ``x0`` (16,) for ``duration`` s.
+    """Run a controller on a plant in closed loop.
 
     The controller is called every 1 / rate_hz s and its input held in between (zero-order
-    hold). Raises ValueError if the plant state stops being finite.
+    hold).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller; reset at t = 0.
+    plant : Plant
+        The plant.
+    x0 : ndarray, shape (16,)
+        Initial thesis state.
+    duration : float
+        Simulated time, s.
+
+    Returns
+    -------
+    Run
+        The run, sampled at the control rate.
+
+    Raises
+    ------
+    ValueError
+        If the plant state stops being finite.
     """
     dt = 1.0 / controller.rate_hz
     n = int(round(duration / dt))
@@ -146,10 +288,23 @@ def simulate(controller: Controller, plant: Plant, x0: np.ndarray, duration: flo
 
 
 def step_metrics(t: np.ndarray, e: np.ndarray, band: float = 0.1) -> tuple[float, float]:
-    """(settling time s, overshoot fraction) of an error signal ``e`` (N,) decaying to 0.
+    """Measure the settling time and overshoot of an error signal decaying to 0.
 
-    Settling: the last time |e| is outside ``band`` |e(0)|; overshoot: the largest excursion to
-    the other side of 0, relative to |e(0)|.
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Times, s.
+    e : ndarray, shape (N,)
+        The error signal.
+    band : float
+        Settling band, a fraction of |e(0)|.
+
+    Returns
+    -------
+    settling : float
+        The last time |e| is outside ``band`` |e(0)|, s.
+    overshoot : float
+        The largest excursion to the other side of 0, relative to |e(0)|.
     """
     e0 = float(e[0])
     if e0 == 0.0:

@@ -49,12 +49,34 @@ def _rot_z(t: sp.Expr) -> sp.Matrix:
 
 
 def rotation_zyx(phi: sp.Expr, theta: sp.Expr, psi: sp.Expr) -> sp.Matrix:
-    """Body (FRD) to world (NED) rotation R = R3(psi) R2(theta) R1(phi), thesis (2.2)."""
+    """Build the body (FRD) to world (NED) rotation R = R3(psi) R2(theta) R1(phi), thesis (2.2).
+
+    Parameters
+    ----------
+    phi, theta, psi : sympy.Expr
+        ZYX Euler angles (roll, pitch, yaw), rad.
+
+    Returns
+    -------
+    sympy.Matrix, shape (3, 3)
+        R.
+    """
     return _rot_z(psi) * _rot_y(theta) * _rot_x(phi)
 
 
 def cable_direction(alpha: sp.Expr, beta: sp.Expr) -> sp.Matrix:
-    """Unit vector from vehicle to load, R_x(alpha) R_y(beta) e3 = [sb, -sa cb, ca cb] (2.7)."""
+    """Build the unit vector from vehicle to load, R_x(alpha) R_y(beta) e3 (2.7).
+
+    Parameters
+    ----------
+    alpha, beta : sympy.Expr
+        Cable angles, rad.
+
+    Returns
+    -------
+    sympy.Matrix, shape (3, 1)
+        [sb, -sa cb, ca cb] (NED).
+    """
     return _rot_x(alpha) * _rot_y(beta) * sp.Matrix([0, 0, 1])
 
 
@@ -63,12 +85,25 @@ def _simplify(e: sp.Expr) -> sp.Expr:
 
 
 def derive_pendulum(force: sp.Matrix, symbols: dict[str, sp.Symbol]) -> tuple[sp.Matrix, sp.Matrix]:
-    """Accelerations of q = [p, alpha, beta] from the Lagrangian (2.9)-(2.12).
+    """Derive the accelerations of q = [p, alpha, beta] from the Lagrangian (2.9)-(2.12).
 
-    ``force`` (3x1) is the external force on the vehicle (world frame) written in generalized
-    force placeholders; returns (drift (5x1), B (5x3)) with  q_ddot = drift + B force.
     The mass matrix' top-left block is checked to be (m_q + m_p) I and eliminated by its Schur
     complement, which keeps the expressions small.
+
+    Parameters
+    ----------
+    force : sympy.Matrix, shape (3, 1)
+        The external force on the vehicle (world frame, N) written in generalized force
+        placeholders.
+    symbols : dict of str to sympy.Symbol
+        The state and parameter symbols by name (:data:`STATE_NAMES`, :data:`PARAM_NAMES`).
+
+    Returns
+    -------
+    drift : sympy.Matrix, shape (5, 1)
+        q_ddot at zero force.
+    B : sympy.Matrix, shape (5, 3)
+        The force gain: q_ddot = drift + B force.
     """
     s = symbols
     p = sp.Matrix([s["p1"], s["p2"], s["p3"]])
@@ -103,7 +138,18 @@ def derive_pendulum(force: sp.Matrix, symbols: dict[str, sp.Symbol]) -> tuple[sp
 
 
 def euler_rate_matrix(phi: sp.Expr, theta: sp.Expr, psi: sp.Expr) -> sp.Matrix:
-    """W(eta) with eta_dot = W omega, derived from S(omega) = R^T dR/dt (thesis 2.6)."""
+    """Build W(eta) with eta_dot = W omega, derived from S(omega) = R^T dR/dt (thesis 2.6).
+
+    Parameters
+    ----------
+    phi, theta, psi : sympy.Expr
+        ZYX Euler angles, rad.
+
+    Returns
+    -------
+    sympy.Matrix, shape (3, 3)
+        W, mapping FRD body rates (rad/s) to Euler-angle rates (rad/s).
+    """
     s = _symbols()
     W = _cached("euler-rates", lambda: _derive_euler_rates(s["phi"], s["theta"], s["psi"]))
     return W.xreplace({s["phi"]: phi, s["theta"]: theta, s["psi"]: psi})
@@ -140,7 +186,15 @@ FORCE_SYMBOLS = sp.Matrix(sp.symbols("F1:4", real=True))
 
 
 def pendulum_symbolic() -> tuple[sp.Matrix, sp.Matrix]:
-    """(drift, B) of :func:`derive_pendulum` with symbolic parameters, cached on disk."""
+    """Return (drift, B) of :func:`derive_pendulum` with symbolic parameters, cached on disk.
+
+    Returns
+    -------
+    drift : sympy.Matrix, shape (5, 1)
+        q_ddot at zero force.
+    B : sympy.Matrix, shape (5, 3)
+        The gain of the force :data:`FORCE_SYMBOLS`.
+    """
     return _cached("pendulum", lambda: derive_pendulum(FORCE_SYMBOLS, _symbols()))
 
 
@@ -198,8 +252,24 @@ def _body_of(params: Body | Airframe | None) -> Body:
 class SLSModel:
     """The SLS as a control-affine system with numeric parameters.
 
-    ``f`` (16x1), ``g`` (16x4), ``w`` (16x3, disturbance field), ``h`` (4x1) are sympy matrices in
-    the symbols ``x``; ``xdot`` evaluates the model numerically.
+    :meth:`xdot` evaluates the model numerically.
+
+    Attributes
+    ----------
+    f : sympy.Matrix, shape (16, 1)
+        Drift, in the symbols ``x``.
+    g : sympy.Matrix, shape (16, 4)
+        Input fields of u = [ubar, tau].
+    w : sympy.Matrix, shape (16, 3)
+        Disturbance field of the force d_q on the vehicle.
+    h : sympy.Matrix, shape (4, 1)
+        Output y = [p, psi].
+    x : list of sympy.Symbol
+        The state (:data:`STATE_NAMES`).
+    u : list of sympy.Symbol
+        The input (:data:`INPUT_NAMES`).
+    params : airframe.Body
+        The parameter values.
     """
 
     f: sp.Matrix
@@ -217,12 +287,42 @@ class SLSModel:
                            backend="llvm", cse=True)
 
     def fields(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """f(x) (16,), g(x) (16, 4), w(x) (16, 3) at the state x (16,)."""
+        """Evaluate the fields at a state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (16,)
+            Thesis state.
+
+        Returns
+        -------
+        f : ndarray, shape (16,)
+            Drift f(x).
+        g : ndarray, shape (16, 4)
+            Input fields g(x).
+        w : ndarray, shape (16, 3)
+            Disturbance field w(x).
+        """
         out = np.asarray(self._numeric(np.asarray(x, dtype=float))).ravel()
         return out[:16], out[16:80].reshape(16, 4), out[80:].reshape(16, 3)
 
     def xdot(self, x: np.ndarray, u: np.ndarray, d_q: np.ndarray | None = None) -> np.ndarray:
-        """State derivative (16,) for state x (16,), input u = [ubar, tau] (4,), force d_q (3,)."""
+        """Evaluate the state derivative.
+
+        Parameters
+        ----------
+        x : ndarray, shape (16,)
+            Thesis state.
+        u : ndarray, shape (4,)
+            Input [ubar (N), tau (N m)].
+        d_q : ndarray, shape (3,), optional
+            Disturbance force on the vehicle, N (world frame).
+
+        Returns
+        -------
+        ndarray, shape (16,)
+            dx/dt.
+        """
         f, g, w = self.fields(x)
         out = f + g @ np.asarray(u, dtype=float)
         if d_q is not None:
@@ -231,7 +331,34 @@ class SLSModel:
 
 
 def slung_load(params: Body | Airframe | None = None) -> SLSModel:
-    """The SLS model (2.17) with output (2.19), parameters from an airframe (default Table 3.1)."""
+    """Build the SLS model (2.17) with output (2.19).
+
+    The first call on a machine derives the parameter-symbolic model (cached on disk).
+
+    Parameters
+    ----------
+    params : airframe.Body or airframe.Airframe, optional
+        The parameters; default thesis Table 3.1.
+
+    Returns
+    -------
+    SLSModel
+        The model with these parameters.
+
+    Raises
+    ------
+    TypeError
+        When ``params`` is neither a Body nor an Airframe.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> model = slung_load()
+    >>> body = model.params
+    >>> hover = [(body.m_q + body.m_p) * body.g, 0.0, 0.0, 0.0]  # N, N m
+    >>> bool(np.allclose(model.xdot(np.zeros(16), hover), 0.0))
+    True
+    """
     body = _body_of(params)
     sym = _symbolic_cached()
     s = _symbols()

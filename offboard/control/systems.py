@@ -22,9 +22,20 @@ from offboard.dea.systems import System, isidori_5_4_1, spacecraft, states, syst
 
 
 def translational_pendulum(body: Body | None = None) -> System:
-    """Point-mass vehicle with a force input F (3) and a slung load; outputs: load position.
+    """Build the point-mass vehicle with a force input F (3) and a slung load.
 
-    Derived from the same Lagrangian as the slung-load model, with the vehicle force as input.
+    Derived from the same Lagrangian as the slung-load model, with the vehicle force as input;
+    the outputs are the load position.
+
+    Parameters
+    ----------
+    body : airframe.Body, optional
+        Parameters (m_q, m_p, L, g are used); default thesis Table 3.1.
+
+    Returns
+    -------
+    System
+        10 states [p, alpha, beta, v, gamma_alpha, gamma_beta], 3 inputs (N), x0 = 0.
     """
     body = body or Body()
     names = "p1 p2 p3 alpha beta v1 v2 v3 gamma_alpha gamma_beta".split()
@@ -44,8 +55,19 @@ def translational_pendulum(body: Body | None = None) -> System:
 
 
 def slung_load_system(body: Body | None = None) -> System:
-    """The slung-load system (2.17) with output (2.19), Table 3.1 parameters by default; its
-    monitors are :func:`sls_margins`."""
+    """Build the slung-load system (2.17) with output (2.19) for the DEA.
+
+    Parameters
+    ----------
+    body : airframe.Body, optional
+        Parameters; default thesis Table 3.1.
+
+    Returns
+    -------
+    System
+        16 states, inputs [ubar, tau], outputs (p, psi), x0 = 0; its monitors are
+        :func:`sls_margins`.
+    """
     model = slung_load(body)
     return System("sls", "quadrotor with a slung load (thesis 2.17), outputs (p, psi)",
                   model.f, model.g, model.h, model.x, dict.fromkeys(model.x, 0.0),
@@ -53,16 +75,37 @@ def slung_load_system(body: Body | None = None) -> System:
 
 
 def sls_margins(x: list[sp.Symbol]) -> tuple[sp.Expr, ...]:
-    """How far the slung-load state (2.17) is from the law's singular points (3.18a, b):
-    cos θ, cos β, cos φ (the Euler and pendulum angles' singularities at 90°) and q · R e3,
-    the cosine between the cable direction q = [sβ, -sα cβ, cα cβ] and the thrust axis."""
+    """Express how far the slung-load state (2.17) is from the law's singular points (3.18a, b).
+
+    Parameters
+    ----------
+    x : list of sympy.Symbol
+        The slung-load state (16 entries, :data:`~offboard.control.model.STATE_NAMES`).
+
+    Returns
+    -------
+    tuple of sympy.Expr
+        cos θ, cos β, cos φ (the Euler and pendulum angles' singularities at 90°) and q · R e3,
+        the cosine between the cable direction q = [sβ, -sα cβ, cα cβ] and the thrust axis.
+    """
     alpha, beta, phi, theta, psi = x[3:8]
     q = sp.Matrix([sp.sin(beta), -sp.sin(alpha) * sp.cos(beta), sp.cos(alpha) * sp.cos(beta)])
     return (sp.cos(theta), sp.cos(beta), sp.cos(phi), q.dot(rotation_zyx(phi, theta, psi)[:, 2]))
 
 
 def quadrotor(body: Body | None = None) -> System:
-    """12-state quadrotor x = [p, eta, v, omega], inputs (thrust, tau), outputs (x, y, z, psi)."""
+    """Build the 12-state quadrotor x = [p, eta, v, omega] without a load.
+
+    Parameters
+    ----------
+    body : airframe.Body, optional
+        Parameters (m_q, J, g are used); default thesis Table 3.1.
+
+    Returns
+    -------
+    System
+        Inputs (thrust (N), tau (N m)), outputs (x, y, z, psi), x0 = 0.
+    """
     body = body or Body()
     x = states("x y z phi theta psi u v w omega1 omega2 omega3")
     phi, theta, psi = x[3:6]
@@ -90,8 +133,34 @@ SYSTEMS: dict[str, Callable[[], System]] = {
 
 
 def get_system(name: str) -> System:
-    """The example system called ``name`` (see :data:`SYSTEMS`), or ``FILE.py:FUNCTION``: a
-    function in your own file returning a :class:`~offboard.dea.System`."""
+    """Look up an example system by name, or load one from a file.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SYSTEMS`, or ``FILE.py:FUNCTION``: a function in your own file
+        returning a :class:`~offboard.dea.System`.
+
+    Returns
+    -------
+    System
+        The system.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or a file that does not give a system.
+
+    Examples
+    --------
+    >>> system = get_system("isidori")
+    >>> system.name, len(system.x), system.g.shape
+    ('isidori', 4, (4, 2))
+    >>> get_system("rocket")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown system 'rocket' (known: sls, isidori, ..., or FILE.py:FUNCTION)
+    """
     if ":" in name:
         return system_from_file(name)
     try:

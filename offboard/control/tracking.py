@@ -40,9 +40,11 @@ _ZERO_V = [0.0] * 4  # v_r for the evaluation that only reads the Lie derivative
 
 
 def _margins(x: Sequence[float]) -> tuple[float, float, float, float]:
-    """cos θ, cos β, cos φ and q · R e3 at the thesis state x (16,): the margins
-    :func:`offboard.control.systems.sls_margins` writes symbolically (the compiled step returns them
-    with the law)."""
+    """Return cos θ, cos β, cos φ and q · R e3 at the thesis state x (16,).
+
+    The margins :func:`offboard.control.systems.sls_margins` writes symbolically (the compiled
+    step returns them with the law).
+    """
     alpha, beta, phi, theta, psi = x[3:8]
     ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
     cp, sp_, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
@@ -69,7 +71,7 @@ def _law_key(body: Body) -> str:
 
 
 def _cached(name: str, body: Body, kind: type, build: Callable[[], Any]) -> Any:
-    """The ``kind`` object cached as ``name`` for ``body``, or ``build()`` stored there."""
+    """Return the ``kind`` object cached as ``name`` for ``body``, or ``build()`` stored there."""
     path = cache_dir() / f"sls-{name}-{_law_key(body)}.pkl"
     obj = load_pickle(path)
     if isinstance(obj, kind):
@@ -81,11 +83,21 @@ def _cached(name: str, body: Body, kind: type, build: Callable[[], Any]) -> Any:
 
 
 def sls_law(body: Body) -> GeneratedLaw:
-    """The slung-load system's DEA law for ``body``.
+    """Return the slung-load system's DEA law for a body.
 
     A cache hit takes milliseconds and imports no symbolic package (the key is the parameter
     values and the source of the modules that derive the law); a miss derives the model, runs
     the DEA and compiles the law (seconds; the model derivation once per machine).
+
+    Parameters
+    ----------
+    body : airframe.Body
+        The nominal parameters.
+
+    Returns
+    -------
+    GeneratedLaw
+        The compiled law of the extended state (16 + 4 compensator states).
     """
     def build() -> GeneratedLaw:
         from offboard.control.systems import slung_load_system
@@ -102,8 +114,20 @@ INTEGRAL = (True, True, True, False)
 
 
 def sls_tracking_step(body: Body) -> TrackingStep | None:
-    """The compiled tracking step of the slung-load law for ``body`` (error integrals on the
-    load position), or None where symengine has no LLVM backend. Cached as :func:`sls_law`."""
+    """Return the compiled tracking step of the slung-load law for a body.
+
+    Error integrals on the load position (:data:`INTEGRAL`); cached as :func:`sls_law`.
+
+    Parameters
+    ----------
+    body : airframe.Body
+        The nominal parameters.
+
+    Returns
+    -------
+    TrackingStep or None
+        The step, or None where symengine has no LLVM backend.
+    """
     def build() -> TrackingStep | None:
         from offboard.control.systems import slung_load_system
         from offboard.dea.algorithm import dynamic_extension
@@ -118,13 +142,27 @@ def sls_tracking_step(body: Body) -> TrackingStep | None:
 
 @dataclass(frozen=True)
 class DEAGains:
-    """Per-channel gains: three position chains (order 7 with integral) and yaw (order 2)."""
+    """Per-channel gains: three position chains (order 7 with integral) and yaw (order 2).
+
+    Parameters
+    ----------
+    position : tuple of ChannelDesign, length 3
+        The designs of p1, p2, p3 (7 gains each: the integral gain first).
+    yaw : ChannelDesign
+        The design of psi (2 gains).
+    """
 
     position: tuple[ChannelDesign, ChannelDesign, ChannelDesign]
     yaw: ChannelDesign
 
     def describe(self) -> str:
-        """The gains and closed-loop poles, as printed at start-up."""
+        """Describe the gains and closed-loop poles, as printed at start-up.
+
+        Returns
+        -------
+        str
+            Two lines per channel: settling, overshoot and poles; the gains.
+        """
         lines = []
         for name, d in (("x", self.position[0]), ("y", self.position[1]),
                         ("z", self.position[2]), ("yaw", self.yaw)):
@@ -138,21 +176,63 @@ class DEAGains:
 
 def spec_gains(settling: float = 3.0, overshoot: float = 0.15,
                slow_integral: float | None = None) -> DEAGains:
-    """Poles placed so each offset response meets the spec (thesis 3.5: 3 s, 15 %)."""
+    """Place the poles so each offset response meets the spec (thesis 3.5: 3 s, 15 %).
+
+    Parameters
+    ----------
+    settling : float
+        10 % settling time, s.
+    overshoot : float
+        Overshoot, a fraction.
+    slow_integral : float, optional
+        Passed to :func:`~offboard.control.gains.design_channel` for the position channels.
+
+    Returns
+    -------
+    DEAGains
+        The same design on the three position channels, and yaw.
+    """
     pos = design_channel(7, settling, overshoot, integral=True, slow_integral=slow_integral)
     yaw = design_channel(2, settling, overshoot, integral=False)
     return DEAGains(position=(pos, pos, pos), yaw=yaw)
 
 
 def lqr_gains(q: float = 1.0, r: float = 1.0) -> DEAGains:
-    """LQR gains (Q = q I, R = r) for every channel."""
+    """Design LQR gains (Q = q I, R = r) for every channel.
+
+    Parameters
+    ----------
+    q : float
+        State weight.
+    r : float
+        Input weight.
+
+    Returns
+    -------
+    DEAGains
+        The gains.
+    """
     pos = lqr_channel(7, q, r, integral=True)
     return DEAGains(position=(pos, pos, pos), yaw=lqr_channel(2, q, r, integral=False))
 
 
 @dataclass
 class Margins:
-    """Distances to the singular points (3.18) at the last step (1 = far, 0 = singular)."""
+    """Distances to the singular points (3.18) at the last step (1 = far, 0 = singular).
+
+    Attributes
+    ----------
+    det : float
+        det Abar.
+    thrust : float
+        ubar, N.
+    cos_theta, cos_beta, cos_phi : float
+        The Euler and pendulum angles' margins (3.18a).
+    cable_thrust : float
+        q . R e3, the scaled a31 of (3.4) (3.18b).
+    xi1_minus_g : float
+        m/s^2 below free fall of the load (3.18d).
+    """
 
     det: float = math.inf
     thrust: float = math.inf  # N
@@ -167,12 +247,55 @@ class Margins:
 class DEAController:
     """Discrete-time DEA tracking controller with integral action.
 
-    ``body``: vehicle parameters (the nominal model the law is generated for); ``trajectory``:
-    y_d(t) as a (4, 7) array; ``rate_hz``: the rate at which it is called (its own states are
-    integrated with the measured time step); ``gains``: default :func:`spec_gains` ();
-    ``compiled_step``: run each step as one call of the generated tracking step
-    (:func:`sls_tracking_step`) where LLVM is available, else in Python around the generated
-    law (the two agree to rounding; the tests compare them).
+    ``ctrl(t, x)`` takes the thesis state (16,) and returns a :class:`ControlOutput`; near a
+    singular point of the law it falls back to a level, gravity-compensating hover command
+    (flagged ``degraded``) and records why in :attr:`margins` and the output's ``status``.
+
+    Parameters
+    ----------
+    body : airframe.Body or airframe.Airframe
+        Vehicle parameters (the nominal model the law is generated for).
+    trajectory : Trajectory
+        y_d(t) as a (4, 7) array.
+    rate_hz : float
+        The rate at which it is called, Hz: each call advances the compensator xi by one
+        nominal period 1/rate_hz, Heun with v_r held, and the error integrals by the measured
+        time since the previous call.
+    gains : DEAGains, optional
+        Default :func:`spec_gains` ().
+    min_thrust : float
+        Below this thrust (N) the law is considered singular (3.18c).
+    compiled_step : bool
+        Run each step as one call of the generated tracking step (:func:`sls_tracking_step`)
+        where LLVM is available, else in Python around the generated law (the two agree to
+        rounding; the tests compare them).
+
+    Attributes
+    ----------
+    law : GeneratedLaw
+        The law (:func:`sls_law`).
+    margins : Margins
+        Distances to the singular points at the last call.
+    xi : list of float
+        The compensator states xi_1..xi_4.
+    integral : list of float
+        The integrals of the load-position errors, m s.
+
+    Raises
+    ------
+    ValueError
+        When ``rate_hz`` is not > 0.
+
+    Examples
+    --------
+    >>> from airframe import Body
+    >>> from offboard.control.trajectory import hold
+    >>> ctrl = DEAController(Body(), hold((0.0, 0.0, 0.0)), rate_hz=250.0)
+    >>> x = np.zeros(16)  # thesis state: at rest at the target
+    >>> ctrl.reset(0.0, x)
+    >>> out = ctrl(0.0, x)
+    >>> out.u.round(4), out.degraded  # hover thrust (m_q + m_p) g (N), no torque
+    (array([17.2656,  0.    ,  0.    ,  0.    ]), False)
     """
 
     body: Body | Airframe
@@ -184,6 +307,7 @@ class DEAController:
     law: GeneratedLaw = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        """Check the rate, load the law and the tracking step, and allocate the buffers."""
         if isinstance(self.body, Airframe):
             self.body = self.body.body
         if not self.rate_hz > 0:
@@ -235,7 +359,17 @@ class DEAController:
         return (self.body.m_q + self.body.m_p) * self.body.g
 
     def reset(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> None:
-        """Start at time t from state x; xi defaults to the load at rest (xi = 0: no jerk)."""
+        """Start at a time and state.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray, shape (16,)
+            Thesis state.
+        xi : ndarray, shape (4,), optional
+            Compensator states; default the load at rest (xi = 0: no jerk).
+        """
         self._t = float(t)
         self.xi = [0.0] * 4 if xi is None else [float(v) for v in np.asarray(xi).reshape(4)]
         self.integral = [0.0] * 3
@@ -243,9 +377,16 @@ class DEAController:
         self._prepared: tuple[float, list[float], tuple[float, ...] | None] | None = None
 
     def prepare(self, t: float) -> None:
-        """Evaluate the reference for the call at time ``t`` (s) ahead of it, e.g. while the
-        next measurement is on its way (a call at another time evaluates its own); for the
-        compiled step, also its entries in the step's input order."""
+        """Evaluate the reference for the call at time ``t`` ahead of it.
+
+        E.g. while the next measurement is on its way (a call at another time evaluates its
+        own); for the compiled step, also its entries in the step's input order.
+
+        Parameters
+        ----------
+        t : float
+            Time of the next call, s.
+        """
         yd = self._reference(t)
         self._prepared = (t, yd, self._ref(yd) if self._step is not None else None)
 
@@ -254,15 +395,28 @@ class DEAController:
         return np.asarray(self.trajectory(t), dtype=float).ravel().tolist()
 
     def _evaluate(self, xi: list[float], v_r: list[float]) -> list[float]:
-        """The law's flat output at (x already in the input buffer, ``xi``, ``v_r``)."""
+        """Return the law's flat output at (x already in the input buffer, ``xi``, ``v_r``)."""
         inp, n = self._in, self._n
         inp[16:n] = xi
         inp[n:] = v_r
         return self.law.raw(inp, self._out).tolist()
 
     def __call__(self, t: float, x: np.ndarray | list[float]) -> ControlOutput:
-        """(ubar, tau) for the measured state x (16,) at time t (s); x an array or a list of
-        16 floats (the cheaper form for a control loop)."""
+        """Compute (ubar, tau) for the measured state.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray or list of float, shape (16,)
+            Thesis state; a list of 16 floats is the cheaper form for a control loop.
+
+        Returns
+        -------
+        ControlOutput
+            [ubar (N), tau (N m)], or the hover fallback (``degraded``) for an invalid state or
+            near a singular point.
+        """
         dt = t - self._t if self._started else 0.0
         self._t = float(t)
         self._started = True
@@ -301,8 +455,10 @@ class DEAController:
 
     def _compiled(self, x: np.ndarray | list[float], xs: list[float], ref: Sequence[float],
                   dt: float) -> ControlOutput:
-        """:meth:`__call__` by the generated tracking step: one compiled call (``ref``: the
-        reference entries in the step's input order)."""
+        """Run :meth:`__call__` by the generated tracking step: one compiled call.
+
+        ``ref``: the reference entries in the step's input order.
+        """
         inp = self._step_in
         dt_at, u, xi, integral, det, margins = self._step_at
         self._pack_varying(inp, 0, *xs, *self.xi, *ref, *self.integral)
@@ -314,9 +470,11 @@ class DEAController:
     def _commit(self, x: np.ndarray | list[float], xs: list[float], u: list[float], xi: list[float],
                 integral: list[float], det: float, values: list[float],
                 margins: Sequence[float] | None = None) -> ControlOutput:
-        """Keep the new error integrals (when finite) and compensator states (when the law
-        can be used at x), and return u or the fallback. ``margins``: :func:`_margins` of x
-        when the compiled step gave them."""
+        """Keep the new error integrals and compensator states, and return u or the fallback.
+
+        The integrals are kept when finite, the compensator states when the law can be used
+        at x. ``margins``: :func:`_margins` of x when the compiled step gave them.
+        """
         if _all_finite(integral):
             self.integral = integral
         reason = self._check(u[0], det, values, _margins(xs) if margins is None else margins)
@@ -326,7 +484,7 @@ class DEAController:
         return ControlOutput(u)
 
     def _heun_xi(self, xi_dot: list[float], v_r: list[float]) -> list[float]:
-        """xi after one period, v_r held (Heun: the slope is re-evaluated at the Euler guess)."""
+        """Return xi after one period, v_r held (Heun: slope re-evaluated at the Euler guess)."""
         dt = 1.0 / self.rate_hz
         xi = self.xi
         guess = [a + dt * b for a, b in zip(xi, xi_dot, strict=True)]
@@ -336,9 +494,11 @@ class DEAController:
 
     def _check(self, thrust: float, det: float, values: list[float],
                margins: Sequence[float]) -> str:
-        """Why the law cannot be used at the state (empty when it can); updates :attr:`margins`.
-        ``values``: the law's outputs, all of which must be finite; ``margins``: :func:`_margins`
-        of the state."""
+        """Return why the law cannot be used at the state (empty when it can).
+
+        Updates :attr:`margins`. ``values``: the law's outputs, all of which must be finite;
+        ``margins``: :func:`_margins` of the state.
+        """
         m = self.margins
         m.det = det
         m.thrust = thrust

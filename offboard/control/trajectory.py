@@ -35,11 +35,32 @@ N_OUT = 4  # outputs: p1, p2, p3, psi
 
 
 class Trajectory(Protocol):
-    """What controllers take: ``traj(t)`` (4, 7) and ``traj.duration`` (s)."""
+    """What controllers take: ``traj(t)`` (4, 7) and ``traj.duration`` (s).
+
+    Attributes
+    ----------
+    duration : float
+        When a run may stop, or the next segment of a :func:`chain` starts, s (``math.inf``
+        for an endless trajectory).
+    """
 
     duration: float
 
-    def __call__(self, t: float) -> np.ndarray: ...
+    def __call__(self, t: float) -> np.ndarray:
+        """Evaluate the reference at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Row i: output i (load position p1..p3, m, NED; yaw, rad); column k: its k-th
+            time derivative.
+        """
+        ...
 
 
 def _vector(name: str, value: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
@@ -75,9 +96,28 @@ def _times(ts: Sequence[float] | np.ndarray) -> np.ndarray:
 
 
 def sample(traj: Trajectory, ts: Sequence[float] | np.ndarray) -> np.ndarray:
-    """``traj`` at each time of ``ts`` (N,): (N, 4, 7), entry n being ``traj(ts[n])``; in one
-    vectorized pass where ``traj`` has a ``sample`` method (every trajectory of this module),
-    else time by time."""
+    """Evaluate a trajectory at many times.
+
+    In one vectorized pass where ``traj`` has a ``sample`` method (every trajectory of this
+    module), else time by time.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The trajectory.
+    ts : sequence of float, shape (N,)
+        Times, s (finite).
+
+    Returns
+    -------
+    ndarray, shape (N, 4, 7)
+        Entry n is ``traj(ts[n])``.
+
+    Raises
+    ------
+    ValueError
+        When ``ts`` is not a 1-D sequence of finite numbers.
+    """
     ts = _times(ts)
     fn = getattr(traj, "sample", None)
     if fn is not None:
@@ -138,7 +178,20 @@ def _blend_block(ts: np.ndarray, duration: float) -> np.ndarray:
 
 
 def blend(t: float, duration: float) -> np.ndarray:
-    """sigma(t / T) and its time derivatives (7,): 0 before 0, 1 after T, C^6 everywhere."""
+    """Evaluate the degree-13 blend sigma(t / T) and its time derivatives.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    duration : float
+        The blend's duration T, s (> 0).
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        d^k/dt^k sigma(t / T), k = 0..6: 0 before 0, 1 after T, C^6 everywhere.
+    """
     return np.array(_blend_values(t, duration))
 
 
@@ -165,13 +218,15 @@ _SHIFT = np.array([[k - m if m <= k else ORDER + 1 for m in range(ORDER + 1)]
 
 
 def _leibniz_matrix(a: list[float]) -> np.ndarray:
-    """P (7, 7) with (a b)^(k) = sum_m P[k, m] b^(m): multiplying by ``a`` (7 derivatives) as
-    a linear map on the derivatives of b."""
+    """Return P (7, 7) with (a b)^(k) = sum_m P[k, m] b^(m).
+
+    Multiplying by ``a`` (7 derivatives) as a linear map on the derivatives of b.
+    """
     return _BINOMIAL * np.array([*a, 0.0])[_SHIFT]
 
 
 def _leibniz_block(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The derivatives (N, 7) of the products of ``a`` and ``b`` (N, 7 derivatives each)."""
+    """Return the derivatives (N, 7) of the products of ``a`` and ``b`` (N, 7 derivatives each)."""
     padded = np.concatenate([a, np.zeros((a.shape[0], 1))], axis=1)[:, _SHIFT]  # (N, 7, 7)
     return np.einsum("km,nkm,nm->nk", _BINOMIAL, padded, b)
 
@@ -179,13 +234,35 @@ def _leibniz_block(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- trajectories
 @dataclass(frozen=True)
 class Hold:
-    """A constant output: load at ``position`` (3,) m NED, yaw ``yaw`` rad; all derivatives 0."""
+    """A constant output; all derivatives 0 (see :func:`hold`).
+
+    Attributes
+    ----------
+    position : tuple of float, shape (3,)
+        Load position, m, NED.
+    yaw : float
+        Heading, rad.
+    duration : float
+        s.
+    """
 
     position: tuple[float, float, float]
     yaw: float = 0.0
     duration: float = math.inf
 
     def __call__(self, t: float) -> np.ndarray:
+        """Evaluate at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
+        """
         _time(t)
         out = np.zeros((N_OUT, ORDER + 1))
         out[:3, 0] = self.position
@@ -193,7 +270,18 @@ class Hold:
         return out
 
     def sample(self, ts: np.ndarray) -> np.ndarray:
-        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        """Evaluate at many times in one vectorized pass.
+
+        Parameters
+        ----------
+        ts : ndarray, shape (N,)
+            Times, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (N, 4, 7)
+            Entry n is ``self(ts[n])``.
+        """
         out = np.zeros((_times(ts).size, N_OUT, ORDER + 1))
         out[:, :3, 0] = self.position
         out[:, 3, 0] = self.yaw
@@ -209,25 +297,73 @@ def _hold(position: Sequence[float] | np.ndarray, yaw: float, duration: float) -
 
 def hold(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
          duration: float = math.inf) -> Hold:  # fmt: skip
-    """Hold the load at ``position`` (3,) (m, NED) with heading ``yaw`` (rad)."""
+    """Hold the load at a position with a heading.
+
+    Parameters
+    ----------
+    position : sequence of float, shape (3,)
+        Load position, m, NED.
+    yaw : float
+        Heading, rad.
+    duration : float
+        s; default endless.
+
+    Returns
+    -------
+    Hold
+        The trajectory.
+
+    Raises
+    ------
+    ValueError
+        For a non-finite value or a duration that is not > 0.
+    """
     return _hold(position, yaw, duration)
 
 
 def setpoint(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
              duration: float = math.inf) -> Hold:  # fmt: skip
-    """A step command to ``position`` (3,) (m, NED) and ``yaw`` (rad).
+    """Command a step to a position and heading.
 
     The same value as :func:`hold`; the name says that the target is meant to differ from where
     the load is, so the controller sees a step (the thesis' stabilization cases, y_d = 0 from an
     offset). Use :func:`point_to_point` for a smooth transfer instead.
+
+    Parameters
+    ----------
+    position : sequence of float, shape (3,)
+        Target load position, m, NED.
+    yaw : float
+        Target heading, rad.
+    duration : float
+        s; default endless.
+
+    Returns
+    -------
+    Hold
+        The trajectory.
+
+    Raises
+    ------
+    ValueError
+        For a non-finite value or a duration that is not > 0.
     """
     return _hold(position, yaw, duration)
 
 
 @dataclass(frozen=True)
 class PointToPoint:
-    """Smooth transfer from ``start`` to ``end`` (m, NED) and ``yaw0`` to ``yaw1`` (rad) in
-    ``duration`` s along the degree-13 blend: derivatives 1..6 vanish at both ends."""
+    """Smooth transfer along the degree-13 blend: derivatives 1..6 vanish at both ends.
+
+    See :func:`point_to_point`.
+
+    Attributes
+    ----------
+    start, end : ndarray, shape (4,)
+        Load position (m, NED) and yaw (rad) at the start and at the end.
+    duration : float
+        s.
+    """
 
     start: np.ndarray
     end: np.ndarray
@@ -235,11 +371,24 @@ class PointToPoint:
     _ends: tuple[tuple[float, float], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        """Precompute each output's (start, end - start)."""
         ends = tuple((float(a), float(b) - float(a)) for a, b in zip(self.start, self.end,
                                                                       strict=True))
         object.__setattr__(self, "_ends", ends)
 
     def __call__(self, t: float) -> np.ndarray:
+        """Evaluate at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
+        """
         s0, *ds = _blend_values(_time(t), self.duration)
         flat = []
         for a, d in self._ends:
@@ -248,7 +397,18 @@ class PointToPoint:
         return np.array(flat).reshape(N_OUT, ORDER + 1)
 
     def sample(self, ts: np.ndarray) -> np.ndarray:
-        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        """Evaluate at many times in one vectorized pass.
+
+        Parameters
+        ----------
+        ts : ndarray, shape (N,)
+            Times, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (N, 4, 7)
+            Entry n is ``self(ts[n])``.
+        """
         sigma = _blend_block(_times(ts), self.duration)  # (N, 7)
         a, d = np.array(self._ends).T  # (4,) starts and differences
         out = d[None, :, None] * sigma[:, None, :]
@@ -258,7 +418,27 @@ class PointToPoint:
 
 def point_to_point(start: Sequence[float] | np.ndarray, end: Sequence[float] | np.ndarray,
                    duration: float, yaw0: float = 0.0, yaw1: float = 0.0) -> PointToPoint:
-    """A rest-to-rest transfer between two load positions (3,) (m, NED) in ``duration`` s."""
+    """Transfer the load from rest to rest between two positions.
+
+    Parameters
+    ----------
+    start, end : sequence of float, shape (3,)
+        Load positions, m, NED.
+    duration : float
+        s (> 0).
+    yaw0, yaw1 : float
+        Heading at the start and at the end, rad.
+
+    Returns
+    -------
+    PointToPoint
+        The trajectory; before 0 it stays at ``start``, after ``duration`` at ``end``.
+
+    Raises
+    ------
+    ValueError
+        For a non-finite value or a duration that is not > 0.
+    """
     a = np.append(_vector("start", start, 3), _scalar("yaw0", yaw0))
     b = np.append(_vector("end", end, 3), _scalar("yaw1", yaw1))
     return PointToPoint(a, b, _scalar("duration", duration, positive=True))
@@ -268,9 +448,26 @@ def point_to_point(start: Sequence[float] | np.ndarray, end: Sequence[float] | n
 class Figure8:
     """Load on p_i = c_i + a_i r(t) sin(k_i 2 pi t / T), k = (1, 2, 1); yaw = psi0 + rate t.
 
-    ``center`` (3,) m NED, ``amplitude`` a (3,) m, ``period`` T s. ``ramp`` (s): when > 0 the
-    amplitude fades in along the blend r(t) over that time, so the curve starts at rest at the
-    centre with all derivatives zero (chainable after a rest-to-rest transfer); r = 1 otherwise.
+    See :func:`figure8`.
+
+    Attributes
+    ----------
+    center : ndarray, shape (3,)
+        c, m, NED.
+    amplitude : ndarray, shape (3,)
+        a, m.
+    period : float
+        T, s.
+    yaw : float
+        psi0, rad.
+    yaw_rate : float
+        rad/s.
+    ramp : float
+        s: when > 0 the amplitude fades in along the blend r(t) over that time, so the curve
+        starts at rest at the centre with all derivatives zero (chainable after a rest-to-rest
+        transfer); r = 1 otherwise.
+    duration : float
+        s.
     """
 
     center: np.ndarray
@@ -284,12 +481,25 @@ class Figure8:
     _axes: tuple[tuple[float, float, float], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        """Precompute each axis' (centre, amplitude, angular frequency)."""
         w = 2.0 * math.pi / self.period
         axes = tuple((float(c), float(a), k * w) for c, a, k in zip(self.center, self.amplitude,
                                                                     (1, 2, 1), strict=True))
         object.__setattr__(self, "_axes", axes)
 
     def __call__(self, t: float) -> np.ndarray:
+        """Evaluate at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
+        """
         t = _time(t)
         faded = self.ramp > 0.0 and t < self.ramp  # fading in (or not yet started)
         r = _leibniz_matrix(_blend_values(t, self.ramp)) if faded else None
@@ -307,7 +517,18 @@ class Figure8:
         return np.array(flat).reshape(N_OUT, ORDER + 1)
 
     def sample(self, ts: np.ndarray) -> np.ndarray:
-        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        """Evaluate at many times in one vectorized pass.
+
+        Parameters
+        ----------
+        ts : ndarray, shape (N,)
+            Times, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (N, 4, 7)
+            Entry n is ``self(ts[n])``.
+        """
         ts = _times(ts)
         out = np.zeros((ts.size, N_OUT, ORDER + 1))
         faded = (ts < self.ramp) if self.ramp > 0.0 else np.zeros(ts.size, bool)
@@ -336,12 +557,45 @@ def figure8(center: Sequence[float] | np.ndarray = THESIS_CENTER,
             amplitude: Sequence[float] | np.ndarray = THESIS_AMPLITUDE,
             period: float = THESIS_PERIOD, yaw: float = 0.0, *, yaw_rate: float = 0.0,
             ramp: float = 0.0, duration: float = math.inf) -> Figure8:  # fmt: skip
-    """The thesis' (3.19) curve shape around ``center`` (3,) (m, NED).
+    """Fly the thesis' (3.19) curve shape around a centre.
 
-    ``amplitude`` (3,) m: half-widths along n1, n2 (which runs at twice the frequency, making the
-    figure 8) and n3; ``period`` (s) of the slow axes; ``yaw`` (rad) constant unless ``yaw_rate``
-    (rad/s); ``ramp`` (s) fades the motion in from rest (see :class:`Figure8`). The defaults are
-    the curve of (3.19) with constant yaw.
+    The defaults are the curve of (3.19) with constant yaw.
+
+    Parameters
+    ----------
+    center : sequence of float, shape (3,)
+        m, NED.
+    amplitude : sequence of float, shape (3,)
+        Half-widths along n1, n2 (which runs at twice the frequency, making the figure 8) and
+        n3, m.
+    period : float
+        Period of the slow axes, s (> 0).
+    yaw : float
+        Heading, rad, constant unless ``yaw_rate``.
+    yaw_rate : float
+        rad/s.
+    ramp : float
+        Fades the motion in from rest over this time, s (>= 0; see :class:`Figure8`).
+    duration : float
+        s; default endless.
+
+    Returns
+    -------
+    Figure8
+        The trajectory.
+
+    Raises
+    ------
+    ValueError
+        For a non-finite value, a period or duration that is not > 0, or a negative ramp.
+
+    Examples
+    --------
+    >>> traj = figure8()
+    >>> traj(0.0).shape  # outputs x derivative orders 0..6
+    (4, 7)
+    >>> traj(2.0)[:, 0].round(3)  # a quarter period in: p (m, NED) and yaw (rad)
+    array([-0.5,  0. , -1. ,  0. ])
     """
     return Figure8(
         _vector("center", center, 3), _vector("amplitude", amplitude, 3),
@@ -352,51 +606,138 @@ def figure8(center: Sequence[float] | np.ndarray = THESIS_CENTER,
 
 
 def thesis_tracking() -> Figure8:
-    """The thesis' tracking reference (3.19):
-    [-1.5 sin(pi t/4) + 1, 0.75 sin(pi t/2), 2 sin(pi t/4) - 3, 0.01 t]."""
+    """Return the thesis' tracking reference (3.19).
+
+    [-1.5 sin(pi t/4) + 1, 0.75 sin(pi t/2), 2 sin(pi t/4) - 3, 0.01 t].
+
+    Returns
+    -------
+    Figure8
+        The trajectory, endless.
+    """
     return figure8(yaw_rate=0.01)
 
 
 # --------------------------------------------------------------------------- composition
 @dataclass(frozen=True)
 class Shifted:
-    """``traj`` started at time ``t0``: value traj(t - t0); duration t0 + traj.duration."""
+    """``traj`` started at time ``t0``: value traj(t - t0); duration t0 + traj.duration.
+
+    Attributes
+    ----------
+    traj : Trajectory
+        The trajectory delayed.
+    t0 : float
+        Delay, s.
+    duration : float
+        t0 + traj.duration, s.
+    """
 
     traj: Trajectory
     t0: float
     duration: float = field(init=False)
 
     def __post_init__(self) -> None:
+        """Set ``duration`` = t0 + traj.duration."""
         object.__setattr__(self, "duration", self.t0 + self.traj.duration)
 
     def __call__(self, t: float) -> np.ndarray:
+        """Evaluate at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
+        """
         return self.traj(_time(t) - self.t0)
 
     def sample(self, ts: np.ndarray) -> np.ndarray:
-        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        """Evaluate at many times in one vectorized pass.
+
+        Parameters
+        ----------
+        ts : ndarray, shape (N,)
+            Times, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (N, 4, 7)
+            Entry n is ``self(ts[n])``.
+        """
         return sample(self.traj, _times(ts) - self.t0)
 
 
 def shifted(traj: Trajectory, t0: float) -> Shifted:
-    """``traj`` delayed by ``t0`` s (negative to advance it)."""
+    """Delay a trajectory.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The trajectory.
+    t0 : float
+        Delay, s (negative to advance it).
+
+    Returns
+    -------
+    Shifted
+        The delayed trajectory.
+    """
     return Shifted(traj, _scalar("t0", t0))
 
 
 @dataclass(frozen=True)
 class Chain:
-    """Segments run one after the other, each in its own time from 0 (see :func:`chain`)."""
+    """Segments run one after the other, each in its own time from 0 (see :func:`chain`).
+
+    Attributes
+    ----------
+    segments : tuple of Trajectory
+        The segments.
+    starts : tuple of float
+        Start time of each segment, s.
+    duration : float
+        Sum of the segments' durations, s.
+    """
 
     segments: tuple[Trajectory, ...]
     starts: tuple[float, ...]
     duration: float
 
     def __call__(self, t: float) -> np.ndarray:
+        """Evaluate at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
+        """
         t = _time(t)
         i = max(0, bisect_right(self.starts, t) - 1)
         return self.segments[i](t - self.starts[i])
 
     def sample(self, ts: np.ndarray) -> np.ndarray:
-        """``self(t)`` for each time of ``ts`` (N,): (N, 4, 7)."""
+        """Evaluate at many times in one vectorized pass.
+
+        Parameters
+        ----------
+        ts : ndarray, shape (N,)
+            Times, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (N, 4, 7)
+            Entry n is ``self(ts[n])``.
+        """
         ts = _times(ts)
         out = np.empty((ts.size, N_OUT, ORDER + 1))
         which = np.maximum(np.searchsorted(self.starts, ts, side="right") - 1, 0)
@@ -410,11 +751,38 @@ JOINT_TOLERANCE = 1e-6
 
 
 def chain(segments: Sequence[Trajectory], *, continuous: bool = True) -> Chain:
-    """Run ``segments`` in sequence; every one but the last needs a finite duration > 0.
+    """Run trajectories in sequence.
 
-    With ``continuous`` (default), each joint must match in all 7 columns (to 1e-6 relative to
-    the larger magnitude, at least 1e-6 absolute), otherwise a ValueError names the joint; pass
-    ``continuous=False`` to allow deliberate steps.
+    Parameters
+    ----------
+    segments : sequence of Trajectory
+        Every one but the last needs a finite duration > 0.
+    continuous : bool
+        Each joint must match in all 7 columns (to 1e-6 relative to the larger magnitude, at
+        least 1e-6 absolute); pass False to allow deliberate steps.
+
+    Returns
+    -------
+    Chain
+        The sequence; its duration is the sum of the segments'.
+
+    Raises
+    ------
+    ValueError
+        For no segments, a segment without a finite duration > 0 before the last, or (with
+        ``continuous``) a joint that does not match, named in the message.
+
+    Examples
+    --------
+    >>> go = point_to_point((0.0, 0.0, 0.0), (1.0, 0.0, -2.0), duration=4.0)
+    >>> loop = figure8(center=(1.0, 0.0, -2.0), ramp=4.0, duration=16.0)
+    >>> traj = chain([go, loop])
+    >>> traj(2.0)[:3, 0]  # halfway through the transfer, m
+    array([ 0.5,  0. , -1. ])
+    >>> traj.duration, traj(4.0)[:3, 0]
+    (20.0, array([ 1.,  0., -2.]))
+    >>> sample(traj, [0.0, 2.0, 4.0]).shape
+    (3, 4, 7)
     """
     segs = tuple(segments)
     if not segs:

@@ -1,5 +1,7 @@
-"""The general DEA toolbox: the Dynamic Extension Algorithm, code generation, the generated law
-at run time and example systems; nothing in it is specific to the slung load.
+"""The general DEA toolbox: algorithm, code generation, the law at run time, example systems.
+
+The Dynamic Extension Algorithm, the code generation of its linearizing law, the generated law
+at run time and textbook example systems; nothing in it is specific to the slung load.
 
 Names are imported on first use, so that loading a cached law (:mod:`offboard.dea.law`) stays
 free of sympy.

@@ -32,7 +32,12 @@ _CANCEL_LIMIT = 4000
 class DEAError(ValueError):
     """The DEA cannot finish: singular x0, no admissible pivot, or the step limit was reached.
 
-    ``result`` holds the partial :class:`DEAResult` (the steps done so far) where there is one.
+    Parameters
+    ----------
+    message : str
+        What went wrong, in one line.
+    result : DEAResult, optional
+        The partial result (the steps done so far) where there is one; kept as ``result``.
     """
 
     def __init__(self, message: str, result: DEAResult | None = None) -> None:
@@ -42,7 +47,25 @@ class DEAError(ValueError):
 
 @dataclass
 class StepContext:
-    """What a user-supplied k or s function sees at DEA step ``step`` (1-based)."""
+    """What a user-supplied k or s function sees at a DEA step.
+
+    Attributes
+    ----------
+    step : int
+        The step, 1-based.
+    x : list of sympy.Symbol
+        The current extended state (N entries).
+    f : sympy.Matrix, shape (N, 1)
+        The current drift.
+    g : sympy.Matrix, shape (N, m)
+        The current input fields.
+    h : sympy.Matrix, shape (m, 1)
+        The outputs.
+    relative_degree : list of int
+        The relative degrees before this step.
+    pivot : tuple of int
+        The 1-based (i0, j0) chosen for this step.
+    """
 
     step: int
     x: list[sp.Symbol]
@@ -53,7 +76,20 @@ class StepContext:
     pivot: tuple[int, int]
 
     def lie_f(self, expr: sp.Expr, times: int = 1) -> sp.Expr:
-        """L_f^times expr along the current drift."""
+        """Compute the Lie derivative L_f^times expr along the current drift.
+
+        Parameters
+        ----------
+        expr : sympy.Expr
+            An expression in :attr:`x`.
+        times : int
+            How often to differentiate.
+
+        Returns
+        -------
+        sympy.Expr
+            L_f^times expr.
+        """
         e = se.sympify(expr)
         fs = [se.sympify(v) for v in self.f]
         xs = [se.sympify(v) for v in self.x]
@@ -67,7 +103,25 @@ KSpec = sp.Expr | float | Callable[[StepContext], Any] | None
 
 @dataclass
 class DEAStep:
-    """One line of the DEA report (thesis Fig. 3.7). Step 0 is the original system."""
+    """One line of the DEA report (thesis Fig. 3.7); step 0 is the original system.
+
+    Attributes
+    ----------
+    step : int
+        The step (0: the original system).
+    added_state : sympy.Symbol or None
+        The compensator state xi this step added (None at step 0).
+    decoupling : symengine.DenseMatrix, shape (m, m)
+        The decoupling matrix A(x) (3.2) of the system at this step.
+    decoupling_x0 : ndarray, shape (m, m)
+        A at [x0, 0].
+    rank : int
+        The rank of A at [x0, 0].
+    relative_degree : list of int
+        The relative degrees r_i at this step.
+    pivot : tuple of int or None
+        The 1-based (i0, j0) chosen for the next step, None when done.
+    """
 
     step: int
     added_state: sp.Symbol | None
@@ -82,9 +136,38 @@ class DEAStep:
 class DEAResult:
     """Outcome of :func:`dynamic_extension`.
 
-    ``x`` is the extended state [x, xi_1..xi_steps]; ``f`` (N x 1) and ``g`` (N x m) the
-    extended fields; ``A`` the final decoupling matrix; ``relative_degrees[0]`` the original
-    system's indices and one entry per step after; ``pivots`` the 1-based (i0, j0) of each step.
+    The sympy forms of the extended fields are the properties :attr:`f` (N x 1), :attr:`g`
+    (N x m), :attr:`h` and :attr:`A` (the final decoupling matrix); the ``*_se`` fields hold the
+    symengine forms code generation uses.
+
+    Attributes
+    ----------
+    steps : int
+        Number of extension steps.
+    relative_degrees : list of list of int
+        The original system's indices first, then one entry per step.
+    pivots : list of tuple of int
+        The 1-based (i0, j0) of each step.
+    x : list of sympy.Symbol
+        The extended state [x, xi_1..xi_steps] (N entries).
+    xi : list of sympy.Symbol
+        The compensator states xi_1..xi_steps.
+    x0 : ndarray, shape (N,)
+        The point of the decisions, [x0, 0].
+    history : list of DEAStep
+        The report, one entry per step from step 0.
+    n, m : int
+        Original state dimension and number of inputs (= outputs).
+    converged : bool
+        Whether the final decoupling matrix has rank m at x0.
+    f_se, g_se, h_se : list
+        Extended drift, input fields (rows) and outputs, symengine.
+    lie_se : list of list
+        ``lie_se[i][k]`` = L_f^k h_i, k = 0..r_i, symengine.
+    A_se : list of list
+        Final decoupling matrix, symengine.
+    input_map : list of tuple
+        Per step, (j0, coefficient, pivot entry, pivot row, xi) to undo the extension (3.5).
     """
 
     steps: int
@@ -106,7 +189,18 @@ class DEAResult:
     input_map: list[tuple[int, Any, Any, list[Any], Any]] = field(repr=False)
 
     def to_sympy(self, expr: Any) -> sp.Expr:
-        """A symengine expression as sympy, in this result's own state symbols."""
+        """Convert a symengine expression to sympy, in this result's own state symbols.
+
+        Parameters
+        ----------
+        expr : symengine.Basic
+            An expression in the extended state.
+
+        Returns
+        -------
+        sympy.Expr
+            The same expression in the symbols of :attr:`x`.
+        """
         names = {sp.Symbol(str(s)): s for s in self.x}
         return sp.sympify(expr).xreplace(names)
 
@@ -142,7 +236,22 @@ class DEAResult:
 
 
 def lie_derivative(expr: Any, field_: Sequence[Any], x: Sequence[Any]) -> Any:
-    """L_field expr = d expr/dx . field (symengine expressions)."""
+    """Compute the Lie derivative L_field expr = d expr/dx . field.
+
+    Parameters
+    ----------
+    expr : symengine.Basic
+        The expression.
+    field_ : sequence of symengine.Basic, length n
+        The vector field.
+    x : sequence of symengine.Symbol, length n
+        The state.
+
+    Returns
+    -------
+    symengine.Basic
+        L_field expr.
+    """
     total = ZERO
     for xi, fi in zip(x, field_):
         if fi != 0:
@@ -333,14 +442,50 @@ def dynamic_extension(
 ) -> DEAResult:
     """Run the DEA on x_dot = f + g u, y = h about x0.
 
-    Parameters: f (n x 1), g (n x m), h (m x 1) sympy matrices in the states ``x``; ``x0`` a
-    dict {symbol or name: value} or a sequence of n values. ``k`` and ``s`` give the functions
-    k^(i), s^(i) of (3.5) per step (a sequence indexed from step 1, or a dict {step: spec});
-    a spec is an expression in the current extended state, a number, a callable taking a
-    :class:`StepContext`, or None for the thesis rule (3.7): k = -L_f^{r_i0} h_i0, s = 1.
+    Parameters
+    ----------
+    f : sympy.Matrix, shape (n, 1)
+        Drift, in the states ``x`` only (substitute parameter values first).
+    g : sympy.Matrix, shape (n, m)
+        Input fields, one column per input.
+    h : sympy.Matrix, shape (m, 1)
+        Outputs (as many as inputs).
+    x : sequence of sympy.Symbol, length n
+        The states.
+    x0 : dict or sequence of float
+        The point of the decisions: {symbol or name: value} or n values.
+    k, s : sequence or dict, optional
+        The functions k^(i), s^(i) of (3.5) per step: a sequence indexed from step 1, or a dict
+        {step: spec}. A spec is an expression in the current extended state, a number, a
+        callable taking a :class:`StepContext`, or None for the thesis rule (3.7):
+        k = -L_f^{r_i0} h_i0, s = 1.
+    max_steps : int
+        The most extension steps.
+    seed : int
+        Seed of the random points near x0 at which zero/rank decisions are also checked.
 
-    Returns a :class:`DEAResult`. Raises ``ValueError`` for malformed input and
-    :class:`DEAError` when x0 is singular, no pivot exists, or ``max_steps`` is reached.
+    Returns
+    -------
+    DEAResult
+        The extended system and its report.
+
+    Raises
+    ------
+    ValueError
+        For malformed input (shapes, symbols that are not states, x0 not finite or outside
+        the model's domain).
+    DEAError
+        When x0 is singular, no pivot exists, or ``max_steps`` is reached.
+
+    Examples
+    --------
+    >>> from offboard.dea.systems import isidori_5_4_1
+    >>> s = isidori_5_4_1()
+    >>> result = dynamic_extension(s.f, s.g, s.h, s.x, s.x0)
+    >>> result.steps, result.pivots, result.relative_degrees
+    (1, [(1, 1)], [[1, 1], [2, 2]])
+    >>> result.x
+    [x1, x2, x3, x4, xi1]
     """
     f, g, h, xs = _validate(f, g, h, x)
     point = _as_point(xs, x0)

@@ -35,7 +35,27 @@ def _have_llvm() -> bool:
 
 
 def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
-    """Symbolic inputs [xbar, v_r] and flat outputs (symengine) of the law for ``result``."""
+    """Build the symbolic inputs and flat outputs of the law of a DEA result.
+
+    Parameters
+    ----------
+    result : DEAResult
+        A converged result of :func:`~offboard.dea.algorithm.dynamic_extension`.
+
+    Returns
+    -------
+    inputs : list of symengine.Symbol
+        [xbar (N), v_r (m)].
+    outputs : list of symengine.Basic
+        The flat output, laid out as ``layout`` says.
+    layout : Layout
+        Where each quantity sits in ``outputs``.
+
+    Raises
+    ------
+    ValueError
+        When the DEA did not converge.
+    """
     if not result.converged:
         raise ValueError("the DEA did not converge: there is no linearizing law to generate")
     m = result.m
@@ -68,7 +88,20 @@ def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
 
 
 def system_key(result: DEAResult, backend: str) -> str:
-    """Hash of the extended system (fields, outputs, x0), the backend and the format version."""
+    """Hash the extended system (fields, outputs, x0), the backend and the format version.
+
+    Parameters
+    ----------
+    result : DEAResult
+        The DEA result.
+    backend : str
+        ``"llvm"`` or ``"python"``.
+
+    Returns
+    -------
+    str
+        20 hex digits, the cache key of the generated law.
+    """
     h = hashlib.sha256()
     for part in (FORMAT_VERSION, backend, se.__version__, [str(s) for s in result.x],
                  [str(e) for e in result.f_se], [[str(e) for e in row] for row in result.g_se],
@@ -91,7 +124,40 @@ def _python_source(inputs: list[Any], outputs: list[Any]) -> str:
 
 
 def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -> GeneratedLaw:
-    """Compile the law of a converged DEA result (cached on disk unless ``cache`` is False)."""
+    """Compile the linearizing law of a converged DEA result.
+
+    Parameters
+    ----------
+    result : DEAResult
+        A converged result of :func:`~offboard.dea.algorithm.dynamic_extension`.
+    backend : {"auto", "llvm", "python"}
+        ``"auto"``: symengine's LLVM ``Lambdify`` where this build has it, else generated
+        Python source.
+    cache : bool
+        Load and store the law on disk (keyed by :func:`system_key`).
+
+    Returns
+    -------
+    GeneratedLaw
+        The compiled law.
+
+    Raises
+    ------
+    ValueError
+        For an unknown backend, ``"llvm"`` without LLVM, or a result that did not converge.
+
+    Examples
+    --------
+    >>> from offboard.dea import dynamic_extension
+    >>> from offboard.dea.systems import isidori_5_4_1
+    >>> s = isidori_5_4_1()
+    >>> law = generate_law(dynamic_extension(s.f, s.g, s.h, s.x, s.x0), cache=False)
+    >>> law.state_names, law.layout.relative_degree
+    (('x1', 'x2', 'x3', 'x4', 'xi1'), (2, 2))
+    >>> out = law.evaluate([0.0] * 5, v_r=[1.0, 2.0])
+    >>> out.det, out.u
+    (1.0, array([0., 2.]))
+    """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if backend == "auto":
@@ -124,9 +190,33 @@ def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -
 def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
                                monitors: Sequence[Any] = ()
                                ) -> tuple[list[Any], list[Any], StepLayout]:
-    """Symbolic inputs and outputs (symengine) of the tracking step of ``result``'s law with an
-    error integral on the outputs flagged in ``integral`` and the expressions ``monitors`` of
-    the system's state (sympy or symengine) evaluated with it (see :class:`StepLayout`)."""
+    """Build the symbolic inputs and outputs of the tracking step of a DEA result's law.
+
+    Parameters
+    ----------
+    result : DEAResult
+        A converged DEA result.
+    integral : sequence of bool, length m
+        Which outputs get an error integral.
+    monitors : sequence of expressions
+        Expressions (sympy or symengine) of the original system's state, evaluated with the
+        step.
+
+    Returns
+    -------
+    inputs : list of symengine.Symbol
+        The step's inputs, in the order of ``layout``.
+    outputs : list of symengine.Basic
+        The step's outputs, in the order of ``layout``.
+    layout : StepLayout
+        Where each quantity sits.
+
+    Raises
+    ------
+    ValueError
+        When ``integral`` has not one flag per output, or a monitor depends on more than the
+        system's state.
+    """
     inputs, law_out, layout = law_expressions(result)
     monitors = [se.sympify(e) for e in monitors]
     state = set(inputs[:result.n])
@@ -177,9 +267,25 @@ def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
 def generate_tracking_step(result: DEAResult, integral: Sequence[bool],
                            monitors: Sequence[Any] = (), cache: bool = True
                            ) -> TrackingStep | None:
-    """Compile the tracking step of ``result``'s law with ``monitors`` (see
-    :func:`tracking_step_expressions`; LLVM, None where symengine has none), cached on disk
-    unless ``cache`` is False."""
+    """Compile the tracking step of a DEA result's law (LLVM).
+
+    Parameters
+    ----------
+    result : DEAResult
+        A converged DEA result.
+    integral : sequence of bool, length m
+        Which outputs get an error integral.
+    monitors : sequence of expressions
+        Expressions of the system's state evaluated with the step (see
+        :func:`tracking_step_expressions`).
+    cache : bool
+        Load and store the step on disk.
+
+    Returns
+    -------
+    TrackingStep or None
+        The compiled step, or None where symengine has no LLVM backend.
+    """
     if not _have_llvm():
         return None
     flags = tuple(bool(v) for v in integral)
@@ -201,7 +307,20 @@ def generate_tracking_step(result: DEAResult, integral: Sequence[bool],
 
 def input_key(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
               k: Any, s: Any, max_steps: int, backend: str) -> str | None:
-    """Hash of a system as given to the DEA, or None when k/s hold callables (not hashable)."""
+    """Hash a system as given to the DEA (the arguments of :func:`compile_system`).
+
+    Parameters
+    ----------
+    f, g, h, x, x0, k, s, max_steps
+        As for :func:`~offboard.dea.algorithm.dynamic_extension`.
+    backend : str
+        ``"llvm"`` or ``"python"``.
+
+    Returns
+    -------
+    str or None
+        20 hex digits, or None when k/s hold callables (not hashable).
+    """
     def plain(spec: Any) -> Any:
         if spec is None:
             return None
@@ -226,7 +345,27 @@ def input_key(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], 
 def compile_system(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
                    k: Any = None, s: Any = None, max_steps: int = 10, backend: str = "auto",
                    cache: bool = True) -> GeneratedLaw:
-    """DEA + code generation in one call; a cache hit skips both (the fast start)."""
+    """Run the DEA and generate its law in one call; a cache hit skips both (the fast start).
+
+    Parameters
+    ----------
+    f, g, h, x, x0, k, s, max_steps
+        As for :func:`~offboard.dea.algorithm.dynamic_extension`.
+    backend : {"auto", "llvm", "python"}
+        As for :func:`generate_law`.
+    cache : bool
+        Load and store the law on disk (keyed by :func:`input_key`).
+
+    Returns
+    -------
+    GeneratedLaw
+        The compiled law.
+
+    Raises
+    ------
+    ValueError, DEAError
+        As :func:`~offboard.dea.algorithm.dynamic_extension` and :func:`generate_law` raise.
+    """
     if backend == "auto":
         backend = "llvm" if _have_llvm() else "python"
     key = input_key(f, g, h, x, x0, k, s, max_steps, backend) if cache else None

@@ -25,7 +25,19 @@ def _slices(sizes: list[tuple[str, int]]) -> dict[str, slice]:
 
 @dataclass(frozen=True)
 class Layout:
-    """Where each quantity sits in the flat output of a generated law."""
+    """Where each quantity sits in the flat output of a generated law.
+
+    Attributes
+    ----------
+    relative_degree : tuple of int, length m
+        The relative degrees r_i of the extended system.
+    n_state : int
+        Extended state dimension N (the original state and the compensator states).
+    m : int
+        Number of inputs and outputs.
+    n_xi : int
+        Number of compensator states xi.
+    """
 
     relative_degree: tuple[int, ...]
     n_state: int
@@ -51,7 +63,25 @@ class Layout:
 
 @dataclass
 class LawOutput:
-    """One evaluation of the generated law, split by quantity."""
+    """One evaluation of the generated law, split by quantity.
+
+    Attributes
+    ----------
+    lie : ndarray, shape (sum r,)
+        L_f^k h_i, k = 0..r_i - 1, output by output (z-tilde (3.12) without integral states).
+    b : ndarray, shape (m,)
+        L_f^{r_i} h_i (3.13).
+    A : ndarray, shape (m, m)
+        The decoupling matrix (3.13).
+    det : float
+        det A.
+    vbar : ndarray, shape (m,)
+        A^-1 (v_r - b), the inputs of the extended system.
+    u : ndarray, shape (m,)
+        The original inputs.
+    xi_dot : ndarray, shape (n_xi,)
+        The compensator derivatives.
+    """
 
     lie: np.ndarray  # (sum r,)
     b: np.ndarray  # (m,)
@@ -64,7 +94,28 @@ class LawOutput:
 
 @dataclass
 class GeneratedLaw:
-    """A compiled DEA law. Call :meth:`evaluate` (split output) or :meth:`into` (fast path)."""
+    """A compiled DEA law; call :meth:`evaluate` (split output) or :meth:`into` (fast path).
+
+    Built by :func:`offboard.dea.codegen.generate_law`; picklable (the Python backend is
+    recompiled from its source on loading).
+
+    Attributes
+    ----------
+    layout : Layout
+        Where each quantity sits in the flat output.
+    state_names : tuple of str
+        Names of the extended state's entries, in order.
+    backend : str
+        ``"llvm"`` or ``"python"``.
+    key : str
+        The cache key of the law.
+    pivots : tuple of tuple of int
+        The 1-based (i0, j0) of each DEA step.
+    relative_degrees : tuple of tuple of int
+        The relative degrees of the original system and after each step.
+    path : str or None
+        Where the law is cached on disk, if it is.
+    """
 
     layout: Layout
     state_names: tuple[str, ...]
@@ -77,6 +128,7 @@ class GeneratedLaw:
     path: str | None = None
 
     def __post_init__(self) -> None:
+        """Allocate the input buffer and compile a Python-backend law from its source."""
         self._in = np.zeros(self.layout.n_state + self.layout.m)
         if self.backend == "python" and self._source is not None:
             scope: dict[str, Any] = {"math": math}
@@ -84,6 +136,7 @@ class GeneratedLaw:
             self._fn = scope["law"]
 
     def __getstate__(self) -> dict[str, Any]:
+        """Return the picklable state (without the input buffer or a Python-backend function)."""
         state = self.__dict__.copy()
         state.pop("_in", None)
         if self.backend == "python":
@@ -91,19 +144,47 @@ class GeneratedLaw:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore from :meth:`__getstate__`, recompiling a Python-backend law."""
         self.__dict__.update(state)
         self.__post_init__()
 
     def into(self, xbar: np.ndarray, v_r: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Evaluate into a preallocated flat float64 array ``out`` of length ``layout.size``."""
+        """Evaluate the law into a preallocated flat array.
+
+        Parameters
+        ----------
+        xbar : ndarray, shape (N,)
+            Extended state.
+        v_r : ndarray, shape (m,)
+            Desired v_r.
+        out : ndarray, shape (layout.size,)
+            Float64 buffer written in place.
+
+        Returns
+        -------
+        ndarray, shape (layout.size,)
+            ``out``.
+        """
         n = self.layout.n_state
         self._in[:n] = xbar
         self._in[n:] = v_r
         return self.raw(self._in, out)
 
     def raw(self, inputs: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """The fastest call: ``inputs`` = [xbar, v_r] as one contiguous float64 array
-        (n_state + m,), evaluated into ``out`` (``layout.size``,); nothing is checked."""
+        """Evaluate the law by the fastest call; nothing is checked.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (n_state + m,)
+            [xbar, v_r] as one contiguous float64 array.
+        out : ndarray, shape (layout.size,)
+            Float64 buffer written in place.
+
+        Returns
+        -------
+        ndarray, shape (layout.size,)
+            ``out``.
+        """
         if self.backend == "llvm":
             self._fn.unsafe_real(inputs, out)
         else:
@@ -111,7 +192,25 @@ class GeneratedLaw:
         return out
 
     def evaluate(self, xbar: Sequence[float], v_r: Sequence[float] | None = None) -> LawOutput:
-        """Every quantity at the extended state xbar (N,) for the desired v_r (m,), default 0."""
+        """Evaluate every quantity of the law.
+
+        Parameters
+        ----------
+        xbar : sequence of float, shape (N,)
+            Extended state.
+        v_r : sequence of float, shape (m,), optional
+            Desired v_r; default 0.
+
+        Returns
+        -------
+        LawOutput
+            The law's output, split by quantity.
+
+        Raises
+        ------
+        ValueError
+            When ``xbar`` or ``v_r`` has the wrong shape.
+        """
         xbar = np.asarray(xbar, dtype=float)
         if xbar.shape != (self.layout.n_state,):
             raise ValueError(f"xbar must have shape ({self.layout.n_state},), got {xbar.shape}")
@@ -137,6 +236,21 @@ class StepLayout:
     compensator states, s). Outputs: u (m), xi after the step (n_xi), the integrals after the
     step (n_int), det A, and the ``n_monitor`` expressions of the state asked to be evaluated
     with it (e.g. distances to the law's singular points).
+
+    Attributes
+    ----------
+    relative_degree : tuple of int, length m
+        The relative degrees r_i.
+    integral : tuple of bool, length m
+        Which outputs have an error integral.
+    n_state : int
+        Extended state dimension.
+    m : int
+        Number of inputs and outputs.
+    n_xi : int
+        Number of compensator states.
+    n_monitor : int
+        Number of monitor expressions.
     """
 
     relative_degree: tuple[int, ...]
@@ -181,17 +295,40 @@ class StepLayout:
 
 @dataclass
 class TrackingStep:
-    """One compiled step of the tracking loop around a DEA law (thesis 3.12-3.14): errors
-    z-tilde = Lie derivatives - reference, error integrals, v_r = y_d^(r) + K z-tilde, the law's
-    u and xi_dot, and the compensator states after one step of Heun's rule with v_r held."""
+    """One compiled step of the tracking loop around a DEA law (thesis 3.12-3.14).
+
+    Errors z-tilde = Lie derivatives - reference, error integrals, v_r = y_d^(r) + K z-tilde,
+    the law's u and xi_dot, and the compensator states after one step of Heun's rule with v_r
+    held. Built by :func:`offboard.dea.codegen.generate_tracking_step`.
+
+    Attributes
+    ----------
+    layout : StepLayout
+        The step's inputs and outputs.
+    key : str
+        The cache key of the step.
+    """
 
     layout: StepLayout
     key: str
     _fn: Any = field(repr=False)
 
     def raw(self, inputs: Any, out: Any) -> Any:
-        """Evaluate: ``inputs`` as :attr:`StepLayout.inputs`, into ``out``
-        (:attr:`StepLayout.outputs`), both contiguous float64 buffers (``array.array("d")``,
-        the cheapest to call with, or numpy arrays); nothing is checked."""
+        """Evaluate the step; nothing is checked.
+
+        Parameters
+        ----------
+        inputs : array.array or ndarray, shape (layout.inputs["h"].stop,)
+            Contiguous float64 buffer laid out as :attr:`StepLayout.inputs`
+            (``array.array("d")`` is the cheapest to call with).
+        out : array.array or ndarray, shape (layout.n_out,)
+            Contiguous float64 buffer written in place, laid out as
+            :attr:`StepLayout.outputs`.
+
+        Returns
+        -------
+        array.array or ndarray
+            ``out``.
+        """
         self._fn.unsafe_real(inputs, out)
         return out

@@ -1,5 +1,7 @@
-"""Control-affine systems for the DEA: the :class:`System` record, two textbook examples and
-a user's own system loaded from a Python file.
+"""Control-affine systems for the DEA: the record, two textbook examples, a user's own file.
+
+The :class:`System` record, two textbook examples and a user's own system loaded from a Python
+file.
 
 Isidori Ex. 5.4.1 and the underactuated rigid spacecraft are two of the models shipped with the
 thesis' Maple toolbox; each is a regression test of its relative-degree history. The vehicle
@@ -17,7 +19,27 @@ import sympy as sp
 
 @dataclass(frozen=True)
 class System:
-    """A square control-affine system x_dot = f + g u, y = h, with the point x0 for the DEA."""
+    """A square control-affine system x_dot = f + g u, y = h, with the point x0 for the DEA.
+
+    Parameters
+    ----------
+    name : str
+        Short name (as ``sls derive`` takes it).
+    description : str
+        One line.
+    f : sympy.Matrix, shape (n, 1)
+        Drift.
+    g : sympy.Matrix, shape (n, m)
+        Input fields.
+    h : sympy.Matrix, shape (m, 1)
+        Outputs.
+    x : list of sympy.Symbol, length n
+        The states.
+    x0 : dict of sympy.Symbol to float
+        The point of the DEA's decisions.
+    monitors : tuple of sympy.Expr
+        Expressions of the state a generated tracking step evaluates with the law.
+    """
 
     name: str
     description: str
@@ -31,12 +53,36 @@ class System:
 
 
 def states(names: str) -> list[sp.Symbol]:
-    """Real sympy symbols for a space-separated (or ``x1:5`` range) list of state names."""
+    """Make real sympy symbols for a list of state names.
+
+    Parameters
+    ----------
+    names : str
+        Space-separated names, or a range such as ``x1:5``.
+
+    Returns
+    -------
+    list of sympy.Symbol
+        One real symbol per name.
+    """
     return list(sp.symbols(names, real=True))
 
 
 def isidori_5_4_1(lam: float = 1.0) -> System:
-    """Isidori (1995) Example 5.4.1: x2' = x4 + x3 u1, x3' = lam x3 + x4, x4' = u2; y = (x1, x2)."""
+    """Build Isidori (1995) Example 5.4.1.
+
+    x1' = u1, x2' = x4 + x3 u1, x3' = lam x3 + x4, x4' = u2; y = (x1, x2); x0 = 0.
+
+    Parameters
+    ----------
+    lam : float
+        The coefficient lam.
+
+    Returns
+    -------
+    System
+        The example.
+    """
     x = states("x1:5")
     f = sp.Matrix([0, x[3], sp.nsimplify(lam) * x[2] + x[3], 0])
     g = sp.Matrix([[1, 0], [x[2], 0], [0, 0], [0, 1]])
@@ -46,9 +92,20 @@ def isidori_5_4_1(lam: float = 1.0) -> System:
 
 
 def spacecraft(spin: float = 0.5) -> System:
-    """Underactuated rigid spacecraft (two torques), outputs two attitude angles (Aguilar 2005).
+    """Build the underactuated rigid spacecraft (two torques), outputs two attitude angles.
 
-    ``spin`` is the body rate x3 about the unactuated axis at x0.
+    After Aguilar (2005). At the origin the extended decoupling matrix drops rank (singular
+    x0); spinning about the unactuated axis (x3 != 0) the DEA converges.
+
+    Parameters
+    ----------
+    spin : float
+        The body rate x3 about the unactuated axis at x0, rad/s.
+
+    Returns
+    -------
+    System
+        The example, outputs (x5, x6).
     """
     x = states("x1:7")
     x1, x2, x3, x4, x5, _ = x
@@ -72,8 +129,24 @@ def spacecraft(spin: float = 0.5) -> System:
 
 
 def system_from_file(spec: str) -> System:
-    """The :class:`System` returned by ``FUNCTION()`` in a user's ``FILE.py`` (``spec`` is
-    ``FILE.py:FUNCTION``); any problem with the file is one :class:`ValueError` line."""
+    """Load a :class:`System` from a user's Python file.
+
+    Parameters
+    ----------
+    spec : str
+        ``FILE.py:FUNCTION``; ``FUNCTION()`` must return a :class:`System`.
+
+    Returns
+    -------
+    System
+        What ``FUNCTION()`` returned.
+
+    Raises
+    ------
+    ValueError
+        For any problem with the file (missing, failing to load, no such function, a wrong
+        return type), in one line.
+    """
     path, _, func = spec.rpartition(":")
     file = Path(path)
     if not file.is_file():
