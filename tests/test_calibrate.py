@@ -74,6 +74,29 @@ def test_fits_reproduce_measured_thrust(cals, path):
     assert cal.k_u == pytest.approx(T[w == w.max()].mean(), rel=0.04)
 
 
+# docs/mixer.md, "Results on all four shared files": W_min, W_max (µs), K_u (N), R², max
+# residual (N), PX4 PWM_MIN (µs) / THR_MDL_FAC, KM (m)
+DOCUMENTED = {
+    F1520: (883.6, 1810, 4.016, 0.99877, 0.070, 884, 1.00, None),
+    F1520B: (795.0, 1810, 4.189, 0.99930, 0.077, 952, 0.64, None),
+    F1580: (1099.1, 1800, 0.730, 0.99815, 0.021, 1172, 0.77, 0.00756),
+    F1580B: (788.3, 1800, 0.478, 0.99476, 0.017, 1084, 0.23, 0.00795),
+}
+
+
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.stem)
+def test_documented_results(cals, path):
+    """The table of docs/mixer.md, to its printed digits."""
+    cal = cals[path.name]
+    w_min, w_max, k_u, r2, residual, px4_min, fac, km = DOCUMENTED[path]
+    assert cal.pwm_min == pytest.approx(w_min, abs=0.05) and cal.pwm_max == w_max
+    assert cal.k_u == pytest.approx(k_u, abs=5e-4)
+    assert cal.quality.r2 == pytest.approx(r2, abs=5e-6)
+    assert cal.quality.max_residual == pytest.approx(residual, abs=5e-4)
+    assert round(cal.px4_pwm_min) == px4_min and cal.thr_mdl_fac == pytest.approx(fac, abs=5e-3)
+    assert (cal.km is None) if km is None else cal.km == pytest.approx(km, abs=5e-6)
+
+
 def test_torque_fit_uses_magnitude(cals):
     a, b = cals[F1580.name], cals[F1580B.name]
     assert a.torque_sign == -1 and b.torque_sign == 1

@@ -87,7 +87,8 @@ def _random_states(result, rng, count):
     return [result.x0 + rng.uniform(-0.4, 0.4, n) for _ in range(count)]
 
 
-@pytest.mark.parametrize("name", sorted(EXPECTED))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "sls" else n
+                                  for n in sorted(EXPECTED)])  # sympy's sls law: 15 s
 def test_generated_law_equals_sympy(results, name):
     _, result = results[name]
     law = generate_law(result, cache=False)

@@ -72,12 +72,14 @@ def test_calibrate_thrust_stand_bad_file(tmp_path: Path) -> None:
     assert r.stderr.strip().count("\n") == 0 and "no such file" in r.stderr
 
 
+@pytest.mark.slow
 def test_reproduce_thesis_figure(tmp_path: Path) -> None:
     png = tmp_path / "track.png"
     r = run_example("reproduce_thesis_figure.py", "--out", str(png))
     assert r.returncode == 0, r.stderr
-    assert number(r"dea\s*: max \|e\| over the last 5 s ([\d.]+) mm", r.stdout) < 2.0
-    assert number(r"geometric: max \|e\| over the last 5 s ([\d.]+) mm", r.stdout) < 30.0
+    # docs/thesis-reproduction.md, track: 0.63 mm (DEA) and 11 mm (geometric)
+    assert number(r"dea\s*: max \|e\| over the last 5 s ([\d.]+) mm", r.stdout) < 1.0
+    assert number(r"geometric: max \|e\| over the last 5 s ([\d.]+) mm", r.stdout) < 17.0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -117,7 +117,7 @@ def test_simulator_refusing_the_airframe_is_one_line_at_once(tmp_path: Path) -> 
     airframe.write_text(text, "utf-8")
     start = time.monotonic()
     res = _fly(tmp_path, "--airframe", str(airframe), "--no-plots", timeout=60)
-    assert time.monotonic() - start < 15.0
+    assert time.monotonic() - start < 15.0  # the connect timeout: not waited out
     assert res.returncode == 1
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "px4.NO_SUCH_PARAM" in lines[0], res.stderr

@@ -79,7 +79,7 @@ def test_tracks_the_thesis_reference():
     late = run.t >= 12.0
     # measured 2 mm, 11 mm, 1.4 mm: the filtered part of the command derivatives lags
     assert np.all(np.max(err[late, :3], axis=0) < [0.003, 0.013, 0.002])
-    assert np.max(err[late, 3]) < 1e-3  # rad, measured 0.35 mrad
+    assert np.max(err[late, 3]) < 6e-4  # rad, measured 0.31 mrad
     assert np.min(run.u[:, 0]) > 10.0 and not run.degraded.any()
 
 

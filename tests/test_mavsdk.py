@@ -2,7 +2,8 @@
 
 It connects as to PX4 SITL (``udpin://`` on the port the emulator sends to), reads position,
 attitude, armed state and flight mode, arms, starts offboard with ``set_actuator_control``
-(which MAVSDK sends as SET_ACTUATOR_CONTROL_TARGET, group 0, at 20 Hz) and stops it.
+(which MAVSDK sends as SET_ACTUATOR_CONTROL_TARGET, group 0, at 20 Hz) and stops it. The
+emulator runs in real time; its wall-clock timeouts only end a test that would otherwise hang.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from conftest import stop_process
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import System  # noqa: E402
-from mavsdk.offboard import ActuatorControl, ActuatorControlGroup  # noqa: E402
+from mavsdk.offboard import ActuatorControl, ActuatorControlGroup, OffboardError  # noqa: E402
 from mavsdk.telemetry import FlightMode  # noqa: E402
 
 
@@ -28,7 +29,7 @@ def _free_port(kind: int) -> int:
         return s.getsockname()[1]
 
 
-async def _first(aiter, pred=lambda _: True, timeout: float = 10.0):
+async def _first(aiter, pred=lambda _: True, timeout: float = 30.0):
     async def run():
         async for item in aiter:
             if pred(item):
@@ -43,7 +44,7 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
     await drone.connect(system_address=f"udpin://127.0.0.1:{client_port}")
     out: dict[str, object] = {}
     try:
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 15.0)
+        await _first(drone.core.connection_state(), lambda s: s.is_connected, 60.0)
         out["position"] = await _first(drone.telemetry.position())
         out["attitude"] = await _first(drone.telemetry.attitude_euler())
         out["armed_before"] = await _first(drone.telemetry.armed())
@@ -53,8 +54,17 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
         idle = ActuatorControl([ActuatorControlGroup([0.2, 0.2, 0.2, 0.2] + [0.0] * 4),
                                 ActuatorControlGroup([math.nan] * 8)])
         await drone.offboard.set_actuator_control(idle)
-        await asyncio.sleep(1.3)  # PX4's rule: > 2 Hz for about 1 s before OFFBOARD
-        await drone.offboard.start()
+        # PX4's rule: > 2 Hz for about 1 s of the vehicle's clock before OFFBOARD; a busy
+        # machine's emulator may lag the wall clock, so ask again until it accepts
+        await asyncio.sleep(1.3)
+        for attempt in range(40):
+            try:
+                await drone.offboard.start()
+                break
+            except OffboardError:
+                if attempt == 39:
+                    raise
+                await asyncio.sleep(0.5)
         out["mode_offboard"] = await _first(drone.telemetry.flight_mode(),
                                             lambda m: m == FlightMode.OFFBOARD)
         await drone.offboard.stop()
@@ -67,6 +77,7 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
     return out
 
 
+@pytest.mark.slow
 def test_mavsdk_client_reads_arms_and_runs_actuator_offboard() -> None:
     client_port, sim_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
     grpc_port = _free_port(socket.SOCK_STREAM)
@@ -75,7 +86,7 @@ def test_mavsdk_client_reads_arms_and_runs_actuator_offboard() -> None:
          str(sim_port), "--offboard-remote", str(client_port)],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        out = asyncio.run(asyncio.wait_for(_fly(client_port, grpc_port), 60))
+        out = asyncio.run(asyncio.wait_for(_fly(client_port, grpc_port), 240))
         assert proc.poll() is None, "emulator exited"
     finally:
         stop_process(proc)

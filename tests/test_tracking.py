@@ -1,4 +1,9 @@
-"""The DEA tracking controller on the independent plant: thesis Chapter 3, short versions."""
+"""The DEA tracking controller on the independent plant: thesis Chapter 3.
+
+The figures held here are those of docs/thesis-reproduction.md (``sls reproduce all``, 500 Hz):
+errors bounded at about 1.6 times the documented value, settling times, overshoots and margins
+to their printed digits.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +21,8 @@ from offboard.control.trajectory import hold
 from offboard.reproduce import CASES, axis_metrics, case_gains, lti_deviation, simulate
 
 AIRFRAME = load_airframe()
+#: docs/thesis-reproduction.md, stabilize-far: 10 % settling (s) and overshoot of x, y, z
+FAR_SETTLING, FAR_OVERSHOOT = (2.89, 2.89, 2.91), (0.149, 0.148, 0.151)
 
 
 def test_hover_is_the_trim():
@@ -33,47 +40,93 @@ def test_spec_design_meets_spec_on_the_lti_chain():
     assert np.all(d.poles.real < 0)
 
 
+def _sorted_poles(poles: np.ndarray) -> np.ndarray:
+    return np.sort_complex(np.round(poles, 3))
+
+
+def test_designs_are_the_documented_ones():
+    """The poles and offset responses docs/thesis-reproduction.md prints for both designs."""
+    spec = design_channel(7, 3.0, 0.15)
+    np.testing.assert_allclose(
+        _sorted_poles(spec.poles),
+        np.sort_complex([-6.547, -5.590, -4.633, -3.675, -1.355 + 2.357j, -1.355 - 2.357j,
+                         -0.069]), atol=1e-9)
+    yaw = design_channel(2, 3.0, 0.15, integral=False)
+    np.testing.assert_allclose(_sorted_poles(yaw.poles),
+                               np.sort_complex([-0.804 + 1.331j, -0.804 - 1.331j]), atol=1e-9)
+    fast = design_channel(7, 3.0, 0.15, slow_integral=0.3)
+    np.testing.assert_allclose(
+        _sorted_poles(fast.poles),
+        np.sort_complex([-11.980, -9.586, -7.192, -4.798, -2.380 + 0.339j, -2.380 - 0.339j,
+                         -0.721]), atol=1e-9)
+    assert fast.settling == pytest.approx(4.69, abs=0.005)
+    assert fast.overshoot == pytest.approx(0.35, abs=0.005)
+
+
+def _last_5_s(log: np.ndarray) -> np.ndarray:
+    return log[log[:, 0] >= log[-1, 0] - 5.0]
+
+
 @pytest.fixture(scope="module")
 def far():
-    return simulate("dea", CASES["stabilize-far"], AIRFRAME, rate_hz=500.0, duration=8.0)
+    return simulate("dea", CASES["stabilize-far"], AIRFRAME, rate_hz=500.0)  # 20 s
 
 
 def test_stabilize_far_meets_the_spec(far):
     log, margins = far
-    for settle, overshoot in axis_metrics(log):
-        assert settle <= 3.3
-        assert 0.10 <= overshoot <= 0.20
+    for (settle, overshoot), doc_settle, doc_overshoot in zip(axis_metrics(log), FAR_SETTLING,
+                                                              FAR_OVERSHOOT):
+        assert settle == pytest.approx(doc_settle, abs=0.01)
+        assert overshoot == pytest.approx(doc_overshoot, abs=0.001)
     assert log[:, -1].sum() == 0  # never degraded
-    assert margins["min_thrust"] > 1.0 and margins["min_g_minus_xi1"] > 1.0
+    # the slow integral mode: 126 mm still to go over the last 5 s
+    assert np.max(np.abs(_last_5_s(log)[:, 13:16])) == pytest.approx(0.126, abs=0.001)
+    # singular points (3.18), the far case being the tightest
+    assert margins["min_thrust"] == pytest.approx(5.2, abs=0.05)
+    assert margins["min_g_minus_xi1"] == pytest.approx(4.7, abs=0.05)
+    for name, doc in (("min_cos_theta", 0.83), ("min_cos_beta", 0.84), ("min_cos_phi", 0.87),
+                      ("min_cable_thrust", 0.59)):
+        assert margins[name] == pytest.approx(doc, abs=0.005), name
 
 
 def test_error_follows_the_designed_lti_loop(far):
+    """The only difference is the discrete-time implementation: 6.3 mm at 500 Hz, half of it
+    when the rate doubles."""
     log, _ = far
-    # within 0.5 % of the 4 m offset: the only difference is the discrete-time implementation
-    assert lti_deviation(log, case_gains(CASES["stabilize-far"]), (3.0, 3.0, 4.0)) < 0.02
+    gains = case_gains(CASES["stabilize-far"])
+    at_500 = lti_deviation(log, gains, (3.0, 3.0, 4.0))
+    assert at_500 < 0.01
+    fine, _ = simulate("dea", CASES["stabilize-far"], AIRFRAME, rate_hz=1000.0, duration=8.0)
+    assert lti_deviation(fine, gains, (3.0, 3.0, 4.0)) / at_500 == pytest.approx(0.5, abs=0.05)
 
 
 def test_stabilize_near_has_the_smaller_transient(far):
-    near, _ = simulate("dea", CASES["stabilize-near"], AIRFRAME, rate_hz=500.0, duration=8.0)
+    near, _ = simulate("dea", CASES["stabilize-near"], AIRFRAME, rate_hz=500.0)  # 20 s
     far_log, _ = far
     assert np.max(np.abs(near[:, 13:16])) < np.max(np.abs(far_log[:, 13:16]))
     # exponential stability: the same error shape scaled by the initial offset
     np.testing.assert_allclose(near[:, 13] / 1.0, far_log[:, 13] / 3.0, atol=0.01)
+    for (settle, overshoot), doc_overshoot in zip(axis_metrics(near), (0.150, 0.150, 0.151)):
+        assert settle == pytest.approx(2.90, abs=0.01)
+        assert overshoot == pytest.approx(doc_overshoot, abs=0.001)
+    assert lti_deviation(near, case_gains(CASES["stabilize-near"]), (1.0, 1.0, 2.0)) < 0.005
+    assert np.max(np.abs(_last_5_s(near)[:, 13:16])) == pytest.approx(0.063, abs=0.001)
 
 
 def test_disturbance_is_rejected_with_tilted_vehicle():
-    log, _ = simulate("dea", CASES["disturbance"], AIRFRAME, rate_hz=500.0, duration=25.0)
-    tail = log[:, 0] > 20.0
-    assert np.max(np.abs(log[tail, 13:16])) < 2e-3
-    assert np.max(np.abs(log[-1, 4:6])) < 1e-4  # alpha, beta -> 0
-    assert abs(log[-1, 6]) > 0.05 and abs(log[-1, 7]) > 0.03  # phi, theta hold the wind
+    log, _ = simulate("dea", CASES["disturbance"], AIRFRAME, rate_hz=500.0)  # 40 s
+    assert np.max(np.abs(_last_5_s(log)[:, 13:16])) < 1e-9  # rounding: measured 2e-11 m
+    assert np.max(np.abs(log[-1, 4:6])) < 1e-13  # alpha, beta -> 0 (rounding)
+    # phi, theta hold the wind
+    assert (log[-1, 6], log[-1, 7]) == pytest.approx((0.0875, 0.0585), abs=5e-4)
 
 
 def test_tracking_converges():
-    log, margins = simulate("dea", CASES["track"], AIRFRAME, rate_hz=500.0, duration=25.0)
-    tail = log[:, 0] > 20.0
-    assert np.max(np.abs(log[tail, 13:16])) < 0.01
-    assert log[:, -1].sum() == 0 and margins["min_thrust"] > 5.0
+    log, margins = simulate("dea", CASES["track"], AIRFRAME, rate_hz=500.0)  # 40 s
+    tail = _last_5_s(log)
+    assert np.max(np.abs(tail[:, 13:16])) < 1e-3  # documented 0.63 mm
+    assert np.max(np.abs(tail[:, 16])) < 1.5e-5  # yaw, documented 9e-6 rad
+    assert log[:, -1].sum() == 0 and margins["min_thrust"] == pytest.approx(14.6, abs=0.05)
 
 
 def test_compiled_step_matches_the_python_step():

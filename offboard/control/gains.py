@@ -10,6 +10,7 @@ that response meets it, rather than by second-order dominant-pair formulas.
 from __future__ import annotations
 
 import hashlib
+import inspect
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.control.interface import step_metrics
 
 MAX_POLE = 12.0  # rad/s, the fastest pole the spec search may place
+# the modules whose code decides a design: a cached design is keyed on their source
+_DESIGN_SOURCES = (__file__, inspect.getsourcefile(step_metrics))
 
 
 def chain_matrices(order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -36,16 +39,48 @@ def gains_from_poles(poles: np.ndarray) -> np.ndarray:
 
 
 def offset_response(K: np.ndarray, t: np.ndarray, integral: bool = True) -> np.ndarray:
-    """e(t)/e0 of the closed chain from an offset at rest (integral state, if any, at 0)."""
-    order = K.size
-    A, B = chain_matrices(order)
-    z0 = np.zeros(order)
-    z0[1 if integral else 0] = 1.0
+    """e(t)/e0 of the closed chain from an offset at rest (integral state, if any, at 0).
+
+    The state is carried from sample to sample by the closed loop's transition matrix
+    exp(A_cl dt) (``scipy.linalg.expm``), which holds for any poles, repeated ones included.
+
+    Parameters
+    ----------
+    K : numpy.ndarray
+        Row gains (order,) of the chain, e^(r) = K z.
+    t : numpy.ndarray
+        Non-decreasing sample times (N,), s.
+    integral : bool
+        Whether z[0] is the integral of e (the offset then starts in z[1]).
+
+    Returns
+    -------
+    numpy.ndarray
+        e(t)/e0 at the sample times (N,).
+    """
+    from scipy.linalg import expm  # not at import: the cached law starts without scipy
+
+    K = np.asarray(K, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or np.any(np.diff(t) < 0.0):
+        raise ValueError("offset_response: t must be a 1-D array of non-decreasing times")
+    A, B = chain_matrices(K.size)
     Acl = A + B @ K[None, :]
-    w, V = np.linalg.eig(Acl)
-    c = np.linalg.solve(V, z0)
     idx = 1 if integral else 0
-    return np.real((V[idx] * c) @ np.exp(np.outer(w, t)))
+    out = np.empty(t.size)
+    if t.size == 0:
+        return out
+    z = expm(Acl * t[0])[:, idx]  # from the unit offset in z[idx]
+    out[0] = z[idx]
+    steps = np.diff(t)
+    if steps.size and np.allclose(steps, steps[0], rtol=1e-9, atol=0.0):
+        transitions = [expm(Acl * steps[0])] * steps.size  # evenly spaced: one matrix
+    else:
+        transitions = [expm(Acl * dt) for dt in steps]
+    for k, phi in enumerate(transitions, start=1):
+        z = phi @ z
+        out[k] = z[idx]
+    return out
 
 
 @dataclass(frozen=True)
@@ -72,12 +107,31 @@ def design_channel(order: int, settling: float = 3.0, overshoot: float = 0.15,
                    integral: bool = True, slow_integral: float | None = None) -> ChannelDesign:
     """Place the poles of one chain so its offset response meets (settling, overshoot).
 
-    ``slow_integral`` fixes the slowest real pole as a fraction of the pair's natural
-    frequency (a slow integral mode lowers overshoot); None lets the search choose it.
-    The search takes seconds, so designs are cached on disk.
+    The search takes seconds, so designs are cached on disk, keyed on the arguments and on the
+    source of the modules that decide a design (this one and that of ``step_metrics``).
+
+    Parameters
+    ----------
+    order : int
+        States of the chain (7 for a position channel with its integral, 2 for yaw).
+    settling : float
+        10 % settling time of the offset response, s.
+    overshoot : float
+        Overshoot of the offset response, a fraction of the offset.
+    integral : bool
+        Whether the chain's first state is the integral of the error.
+    slow_integral : float or None
+        The slowest real pole as a fraction of the pair's natural frequency (a slow integral
+        mode lowers overshoot); None lets the search choose it.
+
+    Returns
+    -------
+    ChannelDesign
+        Gains K (order,), closed-loop poles (order,) and the achieved settling and overshoot.
     """
     args = (order, float(settling), float(overshoot), bool(integral), slow_integral)
-    key = hashlib.sha256((Path(__file__).read_text() + repr(args)).encode()).hexdigest()[:16]
+    sources = "".join(Path(f).read_text() for f in _DESIGN_SOURCES)
+    key = hashlib.sha256((sources + repr(args)).encode()).hexdigest()[:16]
     path = cache_dir() / f"gains-{key}.pkl"
     design = load_pickle(path)
     if not isinstance(design, ChannelDesign):
