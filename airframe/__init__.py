@@ -3,7 +3,9 @@
 Both sides read the same file: the controller (``offboard``) takes masses, inertia and cable
 length for its model; the simulator (``sim_bridge``) takes all of it; the mixer takes the rotor
 geometry and constants. Everything is validated on load and a bad value raises
-:class:`AirframeError` naming the field.
+:class:`AirframeError` naming the field. A file must give every key the physics needs
+(:data:`REQUIRED`); only keys whose default means "absent" or is a physical constant
+(:data:`OPTIONAL`) may be left out, and :attr:`Airframe.defaulted` lists those that were.
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ class Airframe:
     # PX4 parameter defaults of this airframe, as a PX4 airframe file's ``param set-default``
     # lines (the simulator's autopilot checks the names): (name, value) pairs
     px4_params: tuple[tuple[str, float], ...] = ()
+    # keys ("section.key", "name") the data left out, which took the defaults above
+    defaulted: tuple[str, ...] = ()
 
 
 # (section, key) -> (target, attribute, kind); kind: "pos" > 0, "nonneg" >= 0, "vec3pos", "str"
@@ -85,6 +89,14 @@ _SCHEMA: dict[tuple[str, str], tuple[str, str, str]] = {
     ("rotors", "pwm_max"): ("rotors", "pwm_max", "pos"),
     ("rotors", "time_constant"): ("rotors", "time_constant", "nonneg"),
 }
+
+
+# Keys an airframe file may leave out: their defaults mean "none" (drag, motor lag) or are a
+# physical constant (gravity 9.81 m/s²). rotors.arm_angle_deg may be left out only with the "+"
+# configuration, which ignores it; every other key of _SCHEMA is REQUIRED.
+OPTIONAL: frozenset[str] = frozenset({
+    "vehicle.linear_drag", "load.linear_drag", "environment.gravity", "rotors.time_constant"})
+REQUIRED: tuple[str, ...] = tuple(f"{s}.{k}" for s, k in _SCHEMA if f"{s}.{k}" not in OPTIONAL)
 
 
 def _number(name: str, value: Any) -> float:
@@ -121,10 +133,34 @@ def _check(name: str, kind: str, value: Any) -> Any:
     return v
 
 
-def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe:
-    """Build and validate an :class:`Airframe` from parsed TOML data (unknown keys are errors)."""
+def airframe_from_dict(data: dict[str, Any], source: str = "<dict>",
+                       strict: bool = False) -> Airframe:
+    """Build and validate an :class:`Airframe` from parsed TOML data (unknown keys are errors).
+
+    Parameters
+    ----------
+    data : dict
+        Sections ``vehicle``, ``load``, ``environment``, ``rotors``, ``px4`` and ``name``, as
+        ``tomllib`` gives them.
+    source : str
+        Where the data comes from, for the missing-keys message.
+    strict : bool
+        Refuse data that leaves out a key of :data:`REQUIRED` (as a file must not); otherwise
+        every key may default (data built in code).
+
+    Returns
+    -------
+    Airframe
+        With ``defaulted`` listing the keys left out.
+
+    Raises
+    ------
+    AirframeError
+        One line naming the bad field, or the source and the missing keys.
+    """
     body: dict[str, Any] = {}
     rotors: dict[str, Any] = {}
+    given: set[str] = set()
     name = data.get("name", "unnamed")
     if not isinstance(name, str):
         raise AirframeError(f"name: expected a string, got {name!r}")
@@ -148,12 +184,22 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Airframe
                 raise AirframeError(f"{section}.{key}: unknown key (known: {', '.join(known)})")
             target, attr, kind = spec
             (body if target == "body" else rotors)[attr] = _check(f"{section}.{key}", kind, value)
+            given.add(f"{section}.{key}")
     r = Rotors(**rotors)
+    left_out = [f"{s}.{k}" for s, k in _SCHEMA if f"{s}.{k}" not in given]
+    if strict:
+        required = set(REQUIRED) - ({"rotors.arm_angle_deg"} if r.configuration == "+" else set())
+        missing = [k for k in left_out if k in required]
+        if missing:
+            raise AirframeError(
+                f"{source}: missing {', '.join(missing)} (an airframe file may leave out only "
+                f"{', '.join(sorted(OPTIONAL))} and, for \"+\", rotors.arm_angle_deg)")
     if r.pwm_max <= r.pwm_min:
         raise AirframeError(
             f"rotors.pwm_max: must exceed rotors.pwm_min ({r.pwm_min}), got {r.pwm_max}")
+    defaulted = tuple(left_out) + (() if "name" in data else ("name",))
     return Airframe(name=name, body=Body(**body), rotors=r, source=source,
-                    px4_params=px4_params)
+                    px4_params=px4_params, defaulted=defaulted)
 
 
 def _px4_params(table: dict[str, Any]) -> tuple[tuple[str, float], ...]:
@@ -168,7 +214,24 @@ def _px4_params(table: dict[str, Any]) -> tuple[tuple[str, float], ...]:
 
 
 def load_airframe(path: str | Path | None = None) -> Airframe:
-    """Read and validate an airframe TOML file; ``None`` gives the packaged default (Table 3.1)."""
+    """Read and validate an airframe TOML file (UTF-8; every key of :data:`REQUIRED` given).
+
+    Parameters
+    ----------
+    path : str, Path or None
+        The file; ``None`` gives the packaged default (thesis Table 3.1).
+
+    Returns
+    -------
+    Airframe
+        ``source`` is the path; ``defaulted`` lists the optional keys the file left out.
+
+    Raises
+    ------
+    AirframeError
+        One line: unreadable or non-UTF-8 file, invalid TOML (with the file), a bad field, or
+        the file and the required keys it lacks.
+    """
     if path is None:
         text = resources.files("airframe.files").joinpath(DEFAULT_AIRFRAME).read_text("utf-8")
         source = f"<packaged {DEFAULT_AIRFRAME}>"
@@ -178,9 +241,12 @@ def load_airframe(path: str | Path | None = None) -> Airframe:
             text = p.read_text("utf-8")
         except OSError as exc:
             raise AirframeError(f"{p}: cannot read airframe file ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            raise AirframeError(f"{p}: not UTF-8 text (byte {exc.start}); an airframe file is "
+                                "TOML in UTF-8") from None
         source = str(p)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise AirframeError(f"{source}: not valid TOML ({exc})") from None
-    return airframe_from_dict(data, source=source)
+    return airframe_from_dict(data, source=source, strict=True)

@@ -1,4 +1,5 @@
-"""Cross-configuration mixer (thesis eq. 2.4), airframe files and the mixer calibration tool."""
+"""Cross-configuration mixer (thesis eq. 2.4) with desaturation, PWM scaling, and the thrust-stand
+calibration tool."""
 
 from airframe import Airframe, AirframeError, Body, Rotors, load_airframe
 from mixer.mixer import (

@@ -14,6 +14,7 @@ import csv
 import io
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,6 +73,13 @@ def _column_kind(header: str, source: str) -> tuple[str, float] | None:
     return None
 
 
+# Plausible magnitudes: an ESC command is a pulse of at most a few ms; the largest stands measure
+# about 1.5 kN and 100 N·m. Beyond these a value is a corrupt cell, and it would overflow the fits.
+PWM_RANGE_US = (0.0, 10_000.0)
+THRUST_LIMIT_N = 1e5
+TORQUE_LIMIT_NM = 1e4
+
+
 def _number(cell: str, where: str) -> float:
     try:
         v = float(cell)
@@ -82,70 +90,204 @@ def _number(cell: str, where: str) -> float:
     return v
 
 
-def parse_stand_csv(text: str, source: str) -> StandData:
-    """Parse an RCbenchmark/Tyto export or a plain ``pwm_us,thrust_N[,torque_Nm]`` CSV."""
-    rows = [r for r in csv.reader(io.StringIO(text.lstrip("\ufeff"))) if any(c.strip() for c in r)]
-    if not rows:
-        raise CalibrationError(f"{source}: empty file")
-    cols: dict[str, tuple[int, float, str]] = {}
-    for i, header in enumerate(rows[0]):
-        kind = _column_kind(header, source)
-        if kind is None:
-            continue
-        if kind[0] in cols:
-            raise CalibrationError(f"{source}: more than one {kind[0]} column "
-                                   f"({cols[kind[0]][2]!r}, {header.strip()!r})")
-        cols[kind[0]] = (i, kind[1], header.strip())
-    for need, expect in (("pwm", "'ESC signal (µs)' or 'pwm_us'"),
-                         ("thrust", "'Thrust (gf|kgf|N)' or 'thrust_N'")):
-        if need not in cols:
-            found = ", ".join(repr(h.strip()) for h in rows[0] if h.strip()) or "none"
-            raise CalibrationError(f"{source}: no {need} column (expected {expect}; "
-                                   f"found {found})")
-    pwm, thrust, torque = [], [], []
-    for lineno, row in enumerate(rows[1:], start=2):
-        cell = {k: (row[i] if i < len(row) else "") for k, (i, _, _) in cols.items()}
-        if not cell["pwm"].strip() or not cell["thrust"].strip():
-            continue
-        vals = {k: _number(c, f"{source}: line {lineno}, column {cols[k][2]!r}")
-                for k, c in cell.items() if c.strip()}
-        pwm.append(vals["pwm"])
-        thrust.append(vals["thrust"] * cols["thrust"][1])
-        torque.append(vals.get("torque", math.nan))
+def _check_range(values: np.ndarray, lo: float, hi: float, unit: str, lines: np.ndarray,
+                 source: str, column: str) -> None:
+    """Refuse the first of ``values`` (SI, shape (n,)) outside [lo, hi], naming its line."""
+    bad = np.flatnonzero((values < lo) | (values > hi))
+    if bad.size:
+        i = int(bad[0])
+        raise CalibrationError(f"{source}: line {int(lines[i])}, {column}: {values[i]:g} {unit} "
+                               f"is outside the plausible range {lo:g} to {hi:g} {unit}")
+
+
+def _parse(lines: Iterable[str], source: str) -> StandData:
+    """Read CSV ``lines`` (header first; blank rows skipped) one row at a time."""
+    reader = csv.reader(lines)
+    isfinite = math.isfinite
+    try:
+        header = next((r for r in reader if any(c.strip() for c in r)), None)
+        if header is None:
+            raise CalibrationError(f"{source}: empty file")
+        header[0] = header[0].lstrip("\ufeff")
+        cols: dict[str, tuple[int, float, str]] = {}
+        for i, name in enumerate(header):
+            kind = _column_kind(name, source)
+            if kind is None:
+                continue
+            if kind[0] in cols:
+                raise CalibrationError(f"{source}: more than one {kind[0]} column "
+                                       f"({cols[kind[0]][2]!r}, {name.strip()!r})")
+            cols[kind[0]] = (i, kind[1], name.strip())
+        for need, expect in (("pwm", "'ESC signal (µs)' or 'pwm_us'"),
+                             ("thrust", "'Thrust (gf|kgf|N)' or 'thrust_N'")):
+            if need not in cols:
+                found = ", ".join(repr(h.strip()) for h in header if h.strip()) or "none"
+                raise CalibrationError(f"{source}: no {need} column (expected {expect}; "
+                                       f"found {found})")
+        ip, it = cols["pwm"][0], cols["thrust"][0]
+        iq = cols["torque"][0] if "torque" in cols else None
+        where = {k: f"column {name!r}" for k, (_, _, name) in cols.items()}
+        pwm: list[float] = []
+        thrust: list[float] = []
+        torque: list[float] = []
+        lineno: list[int] = []
+        for row in reader:
+            n = len(row)
+            cp = row[ip].strip() if ip < n else ""
+            ct = row[it].strip() if it < n else ""
+            if not cp or not ct:
+                continue
+            cq = row[iq].strip() if iq is not None and iq < n else ""
+            try:
+                vp, vt, vq = float(cp), float(ct), (float(cq) if cq else 0.0)
+                ok = isfinite(vp) and isfinite(vt) and isfinite(vq)
+            except ValueError:
+                ok = False
+            if not ok:  # say which cell, in column order of the checks
+                at = f"{source}: line {reader.line_num}"
+                _number(cp, f"{at}, {where['pwm']}")
+                _number(ct, f"{at}, {where['thrust']}")
+                if cq:
+                    _number(cq, f"{at}, {where['torque']}")
+            pwm.append(vp)
+            thrust.append(vt)
+            torque.append(vq if cq else math.nan)
+            lineno.append(reader.line_num)
+    except csv.Error as exc:
+        raise CalibrationError(f"{source}: line {reader.line_num}: not readable as CSV "
+                               f"({exc})") from None
     if len(pwm) < MIN_POINTS:
         raise CalibrationError(f"{source}: only {len(pwm)} usable rows (need at least "
                                f"{MIN_POINTS} with both ESC signal and thrust)")
-    order = np.argsort(pwm, kind="stable")
-    tq = np.asarray(torque)[order]
-    return StandData(source, np.asarray(pwm)[order], np.asarray(thrust)[order],
-                     tq if np.isfinite(tq).any() else None)
+    lines_a = np.asarray(lineno)
+    w = np.asarray(pwm)
+    T = np.asarray(thrust) * cols["thrust"][1]
+    tq = np.asarray(torque)
+    _check_range(w, *PWM_RANGE_US, "µs", lines_a, source, where["pwm"])
+    _check_range(T, -THRUST_LIMIT_N, THRUST_LIMIT_N, "N", lines_a, source, where["thrust"])
+    if iq is not None:
+        _check_range(np.nan_to_num(tq), -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM, "N·m", lines_a,
+                     source, where["torque"])
+    order = np.argsort(w, kind="stable")
+    tq = tq[order]
+    return StandData(source, w[order], T[order], tq if np.isfinite(tq).any() else None)
+
+
+def parse_stand_csv(text: str, source: str) -> StandData:
+    """Parse an RCbenchmark/Tyto export or a plain ``pwm_us,thrust_N[,torque_Nm]`` CSV.
+
+    Parameters
+    ----------
+    text : str
+        The whole file, decoded (a leading byte-order mark is ignored).
+    source : str
+        Name used in error messages and in the result.
+
+    Returns
+    -------
+    StandData
+        The usable rows, sorted by command. Time and memory are linear in the file size.
+
+    Raises
+    ------
+    CalibrationError
+        One line naming the file and, for a bad cell, its line and column.
+    """
+    return _parse(io.StringIO(text.lstrip("\ufeff")), source)
 
 
 def read_stand_csv(path: str | Path) -> StandData:
-    """Read one stand file (UTF-8, with or without BOM); errors are :class:`CalibrationError`."""
+    """Read one stand file (UTF-8, with or without BOM) row by row.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+
+    Returns
+    -------
+    StandData
+        As :func:`parse_stand_csv`; ``source`` is the file name.
+
+    Raises
+    ------
+    CalibrationError
+        Missing, unreadable or non-UTF-8 file, or bad content (one line).
+    """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open(encoding="utf-8-sig", newline="") as f:
+            return _parse(f, p.name)
     except FileNotFoundError:
         raise CalibrationError(f"{p}: no such file") from None
     except UnicodeDecodeError:
         raise CalibrationError(f"{p}: not UTF-8 text (expected a CSV export)") from None
     except OSError as exc:
         raise CalibrationError(f"{p}: cannot read ({exc.strerror})") from None
-    return parse_stand_csv(text, p.name)
 
 
-def _fit_parabola(w: np.ndarray, thrust: np.ndarray) -> tuple[float, float]:
-    """(W0, a) with T ≈ (a·max(W − W0, 0))², least squares in thrust."""
+@dataclass(frozen=True)
+class _PerCommand:
+    """Points reduced to their distinct commands.
+
+    Least squares over the points equals least squares over the per-command means weighted by
+    the counts, up to the constant within-command scatter, so every fit costs the number of
+    distinct commands (a stepped run: its steps), not the number of rows.
+
+    Attributes
+    ----------
+    w : ndarray, shape (m,)
+        Distinct commands, ascending, µs.
+    count : ndarray of int, shape (m,)
+        Points per command.
+    total : ndarray, shape (m,)
+        Sum of their thrust, N.
+    scatter : ndarray, shape (m,)
+        Sum of squared deviations of their thrust from the command's mean, N².
+    """
+
+    w: np.ndarray
+    count: np.ndarray
+    total: np.ndarray
+    scatter: np.ndarray
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Mean thrust per command, N, shape (m,)."""
+        return self.total / self.count
+
+    def below(self, k: int) -> _PerCommand:
+        """The ``k`` lowest commands."""
+        return _PerCommand(self.w[:k], self.count[:k], self.total[:k], self.scatter[:k])
+
+    def rms(self, model: np.ndarray) -> float:
+        """Root mean square residual over the points of ``model`` (N, shape (m,)), N."""
+        sq = np.sum(self.count * (model - self.mean) ** 2) + np.sum(self.scatter)
+        return float(np.sqrt(sq / np.sum(self.count)))
+
+
+def _per_command(w: np.ndarray, thrust: np.ndarray) -> _PerCommand:
+    """Reduce points (commands µs, thrust N, shape (n,), any order) in O(n log n)."""
+    cmds, inverse, count = np.unique(w, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    total = np.bincount(inverse, weights=thrust, minlength=len(cmds))
+    dev = thrust - (total / count)[inverse]
+    return _PerCommand(cmds, count, total, np.bincount(inverse, weights=dev * dev,
+                                                       minlength=len(cmds)))
+
+
+def _fit_parabola(pc: _PerCommand) -> tuple[float, float]:
+    """(W0, a) with T ≈ (a·max(W − W0, 0))², least squares in thrust over the points."""
+    w, thrust, sw = pc.w, pc.mean, np.sqrt(pc.count)
     pos = thrust > 0.05 * thrust.max()
-    if pos.sum() >= 2 and np.ptp(w[pos]) > 0:
-        a0, b0 = np.polyfit(w[pos], np.sqrt(thrust[pos]), 1)
+    if pos.sum() >= 2:
+        a0, b0 = np.polyfit(w[pos], np.sqrt(thrust[pos]), 1, w=sw[pos])
     else:
         a0, b0 = 0.0, 0.0
     if a0 <= 0:
         raise CalibrationError("thrust does not increase with the ESC signal")
     x0 = [-b0 / a0, a0]
-    sol = least_squares(lambda p: (p[1] * np.maximum(w - p[0], 0.0)) ** 2 - thrust, x0,
+    sol = least_squares(lambda p: sw * ((p[1] * np.maximum(w - p[0], 0.0)) ** 2 - thrust), x0,
                         x_scale=[max(np.ptp(w), 1.0), a0])
     return float(sol.x[0]), float(sol.x[1])
 
@@ -160,42 +302,103 @@ class Exclusion:
     detail: str
 
 
+MAX_LEVELS = 100
+
+
+@dataclass(frozen=True)
+class _Levels:
+    """A run's distinct commands in at most :data:`MAX_LEVELS` levels of consecutive commands.
+
+    A stepped run has one level per step; a continuous ramp (a distinct command per row) has
+    groups of equal numbers of commands, the top group full.
+
+    Attributes
+    ----------
+    commands : ndarray, shape (m,)
+        Distinct commands, ascending, µs.
+    first, last : ndarray of int, shape (k,)
+        Index into ``commands`` of each level's lowest and highest command, levels ascending.
+    mean : ndarray, shape (k,)
+        Mean thrust over all points of each level, N.
+    """
+
+    commands: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    mean: np.ndarray
+
+    def span(self, i: int) -> str:
+        """Level ``i``'s commands as text: ``1840`` or ``1840-1860`` (µs)."""
+        lo, hi = self.commands[self.first[i]], self.commands[self.last[i]]
+        return f"{lo:g}" if lo == hi else f"{lo:g}-{hi:g}"
+
+
+def _levels(pc: _PerCommand) -> _Levels:
+    """Group the distinct commands of ``pc`` into levels, counted from the top."""
+    m = len(pc.w)
+    size = -(-m // MAX_LEVELS)
+    k = -(-m // size)
+    last = m - 1 - size * np.arange(k - 1, -1, -1)
+    first = np.maximum(last - size + 1, 0)
+    mean = np.add.reduceat(pc.total, first) / np.add.reduceat(pc.count, first)
+    return _Levels(pc.w, first, last, mean)
+
+
 def top_of_range(data: StandData) -> tuple[np.ndarray, list[Exclusion]]:
     """Mask (n,) of usable points and what was excluded at the top of the range.
 
-    Fall-off: commands above the one with the highest thrust (thrust falling with more command
-    is an ESC/battery limit, not the rotor curve). Plateau: then, while the top command's thrust
-    falls short of the parabola fitted to the points below it by more than max(3·rms, 2 %),
-    that command is dropped too.
+    On command levels (each distinct command of a stepped run; at most :data:`MAX_LEVELS`
+    groups of consecutive commands of a ramp): fall-off, levels above the one with the highest
+    mean thrust (thrust falling with more command is an ESC/battery limit, not the rotor
+    curve); plateau, then, while the top level's thrust falls short of the parabola fitted to
+    the points below it by more than max(3·rms, 2 %), that level is dropped too. Time is
+    O(n log n) in the points plus at most :data:`MAX_LEVELS` fits over the distinct commands.
+
+    Parameters
+    ----------
+    data : StandData
+        One run.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (n,)
+        Points kept.
+    exclusions : list of Exclusion
+        Fall-off and plateau, where found.
     """
-    w, T = data.pwm_us, data.thrust_n
-    levels = np.unique(w)
-    mean = np.array([T[w == lv].mean() for lv in levels])
+    w = data.pwm_us
+    pc = _per_command(w, data.thrust_n)
+    lv = _levels(pc)
+    cmd, mean = lv.commands, lv.mean
     peak = int(np.argmax(mean))
     out: list[Exclusion] = []
-    if peak < len(levels) - 1:
-        gone = levels[peak + 1:]
-        out.append(Exclusion(data.source, tuple(gone), "fall-off",
-                             f"thrust falls from {mean[peak]:.3f} N at {levels[peak]:g} µs to "
-                             f"{mean[-1]:.3f} N at {levels[-1]:g} µs"))
+    if peak < len(mean) - 1:
+        out.append(Exclusion(data.source, tuple(cmd[lv.last[peak] + 1:]), "fall-off",
+                             f"thrust falls from {mean[peak]:.3f} N at {lv.span(peak)} µs to "
+                             f"{mean[-1]:.3f} N at {lv.span(len(mean) - 1)} µs"))
     top = peak
     plateau: list[str] = []
     while top >= MIN_POINTS:
-        below = w < levels[top]
-        w0, a = _fit_parabola(w[below], T[below])
-        rms = float(np.sqrt(np.mean(((a * np.maximum(w[below] - w0, 0)) ** 2 - T[below]) ** 2)))
-        expected = (a * max(levels[top] - w0, 0.0)) ** 2
+        below = pc.below(int(lv.first[top]))
+        w0, a = _fit_parabola(below)
+        rms = below.rms((a * np.maximum(below.w - w0, 0.0)) ** 2)
+        level = cmd[lv.first[top]:lv.last[top] + 1]
+        expected = float(np.mean((a * np.maximum(level - w0, 0.0)) ** 2))
         if mean[top] >= expected - max(3.0 * rms, 0.02 * expected):
             break
-        plateau.append(f"{levels[top]:g} µs {mean[top]:.3f} N vs {expected:.3f} N expected")
+        plateau.append(f"{lv.span(top)} µs {mean[top]:.3f} N vs {expected:.3f} N expected")
         top -= 1
     if plateau:
-        out.append(Exclusion(data.source, tuple(levels[top + 1:peak + 1]), "plateau",
-                             "; ".join(reversed(plateau))))
-    mask = w <= levels[top]
+        parts = plateau[::-1]
+        if len(parts) > 3:
+            parts = [parts[0], f"... {len(parts) - 2} more levels", parts[-1]]
+        out.append(Exclusion(data.source, tuple(cmd[lv.last[top] + 1:lv.last[peak] + 1]),
+                             "plateau", "; ".join(parts)))
+    top_cmd = cmd[lv.last[top]]
+    mask = w <= top_cmd
     if mask.sum() < MIN_POINTS:
         raise CalibrationError(f"{data.source}: only {int(mask.sum())} point(s) up to the top of "
-                               f"the usable range at {levels[top]:g} µs (need at least "
+                               f"the usable range at {top_cmd:g} µs (need at least "
                                f"{MIN_POINTS}; thrust must rise with the command)")
     return mask, out
 
@@ -259,20 +462,21 @@ def _px4_model(w: np.ndarray, w0: float, wmax: float, ct: float, f: float) -> np
     return ct * (f * x * x + (1.0 - f) * x)
 
 
-def _fit_px4(w: np.ndarray, T: np.ndarray, wmax: float, w0_guess: float, ct_guess: float,
+def _fit_px4(pc: _PerCommand, wmax: float, w0_guess: float, ct_guess: float,
              w0_fixed: float | None) -> tuple[float, float, float]:
-    """(PWM_MIN, CT, THR_MDL_FAC) by least squares, f ∈ [0, 1]; a few starts (one of them the
-    pure parabola, f = 1), best kept."""
+    """(PWM_MIN, CT, THR_MDL_FAC) by least squares over the points, f ∈ [0, 1]; a few starts
+    (one of them the pure parabola, f = 1), best kept."""
+    w, T, sw = pc.w, pc.mean, np.sqrt(pc.count)
     best = None
     for f0 in (0.2, 0.5, 0.8, 1.0):
         if w0_fixed is None:
             def res(p):
-                return _px4_model(w, p[0], wmax, p[1], p[2]) - T
+                return sw * (_px4_model(w, p[0], wmax, p[1], p[2]) - T)
             x0, lo, hi = [min(w0_guess, wmax - 2.0), ct_guess, f0], [-np.inf, 0, 0], \
                 [wmax - 1.0, np.inf, 1.0]
         else:
             def res(p):
-                return _px4_model(w, w0_fixed, wmax, p[0], p[1]) - T
+                return sw * (_px4_model(w, w0_fixed, wmax, p[0], p[1]) - T)
             x0, lo, hi = [ct_guess, f0], [0, 0], [np.inf, 1.0]
         sol = least_squares(res, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
         if best is None or sol.cost < best.cost:
@@ -307,9 +511,10 @@ def calibrate(runs: list[StandData], pwm_min: float | None = None,
     used = StandData(" + ".join(r.source for r in runs), w[order], T[order],
                      tq[order] if tq is not None else None)
     w, T = used.pwm_us, used.thrust_n
+    pc = _per_command(w, T)
     wmax = float(w.max()) if pwm_max is None else float(pwm_max)
     if pwm_min is None:
-        w0, a = _fit_parabola(w, T)
+        w0, a = _fit_parabola(pc)
         k_u = (a * (wmax - w0)) ** 2
     else:
         w0 = float(pwm_min)
@@ -320,7 +525,7 @@ def calibrate(runs: list[StandData], pwm_min: float | None = None,
     if k_u <= 0:
         raise CalibrationError("thrust does not increase with the ESC signal")
     q = _quality(k_u * np.clip((w - w0) / (wmax - w0), 0, None) ** 2, T)
-    p_w0, ct, fac = _fit_px4(w, T, wmax, w0, k_u, pwm_min)
+    p_w0, ct, fac = _fit_px4(pc, wmax, w0, k_u, pwm_min)
     pq = _quality(_px4_model(w, p_w0, wmax, ct, fac), T)
     extra = {}
     if tq is not None:
@@ -403,14 +608,23 @@ def px4_params(cal: Calibration, rotors: int = 4, hv: Hover | None = None) -> st
 
 
 def plain_csv(cal: Calibration) -> str:
-    """The used data as ``pwm_us,thrust_N[,torque_Nm]`` (full precision: re-fitting it gives
-    the same constants)."""
+    """The used data as ``pwm_us,thrust_N[,torque_Nm]``.
+
+    Parameters
+    ----------
+    cal : Calibration
+        Its ``data`` is written.
+
+    Returns
+    -------
+    str
+        CSV text at full precision (``repr``): re-fitting it gives the same constants.
+    """
     d = cal.data
-    head = "pwm_us,thrust_N" + (",torque_Nm" if d.torque_nm is not None else "")
-    rows = [head]
-    for i in range(len(d.pwm_us)):
-        cells = [repr(float(d.pwm_us[i])), repr(float(d.thrust_n[i]))]
-        if d.torque_nm is not None:
-            cells.append(repr(float(d.torque_nm[i])) if np.isfinite(d.torque_nm[i]) else "")
-        rows.append(",".join(cells))
-    return "\n".join(rows) + "\n"
+    cols = [d.pwm_us.tolist(), d.thrust_n.tolist()]
+    head = "pwm_us,thrust_N"
+    if d.torque_nm is not None:
+        head += ",torque_Nm"
+        cols.append([v if math.isfinite(v) else "" for v in d.torque_nm.tolist()])
+    rows = [",".join(map(str, cells)) for cells in zip(*cols, strict=True)]
+    return "\n".join([head, *rows]) + "\n"

@@ -8,12 +8,14 @@ again gives the same constants) and ``NAME-fit.png`` (data vs fits), and prints 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from mixer.calibrate import (
+    PWM_RANGE_US,
     Calibration,
     CalibrationError,
     Hover,
@@ -53,14 +55,35 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _commands(pwm_us: tuple[float, ...], most: int = 8) -> str:
+    """Excluded commands as text: all of them, or the range and count when there are many."""
+    if len(pwm_us) <= most:
+        return ", ".join(f"{v:g}" for v in pwm_us)
+    return f"{len(pwm_us)} commands {pwm_us[0]:g}-{pwm_us[-1]:g}"
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Refuse option values no calibration can use, naming the option (CalibrationError)."""
+    if args.mass is not None and not (math.isfinite(args.mass) and args.mass > 0):
+        raise CalibrationError(f"--mass must be a finite number > 0, got {args.mass:g}")
+    lo, hi = PWM_RANGE_US
+    for opt, value in (("--pwm-min", args.pwm_min), ("--pwm-max", args.pwm_max)):
+        if value is not None and not lo <= value <= hi:
+            raise CalibrationError(f"{opt} must be a command from {lo:g} to {hi:g} µs, "
+                                   f"got {value:g}")
+    if not args.name.strip() or Path(args.name).name != args.name or args.name in (".", ".."):
+        raise CalibrationError(f"--name must be a file name stem without a folder, "
+                               f"got {args.name!r}")
+
+
 def _summary(cal: Calibration, n_files: int, hv: Hover | None) -> list[str]:
     d, q, pq = cal.data, cal.quality, cal.px4_quality
     tmax = float(d.thrust_n.max())
     out = [f"used {len(d.pwm_us)} points from {n_files} file(s), "
            f"{d.pwm_us.min():g}-{d.pwm_us.max():g} µs, thrust up to {tmax:.4g} N"]
     for ex in cal.exclusions:
-        out.append(f"  excluded {ex.kind} in {ex.source}: "
-                   f"{', '.join(f'{v:g}' for v in ex.pwm_us)} µs ({ex.detail})")
+        out.append(f"  excluded {ex.kind} in {ex.source}: {_commands(ex.pwm_us)} µs "
+                   f"({ex.detail})")
     if not cal.exclusions:
         out.append("  no plateau or fall-off at the top of the range")
     how = "fitted" if cal.pwm_min_fitted else "given"
@@ -103,6 +126,15 @@ def _summary(cal: Calibration, n_files: int, hv: Hover | None) -> list[str]:
     return out
 
 
+PLOT_POINTS = 5000  # markers per data series; a longer series is drawn every k-th point
+
+
+def _thin(n: int) -> tuple[slice, str]:
+    """Every k-th of ``n`` points so that at most PLOT_POINTS are drawn, and a legend note."""
+    k = -(-n // PLOT_POINTS)
+    return slice(None, None, k), (f" (1 in {k} of {n} drawn)" if k > 1 else "")
+
+
 def _plot(cal: Calibration, runs: list, path: Path) -> None:
     import matplotlib
 
@@ -114,8 +146,11 @@ def _plot(cal: Calibration, runs: list, path: Path) -> None:
                              squeeze=False)
     ax = axes[0, 0]
     for run in runs:
-        ax.plot(run.pwm_us, run.thrust_n, "x", color="0.6")
-    ax.plot(cal.data.pwm_us, cal.data.thrust_n, "o", color="C0", label="used data")
+        every, _ = _thin(len(run.pwm_us))
+        ax.plot(run.pwm_us[every], run.thrust_n[every], "x", color="0.6")
+    every, note = _thin(len(cal.data.pwm_us))
+    ax.plot(cal.data.pwm_us[every], cal.data.thrust_n[every], "o", color="C0",
+            label="used data" + note)
     ax.plot([], [], "x", color="0.6", label="excluded (plateau/fall-off)")
     lo = min(cal.pwm_min, cal.px4_pwm_min, float(cal.data.pwm_us.min()))
     hi = max(float(max(r.pwm_us.max() for r in runs)), cal.pwm_max)
@@ -131,9 +166,11 @@ def _plot(cal: Calibration, runs: list, path: Path) -> None:
     ax.legend(fontsize=8)
     if has_tq:
         ax = axes[0, 1]
-        ok = np.isfinite(cal.data.torque_nm)
+        ok = np.flatnonzero(np.isfinite(cal.data.torque_nm))
+        every, note = _thin(len(ok))
+        ok = ok[every]
         ax.plot(cal.data.thrust_n[ok], cal.torque_sign * cal.data.torque_nm[ok], "o", color="C0",
-                label="used data")
+                label="used data" + note)
         t = np.linspace(0, float(cal.data.thrust_n.max()), 50)
         ax.plot(t, cal.km * t + cal.torque_tare, "-", color="C1",
                 label=f"KM = {cal.km:.4f} m")
@@ -151,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run ``sls calibrate``; bad input gives one line on stderr and exit status 2."""
     args = _parser().parse_args(argv)
     try:
-        if args.mass is not None and not args.mass > 0:
-            raise CalibrationError(f"--mass must be > 0, got {args.mass:g}")
+        _check_options(args)
         runs = [read_stand_csv(f) for f in args.files]
         cal = calibrate(runs, pwm_min=args.pwm_min, pwm_max=args.pwm_max)
         hv = hover(cal, args.mass, args.rotors) if args.mass is not None else None
