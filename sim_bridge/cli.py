@@ -1,12 +1,14 @@
 """``sls sim``: run the simulated slung-load vehicle behind its emulated PX4 autopilot.
 
-The program owns the clock. In real time (the default) the autopilot ticks every control period
-of wall-clock time and answers messages as they arrive. With ``--lockstep`` simulated time moves
-only when the offboard link sends a *tick message* (SET_ACTUATOR_CONTROL_TARGET group 0 or
-SET_POSITION_TARGET_LOCAL_NED): each one is applied, then the simulation advances one control
-period and the telemetry due is sent; when the offboard side is silent for longer than the grace
-period (wall clock) the simulation free-runs in real time until the next tick message, so that
-failsafes still trigger. ``docs/sim.md`` states the protocol in full.
+The program owns the clock (:mod:`sim_bridge.runner`). In real time (the default) the autopilot
+ticks every control period of wall-clock time and answers messages as they arrive. With
+``--lockstep`` simulated time moves only when the offboard peer sends a *tick message*
+(SET_ACTUATOR_CONTROL_TARGET group 0 or SET_POSITION_TARGET_LOCAL_NED): each one is applied,
+then the simulation advances one control period and the telemetry due is sent; only when the
+offboard peer has sent nothing at all for ``--grace`` seconds (wall clock) does the simulation
+free-run in real time until the next tick message, so that failsafes still trigger.
+``docs/sim.md`` states the protocol in full. Every number of the command line is checked (finite,
+in range) and a bad one gives one line naming the option.
 
 ``--sitl`` serves the PX4 simulator API instead, for a real PX4 SITL (see :mod:`sim_bridge.sitl`).
 """
@@ -15,28 +17,28 @@ from __future__ import annotations
 
 import argparse
 import math
-import select
+import os
 import signal
 import sys
-import time
 from collections.abc import Callable, Sequence
 
 from airframe import load_airframe
-from mavwire.spin import lockstep_spin, spin
+from mavwire.keyfile import KeyFileError, key_from_hex, read_key_file
 from sim_bridge.autopilot import Autopilot, StartOptions
-from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan, mavlink
-from sim_bridge.telemetry import (
-    AUTOPILOT_COMPID,
-    ENCODERS,
-    ODOMETRY_PAIR,
-    PAYLOAD_COMPID,
-    OdometryFrames,
-    Snapshot,
-    StreamTable,
-)
+from sim_bridge.flight_ulog import FlightUlog
+from sim_bridge.impair import ImpairedLink, ImpairSpec, parse_spec
+from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan
+from sim_bridge.runner import SimRunner  # noqa: F401 (the runner of sls sim, re-exported)
+from sim_bridge.signing import SigningState
+from sim_bridge.telemetry import StreamTable
 
-_RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up
 MAX_OFFSET_M = 10000.0  # --position, --altitude: how far from the origin a start may be, m
+MAX_FORCE_N = 1000.0  # --wind (each component), --gust: about 60 times the default weight
+MAX_PHYSICS_RATE_HZ = 100000.0
+MAX_DURATION_S = 1.0e7
+MAX_GRACE_S = 60.0
+GRACE_S = 2.0  # lockstep: wall s without any datagram from the offboard peer before free-running
+MAX_SEED = 2**32 - 1
 
 
 class _ArgError(Exception):
@@ -78,14 +80,42 @@ def _numbers(names: str) -> Callable[[str], tuple[float, ...]]:
     return parse
 
 
-def _key(text: str) -> bytes:
+def _impair(text: str) -> tuple[ImpairSpec, int | None]:
+    """An option's impairment SPEC (:func:`sim_bridge.impair.parse_spec`)."""
     try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError("signing key must be 64 hex digits") from None
-    if len(key) != 32:
-        raise argparse.ArgumentTypeError("signing key must be 64 hex digits (32 bytes)")
-    return key
+        return parse_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def signing_key(text: str) -> tuple[bytes, bool]:
+    """The key of ``--signing-key``: a key file (:mod:`mavwire.keyfile`), or 64 hex digits
+    when no such file exists.
+
+    Parameters
+    ----------
+    text : str
+        The option's value.
+
+    Returns
+    -------
+    tuple of (bytes, bool)
+        The key, and whether it was given on the command line (where ``ps`` shows it).
+
+    Raises
+    ------
+    ValueError
+        Neither a usable key file nor 64 hex digits (the message never shows the key).
+    """
+    if not os.path.exists(text):
+        stripped = text.strip()
+        if len(stripped) == 64 and all(c in "0123456789abcdefABCDEF" for c in stripped):
+            return key_from_hex(stripped), True
+        raise ValueError("--signing-key: no such key file (nor 64 hex digits)")
+    try:
+        return read_key_file(text), False
+    except KeyFileError as exc:
+        raise ValueError(f"--signing-key: {exc}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,22 +146,45 @@ def build_parser() -> argparse.ArgumentParser:
                    help="steady wind force on the vehicle, N, NED (default 0,0,0)")
     p.add_argument("--gust", type=_number, default=0.0, metavar="SIGMA",
                    help="gust force standard deviation, N (Gauss-Markov, 2 s; default 0)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (gusts; default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="random seed (gusts; --sitl: sensor noise and bias; default 0)")
     p.add_argument("--rate", type=_number, default=250.0,
                    help="control rate = tick rate, Hz (default 250; lockstep period 1/rate)")
     p.add_argument("--physics-rate", type=_number, default=1000.0,
                    help="physics integration rate, Hz (default 1000)")
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time advances one tick per offboard command (docs/sim.md)")
-    p.add_argument("--grace", type=_number, default=0.2,
-                   help="lockstep: wall-clock silence (s) after which time free-runs (0.2)")
+    p.add_argument("--grace", type=_number, default=GRACE_S,
+                   help="lockstep: wall-clock seconds without any datagram from the offboard "
+                   f"peer after which time free-runs (default {GRACE_S:g})")
     p.add_argument("--duration", type=_number, default=0.0,
                    help="stop after this much simulated time, s (default: run until stopped)")
-    p.add_argument("--signing-key", type=_key, metavar="HEX",
-                   help="MAVLink 2 signing key (64 hex digits): sign all, accept only signed")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits or 32 bytes, mode 0600): "
+                   "sign all, accept only signed frames, refuse replays (64 hex digits in place "
+                   "of FILE work too, but show in ps)")
+    p.add_argument("--impair", type=_impair, metavar="SPEC",
+                   help="impair both directions of every link, e.g. loss=0.2,delay=0.02,"
+                   "jitter=0.005,dup=0.01,reorder=0.05,seed=1 (delays in the simulator's clock; "
+                   "docs/sim.md)")
+    p.add_argument("--impair-up", type=_impair, metavar="SPEC",
+                   help="impair only what the vehicle receives (replaces --impair that way)")
+    p.add_argument("--impair-down", type=_impair, metavar="SPEC",
+                   help="impair only what the vehicle sends (replaces --impair that way)")
     p.add_argument("--sitl", action="store_true",
                    help="serve the PX4 simulator API (TCP 4560+N) for a real PX4 SITL instead")
-    p.add_argument("--quiet", action="store_true", help="no start-up line")
+    p.add_argument("--sensor-noise", type=_number, default=1.0, metavar="SCALE",
+                   help="--sitl: sensor noise and bias times SCALE (default 1: near PX4's own "
+                   "simulators; 0: ideal sensors, which PX4 refuses)")
+    p.add_argument("--load-port", type=int,
+                   help="--sitl: UDP port the load's state is sent to (14700+N)")
+    p.add_argument("--speed-factor", type=_number, default=1.0, metavar="F",
+                   help="--sitl: lockstep at most F times real time (default 1; 0: as fast as "
+                   "PX4 goes)")
+    p.add_argument("--log-dir", metavar="DIR",
+                   help="write a ULog flight log (PX4's topics, simulated time) for each armed "
+                   "period, as DIR/YYYY-MM-DD/HH_MM_SS.ulg (docs/sim.md; default: none)")
+    p.add_argument("--quiet", action="store_true", help="no start-up and exit summary lines")
     return p
 
 
@@ -142,6 +195,11 @@ def _check(ns: argparse.Namespace) -> None:
         v = getattr(ns, name)
         if v is not None and not 1 <= v <= 65535:
             raise _ArgError(f"--{name.replace('_', '-')} must be a UDP port, got {v}")
+    if ns.load_port is not None and not 1 <= ns.load_port <= 65535:
+        raise _ArgError(f"--load-port must be a UDP port, got {ns.load_port}")
+    for name in ("sensor_noise", "speed_factor"):
+        if not getattr(ns, name) >= 0:
+            raise _ArgError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(ns, name)}")
     if ns.sysid is not None and not 1 <= ns.sysid <= 255:
         raise _ArgError(f"--sysid must be in 1..255, got {ns.sysid}")
     if not ns.physics_rate >= 1000.0:
@@ -158,21 +216,33 @@ def _check(ns: argparse.Namespace) -> None:
         value = getattr(ns, name)
         if not (value > 0 if positive else value >= 0):
             raise _ArgError(f"--{name} must be {'>' if positive else '>='} 0, got {value}")
+    for name, hi in (("physics_rate", MAX_PHYSICS_RATE_HZ), ("duration", MAX_DURATION_S),
+                     ("grace", MAX_GRACE_S), ("gust", MAX_FORCE_N)):
+        if not getattr(ns, name) <= hi:
+            raise _ArgError(f"--{name.replace('_', '-')} must be <= {hi:g}, "
+                            f"got {getattr(ns, name):g}")
+    if not all(abs(v) <= MAX_FORCE_N for v in ns.wind):
+        raise _ArgError(f"--wind components must be within {MAX_FORCE_N:g} N, "
+                        f"got {','.join(f'{v:g}' for v in ns.wind)}")
+    if not abs(ns.heading) <= 360.0:
+        raise _ArgError(f"--heading must be within 360 degrees, got {ns.heading:g}")
+    if not 0 <= ns.seed <= MAX_SEED:
+        raise _ArgError(f"--seed must be in 0..{MAX_SEED}, got {ns.seed}")
+    if ns.sitl and ns.log_dir is not None:
+        raise _ArgError("--log-dir logs the emulated autopilot; with --sitl PX4 writes its own")
+    if ns.sitl:
+        for name in ("signing_key", "impair", "impair_up", "impair_down"):
+            if getattr(ns, name) is not None:
+                raise _ArgError(f"--{name.replace('_', '-')} applies to the MAVLink links, "
+                                "not to --sitl")
 
 
-def _send_due(ep: Endpoint, due: list[str], snap: Snapshot) -> None:
-    """The streams ``due`` on one link, one datagram per component in :data:`ENCODERS` order:
-    the autopilot's batch, then the payload tracker's own (a device of its own on a real rig).
-    Each batch is encoded just before it goes out, so the client reads the first while the next
-    is built."""
-    batch: list[tuple[mavlink.MAVLink_message, int]] = []
-    for name in due:
-        _, comp, enc = ENCODERS[name]
-        if batch and comp != batch[-1][1]:
-            ep.send_batch(batch)
-            batch = []
-        batch.append((enc(snap), comp))
-    ep.send_batch(batch)
+def _impairment(ns: argparse.Namespace) -> tuple[ImpairSpec, ImpairSpec, int]:
+    """The uplink and downlink impairments of the command line and their seed."""
+    both = ns.impair or (ImpairSpec(), None)
+    up, down = ns.impair_up or both, ns.impair_down or both
+    seeds = [s for _, s in (up, down) if s is not None]
+    return up[0], down[0], seeds[0] if seeds else ns.seed
 
 
 def _start_options(ns: argparse.Namespace) -> StartOptions:
@@ -181,145 +251,26 @@ def _start_options(ns: argparse.Namespace) -> StartOptions:
                         yaw=math.radians(ns.heading), wind=ns.wind, gust=ns.gust, seed=ns.seed)
 
 
-class SimRunner:
-    """The emulated autopilot on its links, with the real-time or lockstep clock."""
-
-    def __init__(self, autopilot: Autopilot, endpoints: list[tuple[Endpoint, StreamTable]],
-                 *, lockstep: bool, grace: float, duration: float) -> None:
-        self.ap = autopilot
-        self.links = endpoints
-        self.lockstep = lockstep
-        self.grace = grace
-        self.duration = duration
-        self.stop = False
-        self.ticks = 0
-        for ep, _ in endpoints:
-            autopilot.link_counters.append(ep.counters)
-        self._offboard = endpoints[0][0]
-        # lockstep with a core to spare: wait for the next tick message by polling, not
-        # sleeping (the client on the other core answers sooner than a wake-up takes)
-        self.spin_s = lockstep_spin(lockstep)
-        self._odometry = {ep: OdometryFrames(ep.sysid) for ep, _ in endpoints}
-        self._poller = select.poll()  # for spinning: cheaper per call than select.select
-        self._by_fd = {ep.fileno(): ep for ep, _ in endpoints}
-        for fd in self._by_fd:
-            self._poller.register(fd, select.POLLIN)
-
-    def _send_pending_text(self) -> None:
-        for severity, text in self.ap.statustext:
-            msg = mavlink.MAVLink_statustext_message(severity, text.encode())
-            for ep, _ in self.links:
-                ep.send(msg, AUTOPILOT_COMPID)
-        self.ap.statustext.clear()
-
-    def _tick(self) -> None:
-        """Advance one tick and send what is due at its end; while some stream is faster than
-        the tick, also what is due at each physics substep within it, with that substep's
-        state. The bookkeeping comes after the sends."""
-        ap = self.ap
-        ap.tick(self._publish if self._fine() else None)
-        self._publish()
-        self.ticks += 1
-        if self.duration and ap.t >= self.duration - 1e-9:
-            self.stop = True
-
-    def _fine(self) -> bool:
-        """Some link has a stream due more often than once a tick."""
-        for _, streams in self.links:  # noqa: SIM110 (per tick: a third of any()'s cost)
-            if streams.fine:
-                return True
-        return False
-
-    def _publish(self) -> None:
-        """Pending STATUSTEXT, then the telemetry due now on each link, the offboard link's
-        first, from one snapshot of the vehicle now (a lockstep client's usual tick, the two
-        ODOMETRY alone, straight from the plant's state)."""
-        ap = self.ap
-        if ap.statustext:
-            self._send_pending_text()
-        t = ap.t
-        snap = None
-        for ep, streams in self.links:
-            due = streams.due(t)
-            if due == ODOMETRY_PAIR and not ep.signs:
-                s, t_us, frames = ap.plant.raw_state(), int(round(t * 1e6)), self._odometry[ep]
-                ep.send_frame(frames.vehicle(t_us, s, ep.next_seq(AUTOPILOT_COMPID)))
-                ep.send_frame(frames.payload(t_us, s, ep.next_seq(PAYLOAD_COMPID)))
-            elif due:
-                if snap is None:
-                    snap = ap.snapshot()
-                _send_due(ep, due, snap)
-
-    def _service(self, ready: Sequence[Endpoint]) -> bool:
-        """Handle what arrived, datagram by datagram; True if a lockstep tick message was among
-        it. A tick message is answered before the next datagram is read."""
-        ticked = False
-        ap = self.ap
-        for ep, streams in self.links:
-            if ep not in ready:
-                continue
-            ticks_here = self.lockstep and ep is self._offboard
-            while (msgs := ep.receive_datagram()) is not None:
-                for msg in msgs:
-                    for reply, comp in ap.handle(msg, streams):
-                        ep.send(reply, comp)
-                    if ticks_here and ap.is_tick_message(msg):
-                        self._tick()
-                        ticked = True
-                    elif ap.statustext:
-                        self._send_pending_text()
-        return ticked
-
-    def _spin(self) -> list[Endpoint]:
-        """The links with data after polling for up to :attr:`spin_s` (:func:`mavwire.spin.spin`).
-        """
-        return [self._by_fd[fd] for fd, _ in spin(self._poller.poll, self.spin_s)]
-
-
-    def run(self) -> int:
-        """Serve until stopped (signal or ``duration``); the exit status."""
-        dt = self.ap.tick_s
-        socks = [ep for ep, _ in self.links]
-        next_wall = time.monotonic()
-        last_tick_msg = time.monotonic()
-        while not self.stop:
-            now = time.monotonic()
-            free_run = not self.lockstep or now - last_tick_msg >= self.grace
-            if free_run:
-                timeout = max(0.0, next_wall - now)
-            else:
-                timeout = max(0.0, last_tick_msg + self.grace - now)
-            ready = self._spin() if not free_run and self.spin_s > 0.0 else None
-            if not ready:
-                ready, _, _ = select.select(socks, [], [], timeout)
-            if ready and self._service(ready):
-                last_tick_msg = time.monotonic()
-                next_wall = last_tick_msg + dt
-                continue
-            now = time.monotonic()
-            if free_run and now >= next_wall:
-                self._tick()
-                next_wall += dt
-                if now - next_wall > _RESYNC_S:
-                    next_wall = now
-            elif self.lockstep and not free_run and now - last_tick_msg >= self.grace:
-                next_wall = now
-        return 0
-
-
 def _run_sitl(ns: argparse.Namespace, airframe) -> int:
-    from sim_bridge.sitl import SitlSimulator
+    """``--sitl``: serve the PX4 simulator API and the load link until PX4 leaves or a signal."""
+    from sim_bridge.sensors import SensorModel, SensorNoise
+    from sim_bridge.sitl import LOAD_PORT, SitlSimulator
 
+    load_port = ns.load_port or LOAD_PORT + ns.instance
     sim = SitlSimulator(airframe, port=SIMULATOR_PORT + ns.instance, rate_hz=ns.rate,
-                        physics_rate_hz=ns.physics_rate, options=_start_options(ns))
+                        physics_rate_hz=ns.physics_rate, options=_start_options(ns),
+                        sensors=SensorModel(SensorNoise().scaled(ns.sensor_noise), ns.seed),
+                        load_port=load_port, sysid=ns.sysid or ns.instance + 1,
+                        speed_factor=ns.speed_factor)
+
     def _stop(signum: int, frame: object) -> None:
         sim.stop = True
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     if not ns.quiet:
-        print(f"sls sim: PX4 simulator API on tcp {LOCALHOST}:{sim.port}, waiting for PX4",
-              file=sys.stderr, flush=True)
+        print(f"sls sim: PX4 simulator API on tcp {LOCALHOST}:{sim.port}, waiting for PX4; "
+              f"load state to udp {LOCALHOST}:{load_port}", file=sys.stderr, flush=True)
     return sim.serve(duration=ns.duration or None)
 
 
@@ -333,6 +284,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     links: list[tuple[Endpoint, StreamTable]] = []
     try:
+        key, key_on_command_line = (None, False) if ns.signing_key is None else \
+            signing_key(ns.signing_key)
         airframe = load_airframe(ns.airframe)
         if ns.sitl:
             return _run_sitl(ns, airframe)
@@ -342,20 +295,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap = Autopilot(airframe, sysid=sysid, tick=tick, physics_rate_hz=ns.physics_rate,
                        options=_start_options(ns))
         substep = ap.plant.substep(tick)
+        try:
+            flight_log = None if ns.log_dir is None else FlightUlog(ap, ns.log_dir)
+        except OSError as exc:
+            raise ValueError(f"--log-dir: {exc}") from None
+        signing = None if key is None else SigningState(key)  # one replay state for all links
         links.append((Endpoint("offboard", ns.offboard_port or ports.offboard_bind,
                                ns.offboard_remote or ports.offboard_remote, sysid,
-                               signing_key=ns.signing_key),
+                               signing=signing, link_id=0),
                       StreamTable("offboard", tick, substep)))
         if not ns.no_gcs:
             links.append((Endpoint("gcs", ns.gcs_port or ports.gcs_bind,
                                    ns.gcs_remote or ports.gcs_remote, sysid,
-                                   signing_key=ns.signing_key), StreamTable("gcs", tick, substep)))
+                                   signing=signing, link_id=1),
+                          StreamTable("gcs", tick, substep)))
     except (ValueError, OSError) as exc:
         print(f"sls sim: error: {exc}", file=sys.stderr)
         for ep, _ in links:
             ep.close()
         return 2
-    runner = SimRunner(ap, links, lockstep=ns.lockstep, grace=ns.grace, duration=ns.duration)
+    up, down, seed = _impairment(ns)
+    impaired = {}
+    if up.active or down.active:
+        impaired = {ep: ImpairedLink(ep, up, down, seed, i) for i, (ep, _) in enumerate(links)}
+    runner = SimRunner(ap, links, lockstep=ns.lockstep, grace=ns.grace, duration=ns.duration,
+                       impaired=impaired, on_tick=None if flight_log is None else flight_log.update)
 
     def _stop(signum: int, frame: object) -> None:
         runner.stop = True
@@ -366,8 +330,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         desc = ", ".join(f"{ep.name} udp {LOCALHOST}:{ep.sock.getsockname()[1]}" for ep, _ in links)
         print(f"sls sim: system {sysid}, {desc}, {'lockstep' if ns.lockstep else 'real time'}",
               file=sys.stderr, flush=True)
+        if key_on_command_line:
+            print("sls sim: warning: a signing key on the command line shows in ps; "
+                  "give a key file instead", file=sys.stderr, flush=True)
     try:
-        return runner.run()
+        status = runner.run()
     finally:
         for ep, _ in links:
             ep.close()
+        if flight_log is not None:
+            flight_log.close()
+    if not ns.quiet:
+        extra = ""
+        if signing is not None:
+            r = signing.rejected
+            extra = (f"; signed frames refused: {r['signature']} bad signature, "
+                     f"{r['replayed']} replayed, {r['before_start']} stamped before the start")
+        print(f"sls sim: {runner.summary()}{extra}", file=sys.stderr, flush=True)
+        if flight_log is not None:
+            print(f"sls sim: ULog flight logs: {', '.join(map(str, flight_log.paths)) or 'none'}",
+                  file=sys.stderr, flush=True)
+    if runner.failure is not None:
+        print(f"sls sim: error: {runner.failure}", file=sys.stderr, flush=True)
+    return status

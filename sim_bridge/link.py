@@ -2,8 +2,12 @@
 
 PX4 SITL instance ``N`` opens, on the local host, an offboard-API link (binds UDP ``14580 + N``,
 sends to ``14540 + N``) and a ground-station link (binds ``18570 + N``, sends to ``14550``). Each
-:class:`Endpoint` binds its port, sends to the configured remote port until a peer speaks, and
-from then on answers the address of the latest sender (as PX4 does).
+:class:`Endpoint` binds its port and sends to the configured remote port until a peer speaks.
+The sender of the first valid datagram becomes the link's peer, and stays it, as PX4's receiver
+latches onto its "partner": every datagram is parsed and its messages handled, whoever sent it,
+but only the peer is answered, and only the peer drives a lockstep clock; datagrams from other
+addresses are counted (:attr:`LinkCounters.foreign`). A client restarted on the same address and
+port is the same peer; a silent peer is kept.
 
 Every datagram is parsed on its own (UDP keeps frame boundaries), so a torn or corrupt datagram
 cannot spoil the next one. What cannot be used is counted in :class:`LinkCounters` and dropped.
@@ -14,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 import socket
-import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -29,12 +33,11 @@ from mavwire.px4 import (  # noqa: E402, F401 (the ports are this module's too)
     OFFBOARD_REMOTE_PORT,
     SIMULATOR_PORT,
 )
+from sim_bridge.signing import SigningState  # noqa: E402
 
 LOCALHOST = "127.0.0.1"
 _MAX_DATAGRAM = 65535
 BATCH_BYTES = 1200  # most bytes of telemetry frames put into one datagram
-# MAVLink 2 signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
-_SIGNING_EPOCH = 1420070400
 _MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and checksum of a MAVLink 2 frame
@@ -64,6 +67,7 @@ class LinkCounters:
     bad_data: int = 0
     unknown_id: int = 0
     bad_signature: int = 0
+    foreign: int = 0  # valid datagrams from another address than the peer's
 
     def dropped(self) -> int:
         """Everything rejected at the framing level."""
@@ -90,14 +94,9 @@ class PortPlan:
         )
 
 
-def _new_parser(sysid: int, compid: int, key: bytes | None) -> mavlink.MAVLink:
+def _new_parser(sysid: int, compid: int) -> mavlink.MAVLink:
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     mav.robust_parsing = True
-    if key is not None:
-        mav.signing.secret_key = key
-        mav.signing.sign_outgoing = True
-        mav.signing.link_id = 0
-        mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
     return mav
 
 
@@ -106,6 +105,33 @@ class Endpoint:
 
     Messages are encoded with one pymavlink encoder per source component (each component keeps
     its own sequence number), so the autopilot and the payload tracker can share the link.
+    With ``signing`` (or ``signing_key``) everything sent is signed with link id ``link_id``,
+    one time stamp for all components, and only signed frames that ``signing`` accepts are
+    taken (:class:`~sim_bridge.signing.SigningState`: one replay state for all links).
+
+    Parameters
+    ----------
+    name : str
+        The link's name (messages, the exit summary).
+    bind_port, remote_port : int
+        The UDP port bound, and the one sent to until a peer speaks (0 binds a free port).
+    sysid : int
+        The vehicle's MAVLink system id.
+    signing_key : bytes or None
+        A 32-byte key: sign and verify with a replay state of this link's own.
+    signing : SigningState or None
+        Sign and verify with this (shared) state instead.
+    link_id : int
+        The link id in this link's signatures.
+    host : str
+        The address bound and sent to.
+
+    Attributes
+    ----------
+    from_peer : bool
+        The latest datagram with a valid message came from the peer.
+    peer_datagrams : int
+        Datagrams with a valid message from the peer so far.
     """
 
     def __init__(
@@ -116,16 +142,26 @@ class Endpoint:
         sysid: int,
         *,
         signing_key: bytes | None = None,
+        signing: SigningState | None = None,
+        link_id: int = 0,
         host: str = LOCALHOST,
     ) -> None:
         self.name = name
         self.sysid = sysid
         self.counters = LinkCounters()
-        self._key = signing_key
-        self._parser = _new_parser(sysid, 1, signing_key)
+        if signing is None and signing_key is not None:
+            signing = SigningState(signing_key)
+        self._key = None if signing is None else signing.key
+        self._parser = _new_parser(sysid, 1)
+        self._tx_signing = None
+        if signing is not None:
+            signing.attach_receiver(self._parser)
+            self._tx_signing = signing.sender(link_id)
         self._encoders: dict[int, mavlink.MAVLink] = {}
         self._remote: tuple[str, int] = (host, remote_port)
         self.peer_seen = False
+        self.from_peer = False
+        self.peer_datagrams = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         try:
@@ -144,7 +180,9 @@ class Endpoint:
         """The encoder that stamps messages as coming from component ``compid``."""
         enc = self._encoders.get(compid)
         if enc is None:
-            enc = _new_parser(self.sysid, compid, self._key)
+            enc = _new_parser(self.sysid, compid)
+            if self._tx_signing is not None:
+                enc.signing = self._tx_signing
             self._encoders[compid] = enc
         return enc
 
@@ -169,8 +207,16 @@ class Endpoint:
             self.counters.datagrams += 1
             msgs = self._parse(data)
             if msgs:
-                self._remote = addr
-                self.peer_seen = True
+                if addr == self._remote and self.peer_seen:
+                    self.from_peer = True
+                    self.peer_datagrams += 1
+                elif not self.peer_seen:  # the first valid datagram: its sender is the peer
+                    self._remote = addr
+                    self.peer_seen = self.from_peer = True
+                    self.peer_datagrams += 1
+                else:
+                    self.from_peer = False
+                    self.counters.foreign += 1
             return msgs
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
@@ -265,6 +311,23 @@ class Endpoint:
             size += len(buf)
         if frames:
             self._sendto(frames[0] if len(frames) == 1 else b"".join(frames))
+
+    def interpose(self, outlet: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        """Route every datagram this link sends through ``outlet`` (an impairment).
+
+        Parameters
+        ----------
+        outlet : callable
+            Takes each datagram's bytes instead of the socket.
+
+        Returns
+        -------
+        callable
+            What puts a datagram on the socket (for ``outlet`` to call).
+        """
+        send = self._sendto
+        self._sendto = outlet  # type: ignore[method-assign]
+        return send
 
     def _sendto(self, data: bytes) -> None:
         # nobody listening yet (port unreachable) or a full buffer: UDP drops it

@@ -39,7 +39,14 @@ from mavwire.px4 import PAYLOAD_COMPID
 from sim_bridge.link import LOCALHOST, Endpoint, mavlink
 from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
 from sim_bridge.sensors import SensorModel
-from sim_bridge.telemetry import OdometryFrames, Snapshot, payload_heartbeat
+from sim_bridge.telemetry import (
+    INT16,
+    INT32,
+    OdometryFrames,
+    Snapshot,
+    payload_heartbeat,
+    saturate,
+)
 
 GPS_PERIOD_S = 0.1
 STATE_PERIOD_S = 0.02
@@ -135,10 +142,10 @@ class SitlSimulator:
         self._last_gps = s.t
         rep = self.sensors.gps_report
         lat, lon, alt = s.geodetic(np.asarray(s.position) + dp)
-        vn, ve, vd = (int(round(v * 100)) for v in np.asarray(s.velocity) + dv)
+        vn, ve, vd = (saturate(v * 100, INT16) for v in np.asarray(s.velocity) + dv)
         cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) if vn or ve else 0
         return mavlink.MAVLink_hil_gps_message(
-            s.time_usec, rep.fix_type, lat, lon, int(round(alt * 1000)),
+            s.time_usec, rep.fix_type, lat, lon, saturate(alt * 1000, INT32),
             int(round(rep.eph * 100)), int(round(rep.epv * 100)), int(math.hypot(vn, ve)),
             vn, ve, vd, cog, rep.satellites, 0, 0)
 
@@ -157,11 +164,11 @@ class SitlSimulator:
         if t >= self._next["state"]:
             self._next["state"] += STATE_PERIOD_S
             lat, lon, alt = s.geodetic(s.position)
-            acc_mg = [int(round(a / 9.80665 * 1000)) for a in s.specific_force]
-            v = [int(round(x * 100)) for x in s.velocity]
+            acc_mg = [saturate(a / 9.80665 * 1000, INT16) for a in s.specific_force]
+            v = [saturate(x * 100, INT16) for x in s.velocity]
             out.append(mavlink.MAVLink_hil_state_quaternion_message(
                 s.time_usec, [float(q) for q in s.quat], *(float(w) for w in s.rates), lat, lon,
-                int(alt * 1000), *v, 0, 0, *acc_mg))
+                saturate(alt * 1000, INT32, to_int=int), *v, 0, 0, *acc_mg))
         if t >= self._next["hb"]:
             self._next["hb"] += HEARTBEAT_PERIOD_S
             out.append(mavlink.MAVLink_heartbeat_message(

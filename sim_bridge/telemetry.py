@@ -38,6 +38,53 @@ _CELLS = 4
 _CELL_FULL_V = 4.2
 
 
+class FieldClamps:
+    """How many telemetry values did not fit their wire field (out of its range, or NaN for an
+    integer field) and were saturated, over the process; read as ``SLS_TX_CLAMPED``."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+
+TELEMETRY_CLAMPS = FieldClamps()
+INT8 = (-128, 127)
+INT16 = (-(1 << 15), (1 << 15) - 1)
+UINT16 = (0, (1 << 16) - 1)
+INT32 = (-(1 << 31), (1 << 31) - 1)
+UINT16_UNKNOWN = UINT16[1]  # MAVLink's "unknown" of a uint16 field (heading, voltage)
+
+
+def saturate(x: float, field: tuple[int, int], unknown: int = 0,
+             to_int: Callable[[float], int] = round) -> int:
+    """``x`` as an integer wire field: rounded to the nearest, saturated to the field's range.
+
+    Parameters
+    ----------
+    x : float
+        The value in the field's units.
+    field : tuple of (int, int)
+        The field's range (:data:`INT8`, :data:`INT16`, :data:`UINT16`, :data:`INT32`).
+    unknown : int
+        What NaN becomes: the field's "unknown" value where MAVLink defines one, else 0.
+    to_int : callable
+        How a value within the range becomes an integer (default: to the nearest; ``int``
+        truncates).
+
+    Returns
+    -------
+    int
+        The value to put on the wire; a saturated one (or NaN) is counted in
+        :data:`TELEMETRY_CLAMPS`.
+    """
+    lo, hi = field
+    if lo <= x <= hi:  # False for NaN
+        return min(max(int(to_int(x)), lo), hi)
+    TELEMETRY_CLAMPS.count += 1
+    if x != x:
+        return unknown
+    return hi if x > hi else lo
+
+
 def _no_prearm_failure() -> str | None:
     """The pre-arm check of a snapshot that has none: nothing refuses arming."""
     return None
@@ -93,7 +140,7 @@ class Snapshot:
         lat = HOME_LAT_DEG + math.degrees(ned[0] / _EARTH_RADIUS)
         lon = HOME_LON_DEG + math.degrees(
             ned[1] / (_EARTH_RADIUS * math.cos(math.radians(HOME_LAT_DEG))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7)), HOME_ALT_M - float(ned[2])
+        return saturate(lat * 1e7, INT32), saturate(lon * 1e7, INT32), HOME_ALT_M - float(ned[2])
 
     def battery_voltage(self) -> float:
         """Pack voltage (V) of a linear 4S discharge curve."""
@@ -116,8 +163,9 @@ def _f(v: float) -> float:
 
 
 def _mm(metres: float) -> int:
-    """Metres as whole millimetres, to the nearest (not truncated towards zero)."""
-    return int(round(metres * 1000.0))
+    """Metres as whole millimetres of an int32 field, to the nearest (not truncated towards
+    zero)."""
+    return saturate(metres * 1000.0, INT32)
 
 
 def heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
@@ -225,7 +273,7 @@ def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
     """HIGHRES_IMU: accelerometer (specific force), gyro, magnetometer, barometer (ideal)."""
     mag = _to_body(s.quat, _MAG_NED_GAUSS)
     alt = HOME_ALT_M - float(s.position[2])
-    pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    pressure = 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt) ** 5.25588  # 0 above 44 km
     return mavlink.MAVLink_highres_imu_message(
         s.time_usec, *map(_f, s.specific_force), *map(_f, s.rates), *map(_f, mag),
         pressure, 0.0, alt, 25.0, 0x1FFF, 0)
@@ -250,8 +298,8 @@ def sys_status(s: Snapshot) -> mavlink.MAVLink_message:
     ok = s.armed or s.prearm_check() is None
     return mavlink.MAVLink_sys_status_message(
         _SENSORS, _SENSORS, _SENSORS if ok else _SENSORS & ~_PREARM, 100,
-        int(s.battery_voltage() * 1000), -1, int(round(s.battery_remaining * 100)),
-        0, 0, 0, 0, 0, 0)
+        saturate(s.battery_voltage() * 1000, UINT16, UINT16_UNKNOWN, int), -1,
+        saturate(s.battery_remaining * 100, INT8, -1), 0, 0, 0, 0, 0, 0)
 
 
 def extended_sys_state(s: Snapshot) -> mavlink.MAVLink_message:
@@ -273,18 +321,33 @@ def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
     """GLOBAL_POSITION_INT: geodetic position, altitude above home, NED velocity, heading."""
     lat, lon, alt = s.geodetic(s.position)
     rel = float(s.home[2]) - float(s.position[2])
-    hdg = int(round(math.degrees(s.euler()[2]) % 360.0 * 100)) % 36000
-    vx, vy, vz = (int(round(v * 100)) for v in s.velocity)
+    hdg = saturate(math.degrees(s.euler()[2]) % 360.0 * 100, UINT16, UINT16_UNKNOWN)
+    hdg = hdg % 36000 if hdg != UINT16_UNKNOWN else hdg
+    vx, vy, vz = (saturate(v * 100, INT16) for v in s.velocity)
     return mavlink.MAVLink_global_position_int_message(
         s.time_boot_ms, lat, lon, _mm(alt), _mm(rel), vx, vy, vz, hdg)
 
 
+def gps_raw_int(s: Snapshot) -> mavlink.MAVLink_message:
+    """GPS_RAW_INT: a 3D fix at the vehicle's position (HDOP and VDOP 1), ground speed and course
+    over ground."""
+    lat, lon, alt = s.geodetic(s.position)
+    vn, ve = float(s.velocity[0]), float(s.velocity[1])
+    speed = math.hypot(vn, ve)
+    cog = UINT16_UNKNOWN
+    if speed > 0.0:
+        cog = saturate(math.degrees(math.atan2(ve, vn)) % 360.0 * 100, UINT16) % 36000
+    return mavlink.MAVLink_gps_raw_int_message(
+        s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, _mm(alt), 100, 100,
+        saturate(speed * 100, UINT16, UINT16_UNKNOWN), cog, 10)
+
+
 def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
     """BATTERY_STATUS: one 4S pack."""
-    cell = int(s.battery_voltage() / _CELLS * 1000)
+    cell = saturate(s.battery_voltage() / _CELLS * 1000, UINT16, UINT16_UNKNOWN, int)
     return mavlink.MAVLink_battery_status_message(
         0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
-        [cell] * _CELLS + [65535] * 6, -1, -1, -1, int(round(s.battery_remaining * 100)))
+        [cell] * _CELLS + [65535] * 6, -1, -1, -1, saturate(s.battery_remaining * 100, INT8, -1))
 
 
 #: Snapshot -> message: a pymavlink message, or a mavwire.codec record for the per-tick streams
@@ -300,6 +363,7 @@ ENCODERS: dict[str, tuple[int, int, Encoder]] = {
     "BATTERY_STATUS": (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, AUTOPILOT_COMPID, battery_status),
     "GLOBAL_POSITION_INT": (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, AUTOPILOT_COMPID,
                             global_position_int),
+    "GPS_RAW_INT": (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, AUTOPILOT_COMPID, gps_raw_int),
     "LOCAL_POSITION_NED": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, AUTOPILOT_COMPID,
                            local_position_ned),
     "ATTITUDE": (mavlink.MAVLINK_MSG_ID_ATTITUDE, AUTOPILOT_COMPID, attitude),
@@ -316,14 +380,16 @@ ENCODERS: dict[str, tuple[int, int, Encoder]] = {
 DEFAULT_RATES: dict[str, dict[str, float | None]] = {
     "offboard": {
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
-        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "LOCAL_POSITION_NED": 30.0,
-        "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0,
+        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 5.0,
+        "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 50.0,
+        "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0,
         PAYLOAD_HEARTBEAT: 1.0, PAYLOAD_STREAM: None,
     },
     "gcs": {
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
-        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 5.0, "LOCAL_POSITION_NED": 5.0,
-        "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0,
+        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0,
+        "LOCAL_POSITION_NED": 5.0, "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0,
+        "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0,
         PAYLOAD_HEARTBEAT: 1.0, PAYLOAD_STREAM: 10.0,
     },
 }

@@ -2,7 +2,9 @@
 
 Every test starts the emulator as its own process on free loopback ports picked at run time (so
 it clashes neither with other tests, nor with a concurrent run, nor with a running PX4) and
-always stops it.
+always stops it. What the emulator does in time is asserted on its own clock (the ODOMETRY time
+stamps), never on the wall clock, whose pace a busy machine does not keep; wall-clock timeouts
+are only there to end a test that would otherwise hang.
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ class Client:
             self._note(m)
         return m
 
-    def wait(self, pred, timeout: float = 5.0, what: str = "condition"):
+    def wait(self, pred, timeout: float = 15.0, what: str = "condition"):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             m = self.recv(0.2)
@@ -116,7 +118,7 @@ class Client:
         """Lockstep: send one tick message and wait for the tick's batch (payload ODOMETRY)."""
         before = self.payload_t_usec
         self.setpoint(mask, **kw)
-        self.wait(lambda m: self.payload_t_usec > before, timeout=2.0, what="tick batch")
+        self.wait(lambda m: self.payload_t_usec > before, timeout=10.0, what="tick batch")
 
     def ticks_until(self, pred, max_s: float, **kw) -> None:
         n = int(max_s * 250)
@@ -152,7 +154,7 @@ def sim(sysid: int, *args: str) -> Iterator[Client]:
          "--offboard-port", str(client.emulator_port), "--offboard-remote", str(client.port),
          *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        client.wait(lambda m: m.get_type() == "HEARTBEAT", timeout=10, what="first heartbeat")
+        client.wait(lambda m: m.get_type() == "HEARTBEAT", timeout=30, what="first heartbeat")
         yield client
         assert proc.poll() is None, "emulator exited early"
     finally:
@@ -160,6 +162,7 @@ def sim(sysid: int, *args: str) -> Iterator[Client]:
         stop_process(proc)
 
 
+@pytest.mark.slow
 def test_heartbeat_fields() -> None:
     with sim(41) as c:
         hb = c.wait(autopilot_heartbeat, what="heartbeat")
@@ -170,13 +173,15 @@ def test_heartbeat_fields() -> None:
         assert hb.custom_mode == pack_custom_mode(MAIN_AUTO, SUB_LOITER) == (4 << 16) | (3 << 24)
         assert hb.system_status == mav.MAV_STATE_STANDBY
         assert hb.mavlink_version == 3
-        # 1 Hz: two more heartbeats take about two seconds
-        t0 = time.monotonic()
+        # 1 Hz: two more heartbeats take two seconds of the vehicle's clock (the payload
+        # tracker's ODOMETRY, every 4 ms tick, closes each tick's batch)
+        t0 = c.payload_t_usec
         for _ in range(2):
             c.wait(autopilot_heartbeat, what="heartbeat")
-        assert 1.2 < time.monotonic() - t0 < 3.5
+        assert (c.payload_t_usec - t0) * 1e-6 == pytest.approx(2.0, abs=0.01)
 
 
+@pytest.mark.slow
 def test_command_acks_and_message_interval() -> None:
     with sim(42) as c:
         assert c.command(31999) == mav.MAV_RESULT_UNSUPPORTED
@@ -212,8 +217,9 @@ def test_command_acks_and_message_interval() -> None:
             assert m is None or m.get_type() != "ATTITUDE"
         # all telemetry of the issue is there, and the payload tracker speaks as its component
         seen = set()
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 2.5:
+        t_end = c.payload_t_usec + 2_500_000  # 2.5 s of the vehicle's clock
+        deadline = time.monotonic() + 60.0
+        while c.payload_t_usec < t_end and time.monotonic() < deadline:
             m = c.recv(0.1)
             if m is not None:
                 seen.add((m.get_type(), m.get_srcComponent()))
@@ -230,7 +236,7 @@ def test_param_protocol() -> None:
         got: dict[str, object] = {}
         t0 = time.monotonic()
         count = None
-        while time.monotonic() - t0 < 3 and (count is None or len(got) < count):
+        while time.monotonic() - t0 < 30 and (count is None or len(got) < count):
             m = c.recv(0.2)
             if m is not None and m.get_type() == "PARAM_VALUE":
                 got[m.param_id] = m
@@ -279,6 +285,7 @@ def test_arming_rejected_by_prearm_then_accepted() -> None:
         assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_ACCEPTED
 
 
+@pytest.mark.slow
 def test_offboard_entry_needs_a_stream() -> None:
     with sim(45, "--lockstep") as c:
         assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
@@ -302,6 +309,7 @@ def _takeoff(c: Client) -> None:
     c.ticks_until(lambda: "Takeoff complete" in c.texts, 8.0)
 
 
+@pytest.mark.slow
 def test_takeoff_and_land_lift_and_set_down_the_load() -> None:
     with sim(46, "--lockstep") as c:
         c.tick()
@@ -323,6 +331,7 @@ def test_takeoff_and_land_lift_and_set_down_the_load() -> None:
         assert ext.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
 
 
+@pytest.mark.slow
 def test_offboard_loss_failsafe_lands_with_the_load() -> None:
     with sim(47, "--lockstep") as c:
         c.tick()
@@ -341,14 +350,14 @@ def test_offboard_loss_failsafe_lands_with_the_load() -> None:
         # silence: the emulator free-runs after the grace period and must leave OFFBOARD for
         # Land, which EXTENDED_SYS_STATE shows in the batch of the switch
         c.wait(lambda m: m.get_type() == "EXTENDED_SYS_STATE"
-               and m.landed_state == mav.MAV_LANDED_STATE_LANDING, timeout=5,
+               and m.landed_state == mav.MAV_LANDED_STATE_LANDING, timeout=15,
                what="failsafe mode change")
         c.wait(lambda m: m.get_type() == "ODOMETRY" and m.get_srcComponent() == 1,
                what="the ODOMETRY of the mode change's batch")
         delay = (c.t_usec - t_last) * 1e-6
         print(f"\nfailsafe: OFFBOARD left {delay:.4f} s (simulated) after the last setpoint; "
               f"COM_OF_LOSS_T 1.0 s, error {1e3 * (delay - 1.0):+.1f} ms")
-        assert delay == pytest.approx(1.0, abs=0.05)
+        assert delay == pytest.approx(1.0, abs=0.008)  # docs/sim.md: one 4 ms tick or less
         assert c.last["PAYLOAD"].z < -1.0  # the load still hangs when the landing begins
         assert any("offboard" in t.lower() for t in c.texts)
         c.wait(lambda m: autopilot_heartbeat(m) and c.mode != OFFBOARD, what="Land heartbeat")
@@ -409,7 +418,11 @@ def _lockstep_log(instance: int, seed: int) -> tuple[list[tuple], float, float]:
         return log, (c.payload_t_usec - s0) * 1e-6, wall
 
 
+@pytest.mark.slow
 def test_lockstep_is_deterministic_and_fast() -> None:
+    """Each tick message advances the vehicle's clock by exactly one 4 ms tick, so the
+    simulation runs as fast as the client sends them (the speed is printed, not asserted: a
+    busy machine sets it), and the same seed gives the same flight."""
     a, sim_s, wall = _lockstep_log(49, seed=3)
     b, _, _ = _lockstep_log(50, seed=3)
     d, _, _ = _lockstep_log(51, seed=4)
@@ -417,7 +430,9 @@ def test_lockstep_is_deterministic_and_fast() -> None:
     assert a != d
     print(f"\nlockstep: {sim_s:.2f} s simulated in {wall:.2f} s wall, "
           f"{sim_s / wall:.1f}x real time (client waits for every tick)")
-    assert sim_s / wall > 1.0
+    assert sim_s == pytest.approx(750 * 0.004, abs=1e-9)
+    stamps = [row[8] for row in a]  # the payload tracker's ODOMETRY, one per tick
+    assert all(t1 - t0 == 4000 for t0, t1 in zip(stamps, stamps[1:]))
 
 
 def test_instance_offsets_ports_as_px4_sitl() -> None:
@@ -427,6 +442,7 @@ def test_instance_offsets_ports_as_px4_sitl() -> None:
     assert PortPlan.for_instance(3) == PortPlan(14583, 14543, 18573, 14550)
 
 
+@pytest.mark.slow
 def test_bad_arguments_give_one_line() -> None:
     for args in (["--rate", "5"], ["--instance", "x"], ["--airframe", "/nonexistent.toml"],
                  ["--wind", "1,2"]):

@@ -365,8 +365,9 @@ def _yaw(q) -> float:
 
 @pytest.mark.parametrize("packaged_gains", [True, False])
 def test_heading_step_settles_without_large_overshoot(packaged_gains: bool) -> None:
-    """A 0.5 rad heading step in OFFBOARD overshoots by under 15 % with the packaged airframe's
-    yaw-rate gains; PX4's defaults on this airframe overshoot by over 40 %."""
+    """A 0.5 rad heading step in OFFBOARD overshoots by under 8 % with the packaged airframe's
+    yaw-rate gains; PX4's defaults on this airframe overshoot by over 40 % (docs/sim.md: 5 % and
+    60 %)."""
     v = Vehicle()
     if not packaged_gains:
         for name, value in (("MC_YAWRATE_P", 0.2), ("MC_YAWRATE_I", 0.1)):
@@ -384,7 +385,7 @@ def test_heading_step_settles_without_large_overshoot(packaged_gains: bool) -> N
         yaws.append(_yaw(v.ap.plant.state.quaternion))
     overshoot = (max(yaws) - 0.5) / 0.5
     if packaged_gains:
-        assert overshoot < 0.15 and abs(yaws[-1] - 0.5) < 0.01
+        assert overshoot < 0.08 and abs(yaws[-1] - 0.5) < 0.01
     else:
         assert overshoot > 0.4
 

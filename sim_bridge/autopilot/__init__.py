@@ -26,7 +26,8 @@ PROTOCOL_VERSION), ``tick`` (the control period and physics), ``vehicle`` (:clas
 from sim_bridge.autopilot.params import Param, int_to_param_float, param_float_to_int
 from sim_bridge.autopilot.replies import Reply
 from sim_bridge.autopilot.state import StartOptions
+from sim_bridge.autopilot.tick import SimulationDivergedError
 from sim_bridge.autopilot.vehicle import Autopilot
 
-__all__ = ["Autopilot", "Param", "Reply", "StartOptions", "int_to_param_float",
-           "param_float_to_int"]
+__all__ = ["Autopilot", "Param", "Reply", "SimulationDivergedError", "StartOptions",
+           "int_to_param_float", "param_float_to_int"]

@@ -130,21 +130,34 @@ class MessageHandlers(CommandProtocol):
 
     def _on_actuator_target(self, msg, streams) -> list[Reply]:
         """SET_ACTUATOR_CONTROL_TARGET in this emulator's convention (module docstring): group 0
-        ``controls[0..3]`` are the motor commands W̃1..W̃4, clamped to [0, 1] (NaN: 0) and
-        counted when changed; other groups are ignored. An offboard setpoint; flown only armed
-        in OFFBOARD."""
+        ``controls[0..3]`` are the motor commands W̃1..W̃4, clamped to [0, 1] and counted when
+        changed; other groups are ignored. An offboard setpoint; flown only armed in OFFBOARD.
+        A command with a NaN or an infinity is no setpoint: the last good one is held for
+        ``NONFINITE_HOLD_S``, then the failsafe takes over (``ModeMachine._state_machine``)."""
         if msg.group_mlx != 0:
             return []
-        W, changed = clamp_motor_list(msg.controls[:4])
+        controls = msg.controls[:4]
+        W, changed = clamp_motor_list(controls)
         if changed:
             if self.counters["act_clamped"] == 0:
                 self.say("Motor command out of [0, 1] or NaN: clamped",
                          mavlink.MAV_SEVERITY_WARNING)
             self.counters["act_clamped"] += changed
+            if not all(math.isfinite(v) for v in controls):
+                self._non_finite_motors()
+                return []
         self._setpoint_received()
         self._offboard_motors = W
         self._offboard_sp = None
         return []
+
+    def _non_finite_motors(self) -> None:
+        """A motor command with a NaN or an infinity: counted, the last good setpoint held."""
+        if self.counters["act_nonfinite"] == 0:
+            self.say("Motor command not finite: last setpoint held", mavlink.MAV_SEVERITY_WARNING)
+        self.counters["act_nonfinite"] += 1
+        if self._bad_motors_since is None:
+            self._bad_motors_since = self.t
 
     def _on_timesync(self, msg, streams) -> list[Reply]:
         """TIMESYNC request (tc1 = 0): answered with the simulated time, ns."""

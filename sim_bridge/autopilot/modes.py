@@ -45,9 +45,13 @@ TAKEOFF_REACHED_M = 0.15
 RTL_REACHED_M = 0.5
 BATTERY_ENDURANCE_S = 1200.0
 
-# COM_OBL_RC_ACT values
-OBL_ACTIONS = {0: POSCTL, 1: ALTCTL, 2: POSCTL, 3: RTL, 4: LAND, 5: HOLD}
+# COM_OBL_RC_ACT values. 0 Position, 1 Altitude and 2 Stabilized need manual control, which
+# the emulator never has: PX4 then returns (1.14: those modes cannot run without manual control,
+# and its fallback ends in Return; since 1.17 it takes NAV_RCL_ACT, whose default is Return).
+OBL_ACTIONS = {0: RTL, 1: RTL, 2: RTL, 3: RTL, 4: LAND, 5: HOLD}
 OBL_TERMINATE, OBL_DISARM = 6, 7
+#: simulated s a non-finite motor command may hold the last good setpoint before the failsafe
+NONFINITE_HOLD_S = 0.1
 
 
 class ModeMachine(AutopilotState):
@@ -74,6 +78,7 @@ class ModeMachine(AutopilotState):
         if self._sp_last_t is None or t - self._sp_last_t > 1.0 / OFFBOARD_MIN_RATE_HZ:
             self._sp_stream_start = t
         self._sp_last_t = t
+        self._bad_motors_since = None
 
     @property
     def last_setpoint_time(self) -> float | None:
@@ -94,6 +99,7 @@ class ModeMachine(AutopilotState):
         if mode != OFFBOARD:
             self._offboard_sp = None
             self._offboard_motors = None
+            self._bad_motors_since = None
 
     def prearm_failure(self, mode: tuple[int, int] | None = None) -> str | None:
         """Why arming is refused now (PX4's pre-arm checks as far as they apply here).
@@ -257,10 +263,11 @@ class ModeMachine(AutopilotState):
         self.failsafe = self.terminated = True
         self.say("Flight termination", mavlink.MAV_SEVERITY_EMERGENCY)
 
-    def _offboard_lost(self) -> None:
-        """Offboard signal lost: STATUSTEXT, failsafe flag and the COM_OBL_RC_ACT action."""
+    def _offboard_lost(self, why: str = "offboard signal lost") -> None:
+        """Offboard signal lost (or only non-finite motor commands): STATUSTEXT, failsafe flag
+        and the COM_OBL_RC_ACT action."""
         action = int(self.params["COM_OBL_RC_ACT"].value)
-        self.say("Failsafe: offboard signal lost", mavlink.MAV_SEVERITY_CRITICAL)
+        self.say(f"Failsafe: {why}", mavlink.MAV_SEVERITY_CRITICAL)
         self.failsafe = True
         if action == OBL_TERMINATE:
             self._terminate()
@@ -279,6 +286,9 @@ class ModeMachine(AutopilotState):
         if (self.mode == OFFBOARD and self._sp_last_t is not None
                 and t - self._sp_last_t >= self.params["COM_OF_LOSS_T"].value - 1e-9):
             self._offboard_lost()
+        bad = self._bad_motors_since
+        if self.mode == OFFBOARD and bad is not None and t - bad >= NONFINITE_HOLD_S - 1e-9:
+            self._offboard_lost("offboard motor commands not finite")
         mode = self.mode
         if mode in (TAKEOFF, RTL):
             pos = self.plant.vehicle_position()

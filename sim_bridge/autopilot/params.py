@@ -17,13 +17,16 @@ from dataclasses import dataclass
 from airframe import Airframe
 from sim_bridge.link import LinkCounters, mavlink
 from sim_bridge.px4_control import DEFAULT_GAINS
+from sim_bridge.telemetry import TELEMETRY_CLAMPS
 
 PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
+_INT32_MAX = 2**31 - 1
 
 # the counter parameters, in PARAM_VALUE index order
 COUNTER_PARAMS = ("SLS_RX_BAD_CRC", "SLS_RX_BAD_DATA", "SLS_RX_UNKNOWN", "SLS_RX_BAD_SIG",
-                  "SLS_RX_WRONG_TGT", "SLS_ACT_CLAMPED", "SLS_ACT_IGNORED")
+                  "SLS_RX_WRONG_TGT", "SLS_ACT_CLAMPED", "SLS_ACT_IGNORED", "SLS_ACT_NONFIN",
+                  "SLS_RX_FOREIGN", "SLS_RX_REPEAT", "SLS_TX_CLAMPED")
 
 
 def int_to_param_float(v: int) -> float:
@@ -144,18 +147,22 @@ def counter_values(link_counters: Sequence[LinkCounters],
     link_counters : sequence of LinkCounters
         What each link received and could not use.
     counters : dict[str, int]
-        The autopilot's own counts (``wrong_target``, ``act_clamped``, ``act_ignored``).
+        The autopilot's own counts (``wrong_target``, ``act_clamped``, ``act_ignored``,
+        ``act_nonfinite``, ``rx_repeat``).
 
     Returns
     -------
     dict[str, int]
-        Value of each name in :data:`COUNTER_PARAMS`.
+        Value of each name in :data:`COUNTER_PARAMS` (INT32: a count past 2**31 - 1 reads as
+        that).
     """
     lc, c = link_counters, counters
     values = (sum(x.bad_crc for x in lc), sum(x.bad_data for x in lc),
               sum(x.unknown_id for x in lc), sum(x.bad_signature for x in lc),
-              c.get("wrong_target", 0), c.get("act_clamped", 0), c.get("act_ignored", 0))
-    return dict(zip(COUNTER_PARAMS, values))
+              c.get("wrong_target", 0), c.get("act_clamped", 0), c.get("act_ignored", 0),
+              c.get("act_nonfinite", 0), sum(getattr(x, "foreign", 0) for x in lc),
+              c.get("rx_repeat", 0), TELEMETRY_CLAMPS.count)
+    return {name: min(v, _INT32_MAX) for name, v in zip(COUNTER_PARAMS, values)}
 
 
 def param_value(params: dict[str, Param], name: str,

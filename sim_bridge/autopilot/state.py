@@ -72,7 +72,8 @@ class AutopilotState:
         B = effectiveness_matrix(rotors)
         thrust_max = float(B[0].sum())
         hover = (body.m_q + body.m_p) * body.g / thrust_max
-        self.counters = {"wrong_target": 0, "act_clamped": 0, "act_ignored": 0}
+        self.counters = {"wrong_target": 0, "act_clamped": 0, "act_ignored": 0,
+                         "act_nonfinite": 0, "rx_repeat": 0}
         self.params = make_params(airframe, sysid, tick, hover)
         # the controller's own gain table: a PARAM_SET of a gain changes it in place
         self._gains = {k: self.params[k].value for k in DEFAULT_GAINS}
@@ -91,6 +92,8 @@ class AutopilotState:
         self._sp_stream_start = 0.0
         self._offboard_sp: Setpoint | AttitudeSetpoint | None = None
         self._offboard_motors: list[float] | None = None
+        # when a non-finite motor command came after the last good setpoint (s), or None
+        self._bad_motors_since: float | None = None
         self._motors: Sequence[float] = np.zeros(4)
         # the plant's raw state before and after the last tick (the controller's acceleration
         # measurement reads its velocities and body rates)

@@ -13,6 +13,14 @@ from mixer.mixer import inverse as mix_inverse
 from sim_bridge.autopilot.modes import ModeMachine
 from sim_bridge.px4_control import VehicleState
 
+#: a disturbance this many times the vehicle's weight is named as the likely cause
+_HEAVY_DISTURBANCE = 10.0
+
+
+class SimulationDivergedError(RuntimeError):
+    """The plant's state stopped being finite; the message is one line naming the likely
+    cause."""
+
 
 class PhysicsTick(ModeMachine):
     """One control period of the simulated vehicle (a mixin of ``Autopilot``)."""
@@ -65,6 +73,22 @@ class PhysicsTick(ModeMachine):
         plant = self.plant
         s0 = plant.raw_state()
         plant.step(dt, motors=self._motors, d_q=self._disturbance(), on_substep=on_substep)
-        self._kinematics = (s0, plant.raw_state())
+        s1 = plant.raw_state()
+        if not math.isfinite(sum(s1)):  # NaN or an infinity anywhere (or a state past 1e308)
+            raise SimulationDivergedError(self._divergence())
+        self._kinematics = (s0, s1)
         if self.armed:
             self._armed_time += dt
+
+    def _divergence(self) -> str:
+        """Why the plant's state is not finite, as far as can be told: one line."""
+        o = self.opts
+        body = self.airframe.body
+        weight = (body.m_q + body.m_p) * body.g
+        wind = math.sqrt(sum(float(f) ** 2 for f in o.wind))
+        where = f"the simulation diverged at t = {self.t:.3f} s (the plant's state is not finite)"
+        if not math.isfinite(wind) or wind + 3.0 * o.gust > _HEAVY_DISTURBANCE * weight:
+            return (f"{where}: the wind force ({wind:.3g} N steady, gusts {o.gust:.3g} N) is "
+                    f"far beyond the vehicle's weight of {weight:.3g} N (--wind, --gust)")
+        motors = ", ".join(f"{float(w):.3g}" for w in self._motors)
+        return f"{where}; wind {wind:.3g} N, gusts {o.gust:.3g} N, motor commands {motors}"
