@@ -2,9 +2,11 @@
 
 Run:  .venv/bin/python benchmarks/bench_dea.py [--calls N] [--skip-sympy]
 
-Prints cold DEA + code generation time (empty cache), warm load time (cache hit, in-process and
-as a fresh process), and the median time per call of the whole generated law (state + v_r ->
-vbar, plus every other output) beside sympy.lambdify(cse=True) on the same expressions.
+Prints cold DEA + code generation time (empty cache), the same with the parameters (m_q, m_p, L,
+J1..3, g) as inputs of the law, warm load time (cache hit, in-process and as a fresh process),
+and the median time per call of the whole generated law (state + v_r -> vbar, plus every other
+output), with numeric and with input parameters, and per row of a batch of 1024 calls, beside
+sympy.lambdify(cse=True) on the same expressions.
 """
 
 from __future__ import annotations
@@ -66,6 +68,19 @@ def main() -> None:
     print(f"cold DEA: {t_dea:.2f} s, code generation ({law.backend}): {t_gen:.2f} s, "
           f"total {t_dea + t_gen:.2f} s  [target <= 5 s]")
 
+    from offboard.control.systems import slung_load_parametric_system
+
+    system_p, params = slung_load_parametric_system()
+    t = time.perf_counter()
+    result_p = dynamic_extension(system_p.f, system_p.g, system_p.h, system_p.x, system_p.x0,
+                                 params=params)
+    t_dea_p = time.perf_counter() - t
+    t = time.perf_counter()
+    law_p = generate_law(result_p, cache=False)
+    t_gen_p = time.perf_counter() - t
+    print(f"parameters as inputs ({', '.join(law_p.param_names)}): DEA {t_dea_p:.2f} s, code "
+          f"generation {t_gen_p:.2f} s, total {t_dea_p + t_gen_p:.2f} s  [target <= 5 s]")
+
     from airframe import Body
     from offboard.control.tracking import sls_law
 
@@ -88,6 +103,14 @@ def main() -> None:
     print(f"generated law, {args.calls} calls: median {us:.2f} us per call "
           "(extended state + v_r -> Lie derivatives, b, A, det, vbar, u, xi_dot)  "
           "[target <= 10 us]")
+    us_p = _median_call_us(lambda: law_p.into(x, v_r, out), args.calls)
+    print(f"the same with the parameters as inputs: median {us_p:.2f} us per call  "
+          "[target <= 10 us]")
+    rows = np.tile(np.concatenate([x, v_r, law_p.params]), (1024, 1))
+    rows[:, :len(x)] += rng.uniform(-0.05, 0.05, (1024, len(x)))
+    flat = np.empty((1024, law_p.layout.size))
+    row_us = _median_call_us(lambda: law_p.batch(rows, flat), 200, batch=10) / 1024
+    print(f"batched, 1024 rows per call: {row_us:.2f} us per row")
 
     if not args.skip_sympy:
         import sympy as sp

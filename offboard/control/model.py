@@ -238,6 +238,85 @@ def _symbolic_cached() -> _Symbolic:
     return _cached("sls-model", _derive_symbolic)
 
 
+def parameter_symbols() -> list[sp.Symbol]:
+    """Return the model's parameter symbols, in the order of :data:`PARAM_NAMES`.
+
+    Returns
+    -------
+    list of sympy.Symbol
+        m_q, m_p (kg), L (m), J1, J2, J3 (kg m^2), g (m/s^2).
+    """
+    s = _symbols()
+    return [s[n] for n in PARAM_NAMES]
+
+
+def parameter_vector(params: Body | Airframe | None = None) -> np.ndarray:
+    """Return a vehicle's parameters in the order of :data:`PARAM_NAMES`.
+
+    Parameters
+    ----------
+    params : airframe.Body or airframe.Airframe, optional
+        The vehicle; default thesis Table 3.1.
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        [m_q, m_p, L, J1, J2, J3, g] (kg, kg, m, kg m^2 x 3, m/s^2).
+    """
+    b = _body_of(params)
+    return np.array([b.m_q, b.m_p, b.L, *b.J, b.g], dtype=float)
+
+
+@dataclass(frozen=True)
+class ParametricSLS:
+    """The SLS as a control-affine system whose parameters stay symbols.
+
+    Attributes
+    ----------
+    f : sympy.Matrix, shape (16, 1)
+        Drift.
+    g : sympy.Matrix, shape (16, 4)
+        Input fields of u = [ubar, tau].
+    w : sympy.Matrix, shape (16, 3)
+        Disturbance field of the force d_q on the vehicle.
+    h : sympy.Matrix, shape (4, 1)
+        Output y = [p, psi].
+    x : list of sympy.Symbol
+        The state (:data:`STATE_NAMES`).
+    u : list of sympy.Symbol
+        The input (:data:`INPUT_NAMES`).
+    p : list of sympy.Symbol
+        The parameters (:data:`PARAM_NAMES`).
+    """
+
+    f: sp.Matrix
+    g: sp.Matrix
+    w: sp.Matrix
+    h: sp.Matrix
+    x: list[sp.Symbol]
+    u: list[sp.Symbol]
+    p: list[sp.Symbol]
+
+
+def slung_load_parametric() -> ParametricSLS:
+    """Build the SLS model (2.17) with output (2.19), its parameters as symbols.
+
+    The same derivation as :func:`slung_load` (cached on disk), before the values are put in:
+    what a law generated once for any vehicle is built from.
+
+    Returns
+    -------
+    ParametricSLS
+        The model; f, g, w are expressions of the state and the parameters.
+    """
+    sym = _symbolic_cached()
+    s = _symbols()
+    return ParametricSLS(f=sym.f, g=sym.g, w=sym.w,
+                         h=sp.Matrix([s["p1"], s["p2"], s["p3"], s["psi"]]),
+                         x=[s[n] for n in STATE_NAMES], u=[s[n] for n in INPUT_NAMES],
+                         p=parameter_symbols())
+
+
 def _body_of(params: Body | Airframe | None) -> Body:
     if params is None:
         return Body()
@@ -375,11 +454,16 @@ def slung_load(params: Body | Airframe | None = None) -> SLSModel:
 
 
 __all__ = [
+    "PARAM_NAMES",
+    "ParametricSLS",
     "SLSModel",
     "cable_direction",
     "derive_pendulum",
     "euler_rate_matrix",
+    "parameter_symbols",
+    "parameter_vector",
     "pendulum_symbolic",
     "rotation_zyx",
     "slung_load",
+    "slung_load_parametric",
 ]

@@ -14,9 +14,11 @@ import sympy as sp
 from airframe import Body
 from offboard.control.model import (
     euler_rate_matrix,
+    parameter_vector,
     pendulum_symbolic,
     rotation_zyx,
     slung_load,
+    slung_load_parametric,
 )
 from offboard.dea.systems import System, isidori_5_4_1, spacecraft, states, system_from_file
 
@@ -72,6 +74,35 @@ def slung_load_system(body: Body | None = None) -> System:
     return System("sls", "quadrotor with a slung load (thesis 2.17), outputs (p, psi)",
                   model.f, model.g, model.h, model.x, dict.fromkeys(model.x, 0.0),
                   sls_margins(model.x))
+
+
+def slung_load_parametric_system(body: Body | None = None
+                                 ) -> tuple[System, dict[sp.Symbol, float]]:
+    """Build the slung-load system (2.17) for the DEA with its parameters as symbols.
+
+    Its law, generated once, takes the parameter values as inputs (``params=`` of
+    :func:`~offboard.dea.algorithm.dynamic_extension`), so that any vehicle, a nominal and a
+    true one, or a randomized one, needs no new derivation.
+
+    Parameters
+    ----------
+    body : airframe.Body, optional
+        The values at which the DEA makes its numeric decisions; default thesis Table 3.1.
+        (Any vehicle with positive masses, length, inertia and gravity has the same structure.)
+
+    Returns
+    -------
+    system : System
+        As :func:`slung_load_system`, f and g in the state and the parameter symbols.
+    params : dict of sympy.Symbol to float
+        The parameter symbols (in the order of :data:`~offboard.control.model.PARAM_NAMES`)
+        and the decision values.
+    """
+    model = slung_load_parametric()
+    system = System("sls", "quadrotor with a slung load (thesis 2.17), outputs (p, psi), "
+                    "parameters as inputs", model.f, model.g, model.h, model.x,
+                    dict.fromkeys(model.x, 0.0), sls_margins(model.x))
+    return system, dict(zip(model.p, parameter_vector(body).tolist(), strict=True))
 
 
 def sls_margins(x: list[sp.Symbol]) -> tuple[sp.Expr, ...]:
@@ -170,5 +201,5 @@ def get_system(name: str) -> System:
                          "or FILE.py:FUNCTION)") from None
 
 
-__all__ = ["SYSTEMS", "get_system", "quadrotor", "slung_load_system", "sls_margins",
-           "translational_pendulum"]
+__all__ = ["SYSTEMS", "get_system", "quadrotor", "slung_load_parametric_system",
+           "slung_load_system", "sls_margins", "translational_pendulum"]

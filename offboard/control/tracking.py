@@ -63,16 +63,16 @@ _LAW_SOURCES = ("offboard.control.model", "offboard.dea.algorithm", "offboard.de
                 "offboard.dea.law", "offboard.dea.systems", "offboard.control.systems")
 
 
-def _law_key(body: Body) -> str:
-    h = hashlib.sha256(repr(body).encode() + metadata.version("symengine").encode())
+def _law_key() -> str:
+    h = hashlib.sha256(metadata.version("symengine").encode())
     for name in _LAW_SOURCES:
         h.update(Path(importlib.util.find_spec(name).origin).read_bytes())
     return h.hexdigest()[:20]
 
 
-def _cached(name: str, body: Body, kind: type, build: Callable[[], Any]) -> Any:
-    """Return the ``kind`` object cached as ``name`` for ``body``, or ``build()`` stored there."""
-    path = cache_dir() / f"sls-{name}-{_law_key(body)}.pkl"
+def _cached(name: str, kind: type, build: Callable[[], Any]) -> Any:
+    """Return the ``kind`` object cached as ``name``, or ``build()`` stored there."""
+    path = cache_dir() / f"sls-{name}-{_law_key()}.pkl"
     obj = load_pickle(path)
     if isinstance(obj, kind):
         return obj
@@ -82,17 +82,48 @@ def _cached(name: str, body: Body, kind: type, build: Callable[[], Any]) -> Any:
     return obj
 
 
-def sls_law(body: Body) -> GeneratedLaw:
-    """Return the slung-load system's DEA law for a body.
-
-    A cache hit takes milliseconds and imports no symbolic package (the key is the parameter
-    values and the source of the modules that derive the law); a miss derives the model, runs
-    the DEA and compiles the law (seconds; the model derivation once per machine).
+def sls_parameters(body: Body | Airframe, names: Sequence[str]) -> list[float]:
+    """Return a vehicle's values of the slung-load law's parameter inputs.
 
     Parameters
     ----------
-    body : airframe.Body
-        The nominal parameters.
+    body : airframe.Body or airframe.Airframe
+        The vehicle.
+    names : sequence of str
+        Parameter names (``GeneratedLaw.param_names``: m_q, m_p, L, J1, J2, J3, g).
+
+    Returns
+    -------
+    list of float
+        The values, in the order of ``names`` (kg, m, kg m^2, m/s^2).
+    """
+    b = body.body if isinstance(body, Airframe) else body
+    values = {"m_q": b.m_q, "m_p": b.m_p, "L": b.L, "J1": b.J[0], "J2": b.J[1], "J3": b.J[2],
+              "g": b.g}
+    return [float(values[n]) for n in names]
+
+
+def _parametric_system() -> tuple[Any, dict[Any, float]]:
+    from offboard.control.systems import slung_load_parametric_system
+
+    return slung_load_parametric_system()
+
+
+def sls_law(body: Body | Airframe | None = None) -> GeneratedLaw:
+    """Return the slung-load system's DEA law, with a vehicle's parameter values.
+
+    The law is generated once for any vehicle: its parameters (m_q, m_p, L, J, g) are inputs
+    of the compiled function, and the law returned is bound to ``body``'s values
+    (:meth:`~offboard.dea.law.GeneratedLaw.bind` gives another vehicle's without new code). A
+    cache hit takes milliseconds and imports no symbolic package (the key is the source of
+    the modules that derive the law); a miss derives the model, runs the DEA and compiles the
+    law (seconds; the model derivation once per machine). The DEA's decisions are made at
+    thesis Table 3.1.
+
+    Parameters
+    ----------
+    body : airframe.Body or airframe.Airframe, optional
+        The nominal parameters; default thesis Table 3.1.
 
     Returns
     -------
@@ -100,28 +131,25 @@ def sls_law(body: Body) -> GeneratedLaw:
         The compiled law of the extended state (16 + 4 compensator states).
     """
     def build() -> GeneratedLaw:
-        from offboard.control.systems import slung_load_system
         from offboard.dea.codegen import compile_system
 
-        system = slung_load_system(body)
-        return compile_system(system.f, system.g, system.h, system.x, system.x0)
+        system, params = _parametric_system()
+        return compile_system(system.f, system.g, system.h, system.x, system.x0, params=params)
 
-    return _cached("law", body, GeneratedLaw, build)
+    law = _cached("law", GeneratedLaw, build)
+    return law.bind(sls_parameters(body or Body(), law.param_names))
 
 
 #: Outputs (p1, p2, p3, psi) whose tracking error is integrated (thesis 3.12).
 INTEGRAL = (True, True, True, False)
 
 
-def sls_tracking_step(body: Body) -> TrackingStep | None:
-    """Return the compiled tracking step of the slung-load law for a body.
+def sls_tracking_step() -> TrackingStep | None:
+    """Return the compiled tracking step of the slung-load law.
 
-    Error integrals on the load position (:data:`INTEGRAL`); cached as :func:`sls_law`.
-
-    Parameters
-    ----------
-    body : airframe.Body
-        The nominal parameters.
+    Error integrals on the load position (:data:`INTEGRAL`); the parameter values are its last
+    inputs (``layout.inputs["params"]``, in the order of :attr:`GeneratedLaw.param_names
+    <offboard.dea.law.GeneratedLaw.param_names>`); cached as :func:`sls_law`.
 
     Returns
     -------
@@ -129,15 +157,15 @@ def sls_tracking_step(body: Body) -> TrackingStep | None:
         The step, or None where symengine has no LLVM backend.
     """
     def build() -> TrackingStep | None:
-        from offboard.control.systems import slung_load_system
         from offboard.dea.algorithm import dynamic_extension
         from offboard.dea.codegen import generate_tracking_step
 
-        system = slung_load_system(body)
-        result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0)
+        system, params = _parametric_system()
+        result = dynamic_extension(system.f, system.g, system.h, system.x, system.x0,
+                                   params=params)
         return generate_tracking_step(result, INTEGRAL, system.monitors, cache=False)
 
-    return _cached("step", body, TrackingStep, build)
+    return _cached("step", TrackingStep, build)
 
 
 @dataclass(frozen=True)
@@ -254,7 +282,7 @@ class DEAController:
     Parameters
     ----------
     body : airframe.Body or airframe.Airframe
-        Vehicle parameters (the nominal model the law is generated for).
+        Vehicle parameters (the nominal model: the law's parameter inputs take its values).
     trajectory : Trajectory
         y_d(t) as a (4, 7) array.
     rate_hz : float
@@ -319,7 +347,8 @@ class DEAController:
         self._K = [tuple(float(k) for k in d.K) for d in (*self.gains.position, self.gains.yaw)]
         layout = self.law.layout
         self._n = layout.n_state
-        self._in = np.zeros(layout.n_state + layout.m)  # the law's input [xbar, v_r]
+        self._in = np.zeros(layout.n_inputs)  # the law's input [xbar, v_r, parameters]
+        self._in[layout.n_state + layout.m:] = self.law.params
         self._out = np.empty(layout.size)
         sl = layout.slices
         self._lie, self._u, self._xi_dot = sl["lie"], sl["u"], sl["xi_dot"]
@@ -329,13 +358,14 @@ class DEAController:
         self._yd_lie = itemgetter(*[i * cols + k for i in range(3) for k in range(6)],
                                   3 * cols, 3 * cols + 1)
         self._yd_top = itemgetter(6, cols + 6, 2 * cols + 6, 3 * cols + 2)  # y_d^(r)
-        self._step = sls_tracking_step(self.body) if self.compiled_step else None
+        self._step = sls_tracking_step() if self.compiled_step else None
         if self._step is not None:
             si, so = self._step.layout.inputs, self._step.layout.outputs
             # plain float64 buffers: cheaper to fill, call and read than numpy arrays
             inp = [0.0] * si["h"].stop
             inp[si["gains"]] = [k for ks in self._K for k in ks]
             inp[si["h"].start] = 1.0 / self.rate_hz
+            inp[si["params"]] = self.law.params
             self._step_in = array.array("d", inp)
             self._step_out = array.array("d", [0.0] * self._step.layout.n_out)
             # the inputs that change each step, [x, xi, ref, integral], lie side by side
@@ -398,7 +428,7 @@ class DEAController:
         """Return the law's flat output at (x already in the input buffer, ``xi``, ``v_r``)."""
         inp, n = self._in, self._n
         inp[16:n] = xi
-        inp[n:] = v_r
+        inp[n:n + 4] = v_r
         return self.law.raw(inp, self._out).tolist()
 
     def __call__(self, t: float, x: np.ndarray | list[float]) -> ControlOutput:
@@ -505,13 +535,15 @@ class DEAController:
         ct, cb, cp, m.cable_thrust = margins
         m.cos_theta, m.cos_beta, m.cos_phi = ct, cb, cp
         m.xi1_minus_g = self.body.g - self.xi[0]
+        if m.xi1_minus_g < 0.05 * self.body.g:  # the compensator's own state (the law is
+            return "thrust near zero: load near free fall (3.18c/d)"  # singular at free fall)
         if not _all_finite(values):
             return "law not finite (singular point)"
         if abs(ct) < 0.1 or abs(cb) < 0.1 or abs(cp) < 0.1:
             return "attitude or cable angle near 90 deg (3.18a, Euler/pendulum singularity)"
         if m.cable_thrust < 0.1:
             return "thrust nearly perpendicular to the cable (3.18b)"
-        if m.thrust < self.min_thrust or m.xi1_minus_g < 0.05 * self.body.g:
+        if m.thrust < self.min_thrust:
             return "thrust near zero: load near free fall (3.18c/d)"
         if abs(m.det) < 1e-3 * self._det_hover:
             return "decoupling matrix nearly singular (det Abar -> 0)"

@@ -12,6 +12,7 @@ differentiation of expression DAGs); results are exposed as sympy matrices.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -168,6 +169,10 @@ class DEAResult:
         Final decoupling matrix, symengine.
     input_map : list of tuple
         Per step, (j0, coefficient, pivot entry, pivot row, xi) to undo the extension (3.5).
+    params : list of sympy.Symbol
+        The parameters left symbolic (``params=`` of :func:`dynamic_extension`), in order.
+    param_values : tuple of float
+        Their values at which the decisions were made.
     """
 
     steps: int
@@ -187,6 +192,8 @@ class DEAResult:
     lie_se: list[list[Any]] = field(repr=False)  # lie_se[i][k] = L_f^k h_i, k = 0..r_i
     A_se: list[list[Any]] = field(repr=False)
     input_map: list[tuple[int, Any, Any, list[Any], Any]] = field(repr=False)
+    params: list[sp.Symbol] = field(default_factory=list)
+    param_values: tuple[float, ...] = ()
 
     def to_sympy(self, expr: Any) -> sp.Expr:
         """Convert a symengine expression to sympy, in this result's own state symbols.
@@ -201,7 +208,7 @@ class DEAResult:
         sympy.Expr
             The same expression in the symbols of :attr:`x`.
         """
-        names = {sp.Symbol(str(s)): s for s in self.x}
+        names = {sp.Symbol(str(s)): s for s in [*self.x, *self.params]}
         return sp.sympify(expr).xreplace(names)
 
     @cached_property
@@ -285,8 +292,8 @@ def _as_point(x: list[sp.Symbol], x0: Mapping[Any, float] | Sequence[float]) -> 
     return point
 
 
-def _validate(f: Any, g: Any, h: Any, x: Sequence[Any]) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix,
-                                                                  list[sp.Symbol]]:
+def _validate(f: Any, g: Any, h: Any, x: Sequence[Any], params: Sequence[sp.Symbol] = ()
+              ) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix, list[sp.Symbol]]:
     try:
         f, g, h = sp.Matrix(f), sp.Matrix(g), sp.Matrix(h)
     except (TypeError, ValueError, sp.SympifyError) as exc:
@@ -308,11 +315,11 @@ def _validate(f: Any, g: Any, h: Any, x: Sequence[Any]) -> tuple[sp.Matrix, sp.M
         raise ValueError(f"non-square system: {m} inputs (columns of g) but {h.shape[0]} outputs")
     if m == 0:
         raise ValueError("the system has no inputs")
-    free = (f.free_symbols | g.free_symbols | h.free_symbols) - set(xs)
+    free = (f.free_symbols | g.free_symbols | h.free_symbols) - set(xs) - set(params)
     if free:
         names = ", ".join(sorted(str(s) for s in free))
         raise ValueError(f"f, g, h contain symbols that are not states: {names} "
-                         "(substitute parameter values first)")
+                         "(substitute parameter values first, or name them in params)")
     return f, g, h, xs
 
 
@@ -320,8 +327,11 @@ class _Evaluator:
     """Numeric evaluation of symengine expressions at x0 and at fixed random points near it."""
 
     def __init__(self, x: list[Any], x0: np.ndarray, rng: np.random.Generator,
-                 n_near: int = 8, radius: float = 0.1) -> None:
+                 n_near: int = 8, radius: float = 0.1,
+                 fixed: Sequence[tuple[Any, float]] = ()) -> None:
         self.x = list(x)
+        self._fixed = [se.sympify(p) for p, _ in fixed]  # parameters, at their values
+        self._fixed_values = np.array([v for _, v in fixed], dtype=float)
         self.points = [x0] + [x0 + rng.uniform(-radius, radius, x0.size) for _ in range(n_near)]
 
     def extend(self, symbol: Any, rng: np.random.Generator, radius: float = 0.1) -> None:
@@ -336,10 +346,12 @@ class _Evaluator:
         live = [i for i, e in enumerate(exprs) if e != 0]
         if not live:
             return out
-        fn = se.Lambdify(self.x, [exprs[i] for i in live], backend="lambda", cse=True)
+        fn = se.Lambdify(self.x + self._fixed, [exprs[i] for i in live], backend="lambda",
+                         cse=True)
         for k, p in enumerate(self.points):
             with np.errstate(all="ignore"):
-                out[k, live] = np.asarray(fn(p), dtype=float).ravel()
+                out[k, live] = np.asarray(fn(np.append(p, self._fixed_values)),
+                                          dtype=float).ravel()
         return out
 
 
@@ -404,6 +416,28 @@ def _choose_pivot(A_vals: np.ndarray, m: int) -> tuple[int, int] | str:
             "in every input (singular at x0)")
 
 
+def _as_params(params: Mapping[Any, float] | None, f: Any, g: Any, h: Any
+               ) -> list[tuple[sp.Symbol, float]]:
+    """The parameters as (symbol of f, g, h, value) pairs, in the given order."""
+    if not params:
+        return []
+    free = set()
+    for m in (f, g, h):
+        with contextlib.suppress(TypeError, ValueError, sp.SympifyError):  # _validate says why
+            free |= sp.Matrix(m).free_symbols
+    by_name = {str(s): s for s in free}
+    pairs = []
+    for key, value in params.items():
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameter {key} must be a number, got {value!r}") from None
+        if not math.isfinite(v):
+            raise ValueError(f"parameter {key} is not finite")
+        pairs.append((by_name.get(str(key), sp.Symbol(str(key), real=True)), v))
+    return pairs
+
+
 def _spec(spec: Sequence[KSpec] | Mapping[int, KSpec] | None, step: int) -> KSpec:
     if spec is None:
         return None
@@ -439,6 +473,7 @@ def dynamic_extension(
     max_steps: int = 10,
     *,
     seed: int = 0,
+    params: Mapping[Any, float] | None = None,
 ) -> DEAResult:
     """Run the DEA on x_dot = f + g u, y = h about x0.
 
@@ -463,6 +498,10 @@ def dynamic_extension(
         The most extension steps.
     seed : int
         Seed of the random points near x0 at which zero/rank decisions are also checked.
+    params : dict, optional
+        Symbols of f, g, h that are parameters, not states ({symbol or name: value}): they stay
+        symbols in the result (a generated law takes them as inputs), and every numeric
+        decision is made at these values.
 
     Returns
     -------
@@ -472,8 +511,8 @@ def dynamic_extension(
     Raises
     ------
     ValueError
-        For malformed input (shapes, symbols that are not states, x0 not finite or outside
-        the model's domain).
+        For malformed input (shapes, symbols that are neither states nor parameters, x0 or a
+        parameter not finite, x0 outside the model's domain).
     DEAError
         When x0 is singular, no pivot exists, or ``max_steps`` is reached.
 
@@ -487,7 +526,11 @@ def dynamic_extension(
     >>> result.x
     [x1, x2, x3, x4, xi1]
     """
-    f, g, h, xs = _validate(f, g, h, x)
+    fixed = _as_params(params, f, g, h)
+    f, g, h, xs = _validate(f, g, h, x, [p for p, _ in fixed])
+    both = sorted(str(p) for p, _ in fixed if p in set(xs))
+    if both:
+        raise ValueError(f"{', '.join(both)}: named both as a state and as a parameter")
     point = _as_point(xs, x0)
     if not isinstance(max_steps, int) or max_steps < 0:
         raise ValueError(f"max_steps must be a non-negative integer, got {max_steps!r}")
@@ -497,7 +540,7 @@ def dynamic_extension(
     G = [[se.sympify(g[i, j]) for j in range(m)] for i in range(n)]
     H = [se.sympify(e) for e in h]
     rng = np.random.default_rng(seed)
-    ev = _Evaluator(X, point, rng)
+    ev = _Evaluator(X, point, rng, fixed=fixed)
     at_x0 = ev.values(F + [e for row in G for e in row] + H)[0]
     if not np.all(np.isfinite(at_x0)):
         raise ValueError("f, g or h is not finite at x0: x0 is outside the model's domain")
@@ -525,7 +568,8 @@ def dynamic_extension(
                 steps=step, relative_degrees=degrees, pivots=pivots, x=list(xs) + xi_syms,
                 xi=list(xi_syms), x0=ev.points[0].copy(), history=history, n=n, m=m,
                 converged=converged, f_se=F, g_se=G, h_se=H, lie_se=lies, A_se=rows,
-                input_map=input_map)
+                input_map=input_map, params=[p for p, _ in fixed],
+                param_values=tuple(v for _, v in fixed))
 
         if rank == m:
             return result(True)

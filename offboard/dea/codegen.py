@@ -1,13 +1,13 @@
 """Code generation for a DEA result: one compiled call returns every quantity the law needs.
 
-Given the extended state xbar (N,) and a desired v_r (m,), :class:`GeneratedLaw` computes in one
-call: the Lie derivatives L_f^k h_i (k = 0..r_i - 1, stacked output by output as in z-tilde
-(3.12)), b = [L_f^{r_i} h_i] and A (3.13), det A, vbar = A^-1 (v_r - b) (solved inside the
-generated code by the adjugate), the original inputs u, and xi_dot (the compensator
-derivatives). The compiled backend is symengine's LLVM ``Lambdify`` with common-subexpression
-elimination; a pure-Python backend (generated source, ``math`` module) is the fallback. Artefacts
-are cached on disk keyed by a hash of the system, so the second start skips derivation and
-compilation.
+Given the extended state xbar (N,), a desired v_r (m,) and, for a system with symbolic
+parameters, their values, :class:`GeneratedLaw` computes in one call: the Lie derivatives
+L_f^k h_i (k = 0..r_i - 1, stacked output by output as in z-tilde (3.12)), b = [L_f^{r_i} h_i]
+and A (3.13), det A, vbar = A^-1 (v_r - b) (solved inside the generated code by the adjugate),
+the original inputs u, and xi_dot (the compensator derivatives). The compiled backend is
+symengine's LLVM ``Lambdify`` with common-subexpression elimination; a pure-Python backend
+(generated source, ``math`` module) is the fallback. Artefacts are cached on disk keyed by a
+hash of the system, so the second start skips derivation and compilation.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.dea.algorithm import DEAResult, dynamic_extension, lie_derivative
 from offboard.dea.law import GeneratedLaw, LawOutput, Layout, StepLayout, TrackingStep
 
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"
 BACKENDS = ("auto", "llvm", "python")
 
 
@@ -32,6 +32,80 @@ def _have_llvm() -> bool:
     from symengine.lib import symengine_wrapper
 
     return bool(getattr(symengine_wrapper, "have_llvm", False))
+
+
+def adjugate_expressions(A: Sequence[Sequence[Any]]) -> tuple[Any, list[list[Any]]]:
+    """Build det A and the adjugate of a square matrix of expressions.
+
+    Berkowitz' rule on a placeholder matrix with A's structural zeros, the entries put in
+    afterwards: A^-1 = adj / det without a symbolic inversion of the entries.
+
+    Parameters
+    ----------
+    A : sequence of sequence of symengine.Basic, shape (m, m)
+        The matrix.
+
+    Returns
+    -------
+    det : symengine.Basic
+        det A.
+    adj : list of list of symengine.Basic, shape (m, m)
+        adj A.
+    """
+    m = len(A)
+    ph = sp.Matrix(m, m, lambda i, j: 0 if A[i][j] == 0 else sp.Symbol(f"a_{i}_{j}"))
+    det_ph = ph.det(method="berkowitz")
+    adj_ph = ph.adjugate(method="berkowitz")
+    subs = {se.Symbol(f"a_{i}_{j}"): A[i][j] for i in range(m) for j in range(m) if A[i][j] != 0}
+    det = se.sympify(det_ph).xreplace(subs)
+    adj = [[se.sympify(adj_ph[i, j]).xreplace(subs) for j in range(m)] for i in range(m)]
+    return det, adj
+
+
+def reference_input_expressions(lie: Sequence[Any], relative_degree: Sequence[int],
+                                integral: Sequence[bool], ref: Sequence[Sequence[Any]],
+                                z: Sequence[Any], gains: Sequence[Sequence[Any]], dt: Any
+                                ) -> tuple[list[Any], list[Any]]:
+    """Build v_r = y_d^(r) + K z-tilde (3.12-3.14) with the error integrals after one step.
+
+    Parameters
+    ----------
+    lie : sequence of symengine.Basic, length sum(r)
+        L_f^k h_i, k = 0..r_i - 1, output by output (the law's ``lie``).
+    relative_degree : sequence of int, length m
+        r_i.
+    integral : sequence of bool, length m
+        Which outputs have an error integral.
+    ref : sequence of sequence
+        y_d^(k) of output i, k = 0..r_i.
+    z : sequence
+        The error integrals of the outputs with ``integral``, before the step.
+    gains : sequence of sequence
+        Per output, the integral gain first where there is one, then the gains of
+        e_0..e_{r_i - 1}.
+    dt : symengine.Basic
+        The step of the error integrals, s.
+
+    Returns
+    -------
+    v_r : list of symengine.Basic, length m
+        The reference input.
+    z_new : list of symengine.Basic
+        The error integrals after the step, z + dt e_0 (v_r uses them).
+    """
+    v_r, z_new, start = [], [], 0
+    zs = iter(z)
+    for i, r_i in enumerate(relative_degree):
+        e = [lie[start + k] - ref[i][k] for k in range(r_i)]
+        start += r_i
+        terms = e
+        if integral[i]:
+            zi = next(zs) + dt * e[0]
+            z_new.append(zi)
+            terms = [zi, *e]
+        v_r.append(ref[i][r_i] + sum((kk * t for kk, t in zip(gains[i], terms, strict=True)),
+                                     se.Integer(0)))
+    return v_r, z_new
 
 
 def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
@@ -45,7 +119,7 @@ def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
     Returns
     -------
     inputs : list of symengine.Symbol
-        [xbar (N), v_r (m)].
+        [xbar (N), v_r (m), parameters (``result.params``)].
     outputs : list of symengine.Basic
         The flat output, laid out as ``layout`` says.
     layout : Layout
@@ -65,13 +139,8 @@ def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
     lie = [result.lie_se[i][k] for i in range(m) for k in range(r[i])]
     b = [result.lie_se[i][r[i]] for i in range(m)]
     A = [[result.A_se[i][j] for j in range(m)] for i in range(m)]
-    # Solve A vbar = v_r - b by the adjugate of a placeholder matrix with A's structural zeros.
-    ph = sp.Matrix(m, m, lambda i, j: 0 if A[i][j] == 0 else sp.Symbol(f"a_{i}_{j}"))
-    det_ph = ph.det(method="berkowitz")
-    adj_ph = ph.adjugate(method="berkowitz")
-    subs = {se.Symbol(f"a_{i}_{j}"): A[i][j] for i in range(m) for j in range(m) if A[i][j] != 0}
-    det = se.sympify(det_ph).xreplace(subs)
-    adj = [[se.sympify(adj_ph[i, j]).xreplace(subs) for j in range(m)] for i in range(m)]
+    # Solve A vbar = v_r - b by the adjugate (structural zeros kept).
+    det, adj = adjugate_expressions(A)
     rhs = [v_r[i] - b[i] for i in range(m)]
     vbar = [sum((adj[i][j] * rhs[j] for j in range(m)), se.Integer(0)) / det for i in range(m)]
     # Original inputs: undo the extensions from the last step back to the first (3.5).
@@ -83,12 +152,15 @@ def law_expressions(result: DEAResult) -> tuple[list[Any], list[Any], Layout]:
     xbar_dot = [result.f_se[q] + sum((result.g_se[q][j] * vbar[j] for j in range(m)),
                                      se.Integer(0)) for q in range(n, len(X))]
     outputs = lie + b + [e for row in A for e in row] + [det] + vbar + v + xbar_dot
-    layout = Layout(relative_degree=tuple(r), n_state=len(X), m=m, n_xi=len(X) - n)
-    return X + v_r, outputs, layout
+    P = [se.sympify(p) for p in result.params]
+    layout = Layout(relative_degree=tuple(r), n_state=len(X), m=m, n_xi=len(X) - n,
+                    n_param=len(P))
+    return X + v_r + P, outputs, layout
 
 
 def system_key(result: DEAResult, backend: str) -> str:
-    """Hash the extended system (fields, outputs, x0), the backend and the format version.
+    """Hash the extended system (fields, outputs, x0, parameters), the backend and the format
+    version.
 
     Parameters
     ----------
@@ -105,7 +177,8 @@ def system_key(result: DEAResult, backend: str) -> str:
     h = hashlib.sha256()
     for part in (FORMAT_VERSION, backend, se.__version__, [str(s) for s in result.x],
                  [str(e) for e in result.f_se], [[str(e) for e in row] for row in result.g_se],
-                 [str(e) for e in result.h_se], result.x0.tolist()):
+                 [str(e) for e in result.h_se], result.x0.tolist(),
+                 [str(p) for p in result.params], list(result.param_values)):
         h.update(repr(part).encode())
     return h.hexdigest()[:20]
 
@@ -180,7 +253,8 @@ def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -
     law = GeneratedLaw(layout=layout, state_names=tuple(str(s) for s in result.x),
                        backend=backend, key=key, pivots=tuple(result.pivots),
                        relative_degrees=tuple(tuple(r) for r in result.relative_degrees),
-                       _fn=fn, _source=source)
+                       _fn=fn, _source=source, param_names=tuple(str(p) for p in result.params),
+                       params=result.param_values)
     if cache:
         law.path = str(path)
         store_pickle(path, law)
@@ -218,6 +292,7 @@ def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
         system's state.
     """
     inputs, law_out, layout = law_expressions(result)
+    P = inputs[layout.n_state + layout.m:]
     monitors = [se.sympify(e) for e in monitors]
     state = set(inputs[:result.n])
     for e in monitors:
@@ -228,7 +303,7 @@ def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
     integral = tuple(bool(v) for v in integral)
     if len(integral) != m:
         raise ValueError(f"integral needs one flag per output ({m}), got {len(integral)}")
-    X, v_r = inputs[:layout.n_state], inputs[layout.n_state:]
+    X, v_r = inputs[:layout.n_state], inputs[layout.n_state:layout.n_state + m]
     sl = layout.slices
     lie, u, xi_dot = law_out[sl["lie"]], law_out[sl["u"]], law_out[sl["xi_dot"]]
     det = law_out[sl["det"]][0]
@@ -237,18 +312,8 @@ def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
     gains = [[se.Symbol(f"k{i + 1}_{j}") for j in range(r[i] + int(integral[i]))]
              for i in range(m)]
     dt, h = se.Symbol("dt"), se.Symbol("h")
-    z_new, rate, start = [], {}, 0
-    zs = iter(z)
-    for i in range(m):
-        e = [lie[start + k] - ref[i][k] for k in range(r[i])]
-        start += r[i]
-        terms = e
-        if integral[i]:
-            zi = next(zs) + dt * e[0]
-            z_new.append(zi)
-            terms = [zi, *e]
-        rate[v_r[i]] = ref[i][r[i]] + sum((kk * t for kk, t in zip(gains[i], terms,
-                                                                   strict=True)), se.Integer(0))
+    values, z_new = reference_input_expressions(lie, r, integral, ref, z, gains, dt)
+    rate = dict(zip(v_r, values, strict=True))
     # Heun with v_r held: the law's slope at the Euler guess, v_r still a symbol, then v_r
     # replaced by its value at the start of the step
     xi = X[result.n:]
@@ -258,9 +323,9 @@ def tracking_step_expressions(result: DEAResult, integral: Sequence[bool],
     xi_dot = [se.sympify(e).xreplace(rate) for e in xi_dot]
     xi_new = [s + h / 2 * (a + b) for s, a, b in zip(xi, xi_dot, slope, strict=True)]
     step_in = [*X, *(s for row in ref for s in row), *z, *(s for row in gains for s in row),
-               dt, h]
+               dt, h, *P]
     step = StepLayout(relative_degree=tuple(r), integral=integral, n_state=layout.n_state,
-                      m=m, n_xi=layout.n_xi, n_monitor=len(monitors))
+                      m=m, n_xi=layout.n_xi, n_monitor=len(monitors), n_param=len(P))
     return step_in, [*u, *xi_new, *z_new, det, *monitors], step
 
 
@@ -306,12 +371,12 @@ def generate_tracking_step(result: DEAResult, integral: Sequence[bool],
 
 
 def input_key(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
-              k: Any, s: Any, max_steps: int, backend: str) -> str | None:
+              k: Any, s: Any, max_steps: int, backend: str, params: Any = None) -> str | None:
     """Hash a system as given to the DEA (the arguments of :func:`compile_system`).
 
     Parameters
     ----------
-    f, g, h, x, x0, k, s, max_steps
+    f, g, h, x, x0, k, s, max_steps, params
         As for :func:`~offboard.dea.algorithm.dynamic_extension`.
     backend : str
         ``"llvm"`` or ``"python"``.
@@ -337,20 +402,22 @@ def input_key(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], 
     h_ = hashlib.sha256()
     for part in (FORMAT_VERSION, "input", backend, se.__version__, sp.srepr(sp.Matrix(f)),
                  sp.srepr(sp.Matrix(g)), sp.srepr(sp.Matrix(h)), [str(v) for v in x],
-                 sorted((str(a), float(b)) for a, b in point), ks, max_steps):
+                 sorted((str(a), float(b)) for a, b in point), ks, max_steps,
+                 [(str(a), float(b)) for a, b in (params or {}).items()]):
         h_.update(repr(part).encode())
     return h_.hexdigest()[:20]
 
 
 def compile_system(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symbol], x0: Any,
                    k: Any = None, s: Any = None, max_steps: int = 10, backend: str = "auto",
-                   cache: bool = True) -> GeneratedLaw:
+                   cache: bool = True, params: Any = None) -> GeneratedLaw:
     """Run the DEA and generate its law in one call; a cache hit skips both (the fast start).
 
     Parameters
     ----------
-    f, g, h, x, x0, k, s, max_steps
-        As for :func:`~offboard.dea.algorithm.dynamic_extension`.
+    f, g, h, x, x0, k, s, max_steps, params
+        As for :func:`~offboard.dea.algorithm.dynamic_extension` (a law with ``params`` takes
+        their values as inputs; see :class:`~offboard.dea.law.GeneratedLaw`).
     backend : {"auto", "llvm", "python"}
         As for :func:`generate_law`.
     cache : bool
@@ -368,19 +435,20 @@ def compile_system(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symb
     """
     if backend == "auto":
         backend = "llvm" if _have_llvm() else "python"
-    key = input_key(f, g, h, x, x0, k, s, max_steps, backend) if cache else None
+    key = input_key(f, g, h, x, x0, k, s, max_steps, backend, params) if cache else None
     path = cache_dir() / f"sys-{key}.pkl" if key else None
     if path is not None:
         law = load_pickle(path)
         if isinstance(law, GeneratedLaw):
             return law
-    result = dynamic_extension(f, g, h, x, x0, k=k, s=s, max_steps=max_steps)
+    result = dynamic_extension(f, g, h, x, x0, k=k, s=s, max_steps=max_steps, params=params)
     law = generate_law(result, backend=backend, cache=cache)
     if path is not None:
         store_pickle(path, law)
     return law
 
 
-__all__ = ["GeneratedLaw", "LawOutput", "Layout", "StepLayout", "TrackingStep", "compile_system",
-           "generate_law", "generate_tracking_step", "law_expressions", "lie_derivative",
-           "system_key", "tracking_step_expressions"]
+__all__ = ["GeneratedLaw", "LawOutput", "Layout", "StepLayout", "TrackingStep",
+           "adjugate_expressions", "compile_system", "generate_law", "generate_tracking_step",
+           "law_expressions", "lie_derivative", "reference_input_expressions", "system_key",
+           "tracking_step_expressions"]

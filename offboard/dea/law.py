@@ -6,6 +6,7 @@ symengine; :mod:`offboard.dea.codegen` builds these objects.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -37,12 +38,20 @@ class Layout:
         Number of inputs and outputs.
     n_xi : int
         Number of compensator states xi.
+    n_param : int
+        Number of parameter inputs (after xbar and v_r).
     """
 
     relative_degree: tuple[int, ...]
     n_state: int
     m: int
     n_xi: int
+    n_param: int = 0
+
+    @property
+    def n_inputs(self) -> int:
+        """Length of the input [xbar, v_r, parameters]."""
+        return self.n_state + self.m + self.n_param
 
     @property
     def n_lie(self) -> int:
@@ -91,13 +100,25 @@ class LawOutput:
     u: np.ndarray  # (m,)
     xi_dot: np.ndarray  # (n_xi,)
 
+    @property
+    def beta(self) -> np.ndarray:
+        """-A^-1 b, shape (m,): the law is vbar = beta + alpha v_r (thesis 4.23a)."""
+        return -np.linalg.solve(self.A, self.b)
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """A^-1, shape (m, m) (thesis 4.23b)."""
+        return np.linalg.inv(self.A)
+
 
 @dataclass
 class GeneratedLaw:
     """A compiled DEA law; call :meth:`evaluate` (split output) or :meth:`into` (fast path).
 
     Built by :func:`offboard.dea.codegen.generate_law`; picklable (the Python backend is
-    recompiled from its source on loading).
+    recompiled from its source on loading). A law of a system with symbolic parameters takes
+    their values as inputs after [xbar, v_r]; :attr:`params` are the values used when none
+    are given, and :meth:`bind` returns the same compiled law with other values.
 
     Attributes
     ----------
@@ -115,6 +136,10 @@ class GeneratedLaw:
         The relative degrees of the original system and after each step.
     path : str or None
         Where the law is cached on disk, if it is.
+    param_names : tuple of str
+        Names of the parameter inputs, in order (empty for a law without parameters).
+    params : tuple of float
+        Their values used by :meth:`into` and :meth:`evaluate` (see :meth:`bind`).
     """
 
     layout: Layout
@@ -126,10 +151,17 @@ class GeneratedLaw:
     _fn: Any = field(repr=False)
     _source: str | None = field(default=None, repr=False)
     path: str | None = None
+    param_names: tuple[str, ...] = ()
+    params: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         """Allocate the input buffer and compile a Python-backend law from its source."""
-        self._in = np.zeros(self.layout.n_state + self.layout.m)
+        if len(self.params) != self.layout.n_param:
+            raise ValueError(f"the law takes {self.layout.n_param} parameters "
+                             f"({', '.join(self.param_names)}), got {len(self.params)}")
+        self.params = tuple(float(v) for v in self.params)
+        self._in = np.zeros(self.layout.n_inputs)
+        self._in[self.layout.n_state + self.layout.m:] = self.params
         if self.backend == "python" and self._source is not None:
             scope: dict[str, Any] = {"math": math}
             exec(compile(self._source, f"<generated law {self.key}>", "exec"), scope)
@@ -148,8 +180,28 @@ class GeneratedLaw:
         self.__dict__.update(state)
         self.__post_init__()
 
+    def bind(self, params: Sequence[float]) -> GeneratedLaw:
+        """Return the same compiled law with other parameter values.
+
+        Parameters
+        ----------
+        params : sequence of float, shape (n_param,)
+            Values in the order of :attr:`param_names`.
+
+        Returns
+        -------
+        GeneratedLaw
+            A law sharing this one's compiled function, :attr:`params` replaced.
+
+        Raises
+        ------
+        ValueError
+            When the number of values is not the number of parameters.
+        """
+        return dataclasses.replace(self, params=tuple(params))
+
     def into(self, xbar: np.ndarray, v_r: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Evaluate the law into a preallocated flat array.
+        """Evaluate the law into a preallocated flat array, at :attr:`params`.
 
         Parameters
         ----------
@@ -167,7 +219,7 @@ class GeneratedLaw:
         """
         n = self.layout.n_state
         self._in[:n] = xbar
-        self._in[n:] = v_r
+        self._in[n:n + self.layout.m] = v_r
         return self.raw(self._in, out)
 
     def raw(self, inputs: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -175,8 +227,8 @@ class GeneratedLaw:
 
         Parameters
         ----------
-        inputs : ndarray, shape (n_state + m,)
-            [xbar, v_r] as one contiguous float64 array.
+        inputs : ndarray, shape (layout.n_inputs,)
+            [xbar, v_r, parameters] as one contiguous float64 array.
         out : ndarray, shape (layout.size,)
             Float64 buffer written in place.
 
@@ -191,7 +243,33 @@ class GeneratedLaw:
             out[:] = self._fn(*inputs.tolist())
         return out
 
-    def evaluate(self, xbar: Sequence[float], v_r: Sequence[float] | None = None) -> LawOutput:
+    def batch(self, inputs: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Evaluate the law at many inputs in one call (the LLVM backend loops in compiled code).
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (N, layout.n_inputs)
+            One row [xbar, v_r, parameters] per evaluation, float64, C-contiguous.
+        out : ndarray, shape (N, layout.size), optional
+            Float64 buffer written in place.
+
+        Returns
+        -------
+        ndarray, shape (N, layout.size)
+            The flat output of each row.
+        """
+        inputs = np.ascontiguousarray(inputs, dtype=float)
+        if out is None:
+            out = np.empty((inputs.shape[0], self.layout.size))
+        if self.backend == "llvm":
+            self._fn(inputs, out=out)
+        else:
+            for row, dest in zip(inputs, out, strict=True):
+                dest[:] = self._fn(*row.tolist())
+        return out
+
+    def evaluate(self, xbar: Sequence[float], v_r: Sequence[float] | None = None,
+                 params: Sequence[float] | None = None) -> LawOutput:
         """Evaluate every quantity of the law.
 
         Parameters
@@ -200,6 +278,8 @@ class GeneratedLaw:
             Extended state.
         v_r : sequence of float, shape (m,), optional
             Desired v_r; default 0.
+        params : sequence of float, shape (n_param,), optional
+            Parameter values; default :attr:`params`.
 
         Returns
         -------
@@ -209,7 +289,7 @@ class GeneratedLaw:
         Raises
         ------
         ValueError
-            When ``xbar`` or ``v_r`` has the wrong shape.
+            When ``xbar``, ``v_r`` or ``params`` has the wrong shape.
         """
         xbar = np.asarray(xbar, dtype=float)
         if xbar.shape != (self.layout.n_state,):
@@ -217,7 +297,10 @@ class GeneratedLaw:
         v = np.zeros(self.layout.m) if v_r is None else np.asarray(v_r, dtype=float)
         if v.shape != (self.layout.m,):
             raise ValueError(f"v_r must have shape ({self.layout.m},), got {v.shape}")
-        flat = self.into(xbar, v, np.empty(self.layout.size))
+        p = np.asarray(self.params if params is None else params, dtype=float)
+        if p.shape != (self.layout.n_param,):
+            raise ValueError(f"params must have shape ({self.layout.n_param},), got {p.shape}")
+        flat = self.raw(np.concatenate([xbar, v, p]), np.empty(self.layout.size))
         s = self.layout.slices
         m = self.layout.m
         return LawOutput(lie=flat[s["lie"]], b=flat[s["b"]], A=flat[s["A"]].reshape(m, m),
@@ -232,10 +315,11 @@ class StepLayout:
     Inputs, in order: xbar (n_state), the reference y_d^(k) of each output for k = 0..r_i
     (output by output), the error integrals of the channels with ``integral`` (n_int), the gains
     (per channel: the integral gain first where there is one, then the gains of e_0..e_{r_i-1}),
-    ``dt`` (the integration step of the error integrals, s) and ``h`` (the step of the
-    compensator states, s). Outputs: u (m), xi after the step (n_xi), the integrals after the
-    step (n_int), det A, and the ``n_monitor`` expressions of the state asked to be evaluated
-    with it (e.g. distances to the law's singular points).
+    ``dt`` (the integration step of the error integrals, s), ``h`` (the step of the
+    compensator states, s) and the parameter values (n_param). Outputs: u (m), xi after the
+    step (n_xi), the integrals after the step (n_int), det A, and the ``n_monitor``
+    expressions of the state asked to be evaluated with it (e.g. distances to the law's
+    singular points).
 
     Attributes
     ----------
@@ -251,6 +335,8 @@ class StepLayout:
         Number of compensator states.
     n_monitor : int
         Number of monitor expressions.
+    n_param : int
+        Number of parameter inputs.
     """
 
     relative_degree: tuple[int, ...]
@@ -259,6 +345,7 @@ class StepLayout:
     m: int
     n_xi: int
     n_monitor: int = 0
+    n_param: int = 0
 
     @property
     def n_int(self) -> int:
@@ -277,9 +364,9 @@ class StepLayout:
 
     @property
     def inputs(self) -> dict[str, slice]:
-        """Name -> slice of the input: xbar, ref, integral, gains, dt, h."""
+        """Name -> slice of the input: xbar, ref, integral, gains, dt, h, params."""
         return _slices([("xbar", self.n_state), ("ref", self.n_ref), ("integral", self.n_int),
-                        ("gains", self.n_gains), ("dt", 1), ("h", 1)])
+                        ("gains", self.n_gains), ("dt", 1), ("h", 1), ("params", self.n_param)])
 
     @property
     def n_out(self) -> int:
@@ -318,7 +405,7 @@ class TrackingStep:
 
         Parameters
         ----------
-        inputs : array.array or ndarray, shape (layout.inputs["h"].stop,)
+        inputs : array.array or ndarray, shape (layout.inputs["params"].stop,)
             Contiguous float64 buffer laid out as :attr:`StepLayout.inputs`
             (``array.array("d")`` is the cheapest to call with).
         out : array.array or ndarray, shape (layout.n_out,)
