@@ -4,11 +4,21 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import NoReturn
+import re
+from typing import Any, NoReturn
+
+#: What argparse takes for a negative number, not an option: its own ``-2`` and ``-2.5``, and
+#: also ``-1e3``, ``-.5``, ``-inf`` and ``-nan`` (so that such a value reaches its option's check)
+_NEGATIVE_NUMBER = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """``argparse.ArgumentParser`` whose errors are one line (``prog: error: ...``), exit 2."""
+    """``argparse.ArgumentParser`` whose errors are one line (``prog: error: ...``), exit 2,
+    and which reads any negative number (``-1e3``, ``-inf``) as a value, not an option."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -8,8 +8,15 @@ LAND, disarm. What is flown in OFFBOARD, with which controller and output stage:
 :mod:`offboard.flight.guidance`.
 
 Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight.log`), ``flight.tlog`` (every MAVLink
-frame, :mod:`offboard.flight.tlog`), ``summary.json`` (:mod:`offboard.flight.summary`), PNG
-plots (:mod:`offboard.flight.plots`) and ``sim.log`` (the embedded simulator's messages).
+frame, :mod:`offboard.flight.tlog`), ``summary.json`` (:mod:`offboard.flight.summary`, with the
+flight's ``outcome``), PNG plots (:mod:`offboard.flight.plots`) and ``sim.log`` (the embedded
+simulator's messages).
+
+Every number of the command line is checked before anything starts (finite, in its range: a
+setpoint within :data:`MAX_SETPOINT_DISTANCE_M` of the local origin and of home); a bad one is one
+line naming the option, exit 2. ``--signing-key FILE`` signs the link (MAVLink 2,
+:mod:`offboard.flight.signing`); the key is read from a file only its owner may read, and
+neither it nor the file's path is logged.
 """
 
 from __future__ import annotations
@@ -25,8 +32,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from airframe import load_airframe
+from mavwire.keyfile import KeyFileError, read_key_file
 from mavwire.spin import lockstep_spin
-from offboard.cli.args import ArgumentParser
+from offboard.cli.args import ArgumentParser, finite_float
 from offboard.flight.client import FlightError, MavlinkClient
 from offboard.flight.guidance import (
     CascadedGuidance,
@@ -39,10 +47,11 @@ from offboard.flight.link import UdpLink, parse_url
 from offboard.flight.log import FlightLog, read_log
 from offboard.flight.outputs import ActuatorOutput, PositionTargetOutput
 from offboard.flight.simproc import SIM_START_S, sim_exit, start_sim, stop_sim
-from offboard.flight.summary import format_summary, summarize
+from offboard.flight.summary import format_summary, outcome, summarize
 
 KINDS = ("figure8", "hold", "setpoint")
 MIN_SETPOINT_HEIGHT = 0.5  # m above ground (NED z = 0) for --trajectory setpoint
+MAX_SETPOINT_DISTANCE_M = 50.0  # m: farthest a setpoint may be from the local origin and home
 MAX_DURATION_S = 3600.0
 RATE_RANGE_HZ = (10.0, 1000.0)
 PROGRESS_S = 0.1  # wall clock between updates of the progress line
@@ -60,23 +69,32 @@ def build_parser() -> ArgumentParser:
                        "(default: against the embedded lockstep simulator).")
     p.add_argument("--trajectory", nargs="+", default=["figure8"], metavar="KIND",
                    help="figure8 (thesis 3.19 shape), hold, or setpoint X Y Z (m, NED; a step)")
-    p.add_argument("--duration", type=float, default=20.0,
+    p.add_argument("--duration", type=finite_float, default=20.0,
                    help="seconds of the trajectory after the transfer (default 20)")
-    p.add_argument("--controller", choices=("dea", "geometric", "cascaded"), default="dea")
+    p.add_argument("--controller", choices=("dea", "dea-learned", "geometric", "cascaded"),
+                   default="dea")
+    p.add_argument("--policy", metavar="PATH",
+                   help="dea-learned: policy file of sls train (default the shipped policy)")
     p.add_argument("--connect", metavar="URL",
                    help="autopilot link, e.g. udpin://0.0.0.0:14540 (PX4 SITL); default: start "
                    "the embedded simulator")
-    p.add_argument("--rate", type=float, default=250.0, help="control rate, Hz (default 250)")
+    p.add_argument("--rate", type=finite_float, default=250.0,
+                   help="control rate, Hz (default 250)")
     p.add_argument("--realtime", action="store_true",
                    help="embedded simulator in real time instead of lockstep")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<timestamp>)")
     p.add_argument("--airframe", metavar="FILE", help="airframe TOML (default Table 3.1)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="sign the link (MAVLink 2) with the key in FILE: 64 hex digits or 32 "
+                   "bytes, readable by its owner only (chmod 600); the embedded simulator "
+                   "signs with it too")
     return p
 
 
 def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, str, list[float] | None]:
-    """The parsed options, the trajectory kind and the setpoint target (or None)."""
+    """The parsed options (with ``key``: the signing key's bytes or None), the trajectory kind
+    and the setpoint target (or None)."""
     p = build_parser()
     ns = p.parse_args(list(argv))
     kind, *rest = ns.trajectory
@@ -93,6 +111,9 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, str, list[float] | 
         if target[2] > -MIN_SETPOINT_HEIGHT:
             p.error(f"--trajectory setpoint: Z = {target[2]} m (NED) is not "
                     f"{MIN_SETPOINT_HEIGHT} m above ground")
+        if math.hypot(*target) > MAX_SETPOINT_DISTANCE_M:
+            p.error(f"--trajectory setpoint: ({', '.join(rest)}) m is farther than "
+                    f"{MAX_SETPOINT_DISTANCE_M:.0f} m from the local origin")
     elif rest:
         p.error(f"--trajectory {kind} takes no values, got {rest}")
     if not (math.isfinite(ns.duration) and 0.0 < ns.duration <= MAX_DURATION_S):
@@ -105,7 +126,29 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, str, list[float] | 
             parse_url(ns.connect)
         except ValueError as exc:
             p.error(str(exc))
+    ns.key = None
+    if ns.signing_key is not None:
+        try:
+            ns.key = read_key_file(ns.signing_key)
+        except KeyFileError as exc:
+            p.error(f"--signing-key: {exc}")
     return ns, kind, target
+
+
+def _recorded_argv(argv: Sequence[str]) -> list[str]:
+    """The command line as the log records it: the signing key file's path left out."""
+    out, hide = [], False
+    for a in argv:
+        name, eq, _ = a.partition("=")
+        if hide:
+            out.append("<key file>")
+            hide = False
+        elif len(name) > 2 and "--signing-key".startswith(name):  # argparse takes prefixes
+            out.append(f"{name}=<key file>" if eq else a)
+            hide = not eq
+        else:
+            out.append(a)
+    return out
 
 
 class _Progress:
@@ -164,8 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(ns.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
     make = None if ns.controller == "cascaded" else controller_factory(ns.controller, airframe,
-                                                                       ns.rate)
-    if ns.controller == "dea":
+                                                                       ns.rate, ns.policy)
+    if ns.controller in ("dea", "dea-learned"):
         from offboard.control.tracking import spec_gains
 
         print("DEA gains, closed-loop poles of the error dynamics (3.15):\n"
@@ -175,15 +218,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         link = UdpLink(("127.0.0.1", 0), None)
         proc, port = start_sim(link.port, ns.rate, not ns.realtime, ns.airframe,
-                               out / "sim.log")
+                               out / "sim.log", ns.signing_key)
         link.remote = ("127.0.0.1", port)
         link.spin_s = lockstep_spin(not ns.realtime)
+    if ns.key is not None:
+        link.sign(ns.key)
     log = FlightLog(out / "flight.jsonl")
     L = airframe.body.L
     log.write("header", math.nan, format="sls-flight-log/1", controller=ns.controller,
               trajectory=kind, target=target, duration=ns.duration, rate_hz=ns.rate,
               cable_length=L, airframe=airframe.name, connect=ns.connect,
-              sim_pid=proc.pid if proc else None, argv=list(argv or sys.argv[1:]))
+              signing=ns.key is not None, sim_pid=proc.pid if proc else None,
+              argv=_recorded_argv(sys.argv[1:] if argv is None else argv))
     client = MavlinkClient(link, log, L, ns.rate)
     plan_of = lambda p0, yaw: make_plan(kind, target, ns.duration, p0, yaw)  # noqa: E731
     if make is None:
@@ -191,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         guidance = MotorGuidance(make, plan_of, airframe, ActuatorOutput(client))
     progress = _Progress()
-    status = 0
+    status, reason = 0, None
     for signum in (signal.SIGTERM, signal.SIGHUP):  # as Ctrl-C: land, stop the simulator, report
         signal.signal(signum, _raise_signalled)
     # everything built so far lives for the whole flight: keep it out of the garbage
@@ -206,12 +252,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         client.connect(SIM_START_S, sim_running)
         start = start_point(kind, target)
         home = client.tel.home
+        if target is not None and math.dist(target, home) > MAX_SETPOINT_DISTANCE_M:
+            where = ", ".join(f"{v:.1f}" for v in home)
+            raise FlightError(f"setpoint {tuple(target)} m is farther than "
+                              f"{MAX_SETPOINT_DISTANCE_M:.0f} m from home ({where}) m")
         load_z = float(start[2]) if start is not None else float(home[2]) - 1.5
         client.fly(guidance, takeoff_rel_alt=float(home[2]) - load_z + L, progress=progress)
     except Exception as exc:  # noqa: BLE001 - whatever fails in flight, hand over to LAND
         status = 1
         if not isinstance(exc, FlightError):
             exc = FlightError(f"{type(exc).__name__}: {exc}")
+        reason = str(exc)
         if progress.shown:
             sys.stderr.write("\n")
         print(f"sls fly: aborted: {exc}", file=sys.stderr)
@@ -225,6 +276,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if progress.shown:
             sys.stderr.write("\n")
         name = signal.Signals(signum).name
+        reason = name
         print(f"sls fly: stopped by {name}", file=sys.stderr)
         if client.tel.sysid and client.abort("interrupted" if signum == signal.SIGINT else name):
             print("sls fly: the autopilot landed and disarmed", file=sys.stderr)
@@ -237,21 +289,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if progress.shown and status == 0:
         sys.stderr.write("\n")
     try:
-        return _report(out, log, guidance, status, ns.no_plots)
+        return _report(out, log, guidance, status, reason, ns.no_plots)
     finally:
         log.close()
 
 
 def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidance,
-            status: int, no_plots: bool) -> int:
+            status: int, reason: str | None, no_plots: bool) -> int:
     """Write the summary (log record, ``summary.json``, printed) and the plots; ``status``."""
     log.flush()
     records = read_log(log.path)
     metrics_from = guidance.plan.metrics_from if guidance.plan else 0.0
     summary = summarize(records, metrics_from)
-    summary["status"] = status
-    summary["complete"] = any(r["kind"] == "event" and r["text"] == "phase done"
-                              for r in records)
+    summary.update(outcome(status, reason, records))
     log.write("summary", records[-1]["t"] if records else math.nan, **summary)
     written = read_log(log.path)[-1]  # as logged: strict JSON, non-finite figures as null
     (out / "summary.json").write_text(json.dumps(written, indent=1) + "\n")

@@ -1,13 +1,17 @@
 """The client's UDP MAVLink 2 link: transport, frame splitting, parsing, framing of what it sends.
 
-One socket, one peer (given, or the latest sender when listening, as PX4's offboard link
-answers). Each datagram is parsed on its own: a datagram of whole MAVLink 2 frames (what PX4 and
-the emulator send) is cut at the frames' length fields and each frame decoded, the per-step
+One socket, one peer: the given one, or when listening, the latest sender until a PX4
+autopilot's HEARTBEAT (autopilot ``MAV_AUTOPILOT_PX4``, component 1) comes, and that sender from
+then on (a second sender on the port cannot divert the client's commands).
+
+Each datagram is parsed on its own: a datagram of whole MAVLink 2 frames (what PX4 and the
+emulator send) is cut at the frames' length fields and each frame decoded, the per-step
 types (:data:`CODEC`) by :mod:`mavwire.codec` as named-tuple records, the others by pymavlink
 (the usual datagram, a single per-step frame, is decoded whole without being cut first);
-anything else (MAVLink 1, a torn frame) goes through pymavlink's byte-stream parser. On a link
-that verifies signatures everything goes through pymavlink. Every valid frame received and sent
-goes into the tlog when one is attached.
+anything else (MAVLink 1, a torn frame) goes through pymavlink's byte-stream parser. On a
+signing link (:meth:`UdpLink.sign`, :mod:`offboard.flight.signing`) everything goes through
+pymavlink, which signs what is sent and refuses what is not signed with the key. Every valid
+frame received and sent goes into the tlog when one is attached.
 """
 
 from __future__ import annotations
@@ -22,8 +26,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from mavwire.codec import Codec  # noqa: E402
-from mavwire.px4 import CLIENT_COMPID  # noqa: E402
+from mavwire.px4 import AUTOPILOT_COMPID, CLIENT_COMPID  # noqa: E402
 from mavwire.spin import spin  # noqa: E402
+from offboard.flight.signing import LinkSigning  # noqa: E402
 from offboard.flight.tlog import Tlog  # noqa: E402
 
 #: What goes over the link every control step, framed by :mod:`mavwire.codec` (the rest by
@@ -79,7 +84,8 @@ class UdpLink:
     bind : tuple of (str, int)
         Local address to bind (port 0: any free port).
     remote : tuple of (str, int) or None
-        Where to send; None: to the latest sender (nothing is sent before one is known).
+        Where to send; None: to the latest sender until a PX4 autopilot's heartbeat comes,
+        then to that sender (nothing is sent before one is known).
     sysid : int
         Our MAVLink system id (the client takes the autopilot's once it is found).
     """
@@ -104,6 +110,7 @@ class UdpLink:
         self.mav.robust_parsing = True
         self._rx = mavlink.MAVLink(None)
         self._rx.robust_parsing = True
+        self.signing: LinkSigning | None = None
 
     @classmethod
     def from_url(cls, url: str) -> UdpLink:
@@ -124,6 +131,17 @@ class UdpLink:
             return cls((host, port), None)
         return cls(("0.0.0.0", 0), (host, port))
 
+    def sign(self, key: bytes) -> None:
+        """Sign every frame sent from now on and take only frames signed with ``key``.
+
+        Parameters
+        ----------
+        key : bytes
+            The 32-byte MAVLink 2 secret key (never logged).
+        """
+        self.signing = LinkSigning(key)
+        self.signing.attach(self.mav, self._rx)
+
     @property
     def port(self) -> int:
         """The local UDP port."""
@@ -141,6 +159,8 @@ class UdpLink:
         if self.remote is None:
             return
         mav = self.mav
+        if self.signing is not None:
+            self.signing.stamp(mav)
         buf = CODEC.pack(msg, mav)
         mav.seq = (mav.seq + 1) & 0xFF
         try:  # noqa: SIM105 (per cycle: cheaper than contextlib.suppress)
@@ -196,6 +216,9 @@ class UdpLink:
         good = self._parse(data)
         if good and self._follow:
             self.remote = addr
+            if any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == AUTOPILOT_COMPID
+                   and m.autopilot == mavlink.MAV_AUTOPILOT_PX4 for m in good):
+                self._follow = False  # the autopilot: its address from now on
         return good
 
     def _parse(self, data: bytes) -> list[Any]:

@@ -2,8 +2,9 @@
 loopback, started and stopped by ``sls fly`` when no ``--connect`` is given.
 
 The simulator runs in its own process (it never imports ``offboard``; the two meet only on the
-wire), binds a free UDP port and sends to the client's; its messages go to a log file. On Linux
-it dies with its parent (``PR_SET_PDEATHSIG``), so a killed ``sls fly`` leaves none behind.
+wire), binds a free UDP port and sends to the client's; its messages go to a log file, its ULog
+flight logs into ``log/`` beside it. On Linux it dies with its parent (``PR_SET_PDEATHSIG``), so
+a killed ``sls fly`` leaves none behind.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ def _free_udp_port() -> int:
 
 
 def start_sim(client_port: int, rate: float, lockstep: bool, airframe: str | None,
-              log_path: Path) -> tuple[subprocess.Popen, int]:
+              log_path: Path, signing_key: str | None = None,
+              ulog: bool = True) -> tuple[subprocess.Popen, int]:
     """Start ``sls sim`` on loopback, sending to the client.
 
     Parameters
@@ -43,6 +45,12 @@ def start_sim(client_port: int, rate: float, lockstep: bool, airframe: str | Non
         Airframe TOML file (None: the default vehicle).
     log_path : Path
         Where the simulator's stdout and stderr go.
+    signing_key : str or None
+        A MAVLink 2 signing key file for the simulator to sign with and require (its path goes
+        on the simulator's command line, never the key).
+    ulog : bool
+        Have the simulator write a ULog flight log of each armed period into ``log/`` beside
+        ``log_path`` (``sls sim --log-dir``: ``log/YYYY-MM-DD/HH_MM_SS.ulg``, as PX4 does).
 
     Returns
     -------
@@ -56,6 +64,10 @@ def start_sim(client_port: int, rate: float, lockstep: bool, airframe: str | Non
         cmd.append("--lockstep")
     if airframe:
         cmd += ["--airframe", airframe]
+    if signing_key:
+        cmd += ["--signing-key", signing_key]
+    if ulog:
+        cmd += ["--log-dir", str(log_path.parent / "log")]
     with log_path.open("w") as err:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=err, stderr=err,
                                 preexec_fn=_die_with_parent if sys.platform == "linux" else None)

@@ -1,5 +1,6 @@
 """The flight's figures from its log: tracking errors after the transient, cable angle, mixer
-saturation, thrust, degraded and singular steps; and their few lines of text."""
+saturation, thrust, degraded and singular steps; how the flight ended; and their few lines of
+text."""
 
 from __future__ import annotations
 
@@ -50,6 +51,50 @@ def summarize(records: list[dict], metrics_from: float) -> dict:
     }
 
 
+def outcome(status: int, reason: str | None, records: list[dict]) -> dict:
+    """How the flight ended, as its exit status says.
+
+    Parameters
+    ----------
+    status : int
+        ``sls fly``'s exit status: 0 complete, 1 aborted, 128 + N stopped by signal N.
+    reason : str or None
+        Why it was aborted or stopped (None for a complete flight).
+    records : list of dict
+        The flight log's records (:func:`offboard.flight.log.read_log`).
+
+    Returns
+    -------
+    dict
+        ``outcome`` (``complete``, ``aborted`` or ``interrupted``), ``reason``, ``landed``
+        (the vehicle was seen landed and disarmed at the end, after an abort too),
+        ``complete`` (the outcome is ``complete``) and ``status``.
+    """
+    kind = "complete" if status == 0 else "aborted" if status == 1 else "interrupted"
+    landed = any(r["kind"] == "event" and r["text"] == "phase done" for r in records)
+    return {"outcome": kind, "reason": None if kind == "complete" else reason,
+            "landed": landed, "complete": kind == "complete", "status": status}
+
+
+def format_outcome(s: dict) -> str:
+    """One line of how the flight ended.
+
+    Parameters
+    ----------
+    s : dict
+        Holding :func:`outcome`'s fields.
+
+    Returns
+    -------
+    str
+        E.g. ``flight aborted: vehicle state stale: ...; landed and disarmed``.
+    """
+    down = "landed and disarmed" if s["landed"] else "landing not confirmed"
+    if s["outcome"] == "complete":
+        return f"flight complete; {down}"
+    return f"flight {s['outcome']}: {s['reason']}; {down}"
+
+
 def format_summary(s: dict) -> str:
     """The summary as a few lines of text (n/a where a figure does not apply).
 
@@ -61,8 +106,12 @@ def format_summary(s: dict) -> str:
     Returns
     -------
     str
-        Two lines, or one when no OFFBOARD step was flown.
+        Two lines, or one when no OFFBOARD step was flown; after :func:`format_outcome`'s
+        line when ``s`` holds :func:`outcome`'s fields.
     """
+    if "outcome" in s:
+        rest = {k: v for k, v in s.items() if k != "outcome"}
+        return format_outcome(s) + "\n" + format_summary(rest)
     if not s.get("steps"):
         return "no OFFBOARD steps flown"
 
