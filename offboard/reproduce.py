@@ -90,8 +90,8 @@ def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float,
 
     Parameters
     ----------
-    kind : {"dea", "geometric"}
-        Which controller.
+    kind : {"dea", "dea-learned", "geometric"}
+        Which controller (``dea-learned``: the DEA law with the shipped learned correction).
     airframe : airframe.Airframe
         The vehicle.
     case : Case
@@ -117,10 +117,14 @@ def make_controller(kind: str, airframe: Airframe, case: Case, rate_hz: float,
     if kind == "dea":
         gains = case_gains(case, design)
         return DEAController(airframe.body, traj, rate_hz=rate_hz, gains=gains), traj
+    if kind == "dea-learned":
+        from offboard.learning.controller import LearnedController
+        return LearnedController(airframe.body, traj, rate_hz=rate_hz,
+                                 gains=case_gains(case, design)), traj
     if kind == "geometric":
         from offboard.control.geometric import GeometricController
         return GeometricController(airframe.body, traj, rate_hz=rate_hz), traj
-    raise ValueError(f"unknown controller {kind!r} (dea, geometric)")
+    raise ValueError(f"unknown controller {kind!r} (dea, dea-learned, geometric)")
 
 
 def simulate(kind: str, case: Case, airframe: Airframe, rate_hz: float = 500.0,
@@ -348,7 +352,8 @@ def main(argv: list[str]) -> int:
     """
     parser = ArgumentParser(prog="sls reproduce", description=__doc__.splitlines()[0])
     parser.add_argument("case", choices=[*CASES, "all"])
-    parser.add_argument("--controller", choices=["dea", "geometric", "both"], default="both")
+    parser.add_argument("--controller", choices=["dea", "dea-learned", "geometric", "both"],
+                        default="both")
     parser.add_argument("--out", default="reproduce", help="output folder (default ./reproduce)")
     parser.add_argument("--airframe", help="airframe TOML (default: thesis Table 3.1)")
     parser.add_argument("--rate", type=float, default=500.0, help="controller rate, Hz")

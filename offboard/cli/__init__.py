@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "derive": ("offboard.cli.derive", "run the Dynamic Extension Algorithm and generate the law"),
     "reproduce": ("offboard.reproduce", "reproduce a thesis Chapter 3 case in-process"),
     "fly": ("offboard.cli.fly", "fly a trajectory over MAVLink (embedded simulator by default)"),
+    "train": ("offboard.cli.train", "learn a correction of the nominal law with PPO (Ch. 4)"),
     "sim": ("sim_bridge.cli", "run the simulated vehicle with its emulated PX4 autopilot"),
     "calibrate": ("mixer.calibrate_cli", "fit rotor constants from thrust-stand CSV files"),
 }

@@ -64,6 +64,15 @@ def _register() -> None:
                            vector_entry_point="offboard.learning.env:SlungLoadVectorEnv")
 
 
+def __getattr__(name: str) -> Any:
+    """``LearnedController`` (:mod:`offboard.learning.controller`), imported when first used."""
+    if name == "LearnedController":
+        from offboard.learning.controller import LearnedController
+
+        return LearnedController
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 _register()
 
-__all__ = ["ENV_ID", "make_vec_env"]
+__all__ = ["ENV_ID", "LearnedController", "make_vec_env"]

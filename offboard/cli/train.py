@@ -1,0 +1,95 @@
+"""``sls train``: learn a correction of the nominal law with PPO (thesis Chapter 4).
+
+Writes to ``--out``: ``checkpoint.zip`` (Stable-Baselines3), ``config.json``, ``policy.npz`` (the
+actor, for ``sls fly --controller dea-learned --policy``), ``progress.csv`` and, where the
+``tensorboard`` package is installed, TensorBoard events. ``--resume DIR`` goes on from a
+checkpoint; Ctrl-C saves and prints the command that resumes.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+from offboard.cli.args import ArgumentParser
+
+PRESET_NAMES = ("default", "thesis")
+
+
+def parse_uncertainty_text(text: str) -> dict[str, float | tuple[float, float]]:
+    """Read ``m_q=0.8`` or ``m_q=0.7:0.9,J=1.2`` (a range is drawn per episode).
+
+    Parameters
+    ----------
+    text : str
+        Comma-separated ``name=factor`` or ``name=low:high`` (nominal / true).
+
+    Returns
+    -------
+    dict
+        {name: factor or (low, high)}.
+
+    Raises
+    ------
+    ValueError
+        For text not of that form.
+    """
+    spec: dict[str, float | tuple[float, float]] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        name, eq, value = item.partition("=")
+        if not eq or not name:
+            raise ValueError(f"--uncertainty: expected name=factor, got {item!r}")
+        try:
+            parts = [float(v) for v in value.split(":")]
+        except ValueError:
+            raise ValueError(f"--uncertainty: {value!r} is not a number") from None
+        if len(parts) not in (1, 2):
+            raise ValueError(f"--uncertainty: expected factor or low:high, got {value!r}")
+        spec[name.strip()] = parts[0] if len(parts) == 1 else (parts[0], parts[1])
+    return spec
+
+
+def main(argv: list[str]) -> int:
+    """Run ``sls train``.
+
+    Parameters
+    ----------
+    argv : list of str
+        The arguments after ``train``.
+
+    Returns
+    -------
+    int
+        0 when trained, 130 when interrupted (saved).
+    """
+    parser = ArgumentParser(prog="sls train", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--uncertainty", default="m_q=0.8",
+                        help="nominal/true factors, e.g. m_q=0.8 or m_q=0.7:0.9,J=1.2")
+    parser.add_argument("--reward", choices=("linearization", "tracking"),
+                        default="linearization")
+    parser.add_argument("--preset", choices=PRESET_NAMES, default="default")
+    parser.add_argument("--envs", type=int, default=None,
+                        help="environments stepped together (default the preset's)")
+    parser.add_argument("--steps", type=int, default=3_000_000, help="environment steps")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, help="folder of the run")
+    parser.add_argument("--resume", type=Path, metavar="DIR",
+                        help="go on training the run in DIR (its config.json)")
+    args = parser.parse_args(argv)
+    if (args.out is None) == (args.resume is None):
+        parser.error("give --out DIR for a new run or --resume DIR")
+    if importlib.util.find_spec("stable_baselines3") is None:
+        raise ValueError("sls train needs the learn extra: pip install -e '.[learn]'")
+    from offboard.learning.train import TrainConfig, train
+
+    config = TrainConfig(uncertainty=parse_uncertainty_text(args.uncertainty),
+                         reward=args.reward, preset=args.preset, envs=args.envs,
+                         steps=args.steps, seed=args.seed)
+    out = args.resume or args.out
+    try:
+        train(config, out, resume=args.resume is not None, stream=sys.stderr)
+    except KeyboardInterrupt:
+        return 130
+    print(f"trained; policy: {out / 'policy.npz'}")
+    return 0

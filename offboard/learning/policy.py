@@ -1,0 +1,214 @@
+"""A trained policy as a small numpy file: the actor's weights, its observation and metadata.
+
+The file (``.npz``, no pickled objects) holds the mean of the actor, a multilayer perceptron
+``w0, b0, w1, b1, ...`` (``w`` of shape (out, in)) with ``tanh`` between the layers and none
+after the last, and ``meta``, a JSON text: ``format`` (:data:`FORMAT`), ``version``
+(:data:`VERSION`), ``env`` (:data:`~offboard.learning.ENV_ID`), ``action`` (``structured``),
+``obs_scale`` (24 divisors), ``obs_bound``, ``output_scale`` (4), and how it was trained
+(``uncertainty``, ``reward``, ``preset``, ``steps``, ``seed``, ``command``). Flying it needs
+numpy only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "slung-load-policy"
+VERSION = 1
+#: The observation divisors and bound, and the output units of the action, of the environment
+#: (``offboard.learning.env``: OBS_SCALE_LAW, OBS_BOUND, OUTPUT_SCALE), kept here so that a
+#: controller needs neither Gymnasium nor torch.
+OBS_SCALE = (3.0, 3.0, 3.0, 0.5, 0.5, 0.5, 0.5, 0.5, 2.0, 2.0, 2.0, 2.0, 2.0,
+             2.0, 2.0, 2.0, 5.0, 10.0, 20.0, 50.0, 50.0, 50.0, 50.0, 2.0)
+OBS_BOUND = 100.0
+OUTPUT_SCALE = (10.0, 10.0, 10.0, 1.0)
+N_OBS, N_ACT = 24, 20
+
+
+class PolicyError(ValueError):
+    """A policy file that cannot be read or does not fit this controller (one line)."""
+
+
+class Policy:
+    """The deterministic correction of a trained actor: observation (24,) -> action (20,).
+
+    Parameters
+    ----------
+    layers : sequence of (ndarray, ndarray)
+        (w (out, in), b (out,)) per layer, the first of input 24, the last of output 20.
+    meta : dict
+        The metadata (see the module); ``obs_scale``, ``obs_bound`` and ``output_scale`` default
+        to the environment's.
+
+    Raises
+    ------
+    PolicyError
+        For shapes that do not chain from 24 to 20, or non-finite weights.
+    """
+
+    def __init__(self, layers: Sequence[tuple[np.ndarray, np.ndarray]],
+                 meta: dict[str, Any] | None = None) -> None:
+        self.layers = [(np.asarray(w, dtype=float), np.asarray(b, dtype=float))
+                       for w, b in layers]
+        meta = dict(meta or {})
+        meta.setdefault("format", FORMAT)
+        meta.setdefault("version", VERSION)
+        meta.setdefault("action", "structured")
+        meta.setdefault("obs_scale", list(OBS_SCALE))
+        meta.setdefault("obs_bound", OBS_BOUND)
+        meta.setdefault("output_scale", list(OUTPUT_SCALE))
+        self.meta = meta
+        n_in = N_OBS
+        for i, (w, b) in enumerate(self.layers):
+            if w.ndim != 2 or w.shape[1] != n_in or b.shape != (w.shape[0],):
+                raise PolicyError(f"policy layer {i}: weights {w.shape} and bias {b.shape} do "
+                                  f"not take {n_in} inputs")
+            if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+                raise PolicyError(f"policy layer {i} has non-finite weights")
+            n_in = w.shape[0]
+        if not self.layers or n_in != N_ACT:
+            raise PolicyError(f"policy gives {n_in if self.layers else 0} outputs, the "
+                              f"structured correction has {N_ACT}")
+        self.inv_scale = 1.0 / np.asarray(meta["obs_scale"], dtype=float)
+        self.obs_bound = float(meta["obs_bound"])
+        self.output_scale = np.asarray(meta["output_scale"], dtype=float)
+
+    def observe(self, xbar: Sequence[float], v_r: Sequence[float]) -> np.ndarray:
+        """Return the scaled observation [xbar, v_r] of the environment.
+
+        Parameters
+        ----------
+        xbar : sequence of float, length 20
+            Thesis state (2.17) and xi_1..xi_4.
+        v_r : sequence of float, length 4
+            The reference input (4.23c), m/s^6 and rad/s^2.
+
+        Returns
+        -------
+        ndarray, shape (24,)
+            Divided by the scales, clipped to the bound, NaN put to 0.
+        """
+        obs = np.concatenate([np.asarray(xbar, dtype=float), np.asarray(v_r, dtype=float)])
+        obs = np.clip(obs * self.inv_scale, -self.obs_bound, self.obs_bound)
+        return np.nan_to_num(obs, nan=0.0)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Return the actor's mean action, clipped to [-1, 1].
+
+        Parameters
+        ----------
+        obs : ndarray, shape (24,) or (N, 24)
+            Scaled observations.
+
+        Returns
+        -------
+        ndarray, shape (20,) or (N, 20)
+            (a_beta (4), a_alpha (4 x 4, row by row)).
+        """
+        h = np.asarray(obs, dtype=float)
+        last = len(self.layers) - 1
+        for i, (w, b) in enumerate(self.layers):
+            h = h @ w.T + b
+            if i < last:
+                h = np.tanh(h)
+        return np.clip(h, -1.0, 1.0)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the policy file.
+
+        Parameters
+        ----------
+        path : str or Path
+            The ``.npz`` file.
+
+        Returns
+        -------
+        Path
+            The path written.
+        """
+        path = Path(path)
+        arrays = {"meta": np.array(json.dumps(self.meta, sort_keys=True))}
+        for i, (w, b) in enumerate(self.layers):
+            arrays[f"w{i}"], arrays[f"b{i}"] = w.astype(np.float32), b.astype(np.float32)
+        with path.open("wb") as f:
+            np.savez_compressed(f, **arrays)
+        return path
+
+
+def load_policy(path: str | Path) -> Policy:
+    """Read a policy file, checking that it fits the environment and this controller.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.npz`` file written by :meth:`Policy.save`.
+
+    Returns
+    -------
+    Policy
+        The policy.
+
+    Raises
+    ------
+    PolicyError
+        One line: the file is missing, not a policy file, corrupt, of another format version,
+        action or observation.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise PolicyError(f"policy file {path}: not found") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise PolicyError(f"policy file {path}: not a policy file ({exc})") from None
+    if "meta" not in arrays:
+        raise PolicyError(f"policy file {path}: not a policy file (no metadata)")
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except json.JSONDecodeError:
+        raise PolicyError(f"policy file {path}: corrupt metadata") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise PolicyError(f"policy file {path}: not a policy file (format "
+                          f"{meta.get('format') if isinstance(meta, dict) else None!r})")
+    if meta.get("version") != VERSION:
+        raise PolicyError(f"policy file {path}: format version {meta.get('version')!r}, this "
+                          f"controller reads version {VERSION}")
+    if meta.get("action") != "structured":
+        raise PolicyError(f"policy file {path}: action {meta.get('action')!r}, the controller "
+                          "corrects the law with the structured action")
+    for key, want in (("obs_scale", OBS_SCALE), ("output_scale", OUTPUT_SCALE)):
+        have = meta.get(key)
+        if not (isinstance(have, list) and len(have) == len(want)
+                and all(isinstance(v, (int, float)) and math.isclose(v, w)
+                        for v, w in zip(have, want))):
+            raise PolicyError(f"policy file {path}: trained with another {key} ({have!r})")
+    n = len(arrays) // 2
+    if sorted(arrays) != sorted([f"w{i}" for i in range(n)] + [f"b{i}" for i in range(n)]):
+        raise PolicyError(f"policy file {path}: unexpected arrays {sorted(arrays)}")
+    try:
+        return Policy([(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(n)], meta)
+    except PolicyError as exc:
+        raise PolicyError(f"policy file {path}: {exc}") from None
+
+
+def shipped_policy_path() -> Path:
+    """Return the path of the policy that ships with the package.
+
+    Returns
+    -------
+    Path
+        ``offboard/learning/policies/m_q-0.8.npz``.
+    """
+    return Path(__file__).with_name("policies") / "m_q-0.8.npz"
+
+
+__all__ = ["FORMAT", "N_ACT", "N_OBS", "OBS_BOUND", "OBS_SCALE", "OUTPUT_SCALE", "Policy",
+           "PolicyError", "VERSION", "load_policy", "shipped_policy_path"]

@@ -1,0 +1,641 @@
+"""PPO (Stable-Baselines3) on the thesis' learning problem (4.29), and its validation.
+
+:class:`SB3VecEnv` gives the batched Gymnasium environment Stable-Baselines3's ``VecEnv``
+interface (a finished environment is reset at once, its last observation in
+``info["terminal_observation"]``). :func:`make_model` builds PPO from a preset (:data:`PRESETS`)
+with the actor's mean output zeroed, so that training starts from the nominal law;
+:func:`train` runs it with a progress line, CSV (and, where the ``tensorboard`` package is
+installed, TensorBoard) logs, checkpoints, resumption and a clean stop on Ctrl-C;
+:func:`export_policy` writes the actor as a :class:`~offboard.learning.policy.Policy` file and
+:func:`validate` and :func:`track_figure8` measure a policy against the nominal law.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from offboard.learning import make_vec_env
+from offboard.learning.policy import Policy
+
+
+@dataclass(frozen=True)
+class Preset:
+    """PPO's hyperparameters and the batch of environments.
+
+    Attributes
+    ----------
+    envs : int
+        Environments stepped together.
+    n_steps : int
+        Steps per environment per rollout (the thesis' horizon with one environment).
+    batch_size : int
+        Minibatch, samples.
+    n_epochs : int
+        Passes over a rollout (K).
+    gamma, gae_lambda : float
+        Discount and GAE parameter.
+    clip_range : float
+        PPO's clip epsilon.
+    ent_coef : float
+        Entropy coefficient.
+    actor_lr, critic_lr : float
+        Adam learning rates of the actor (mean and log std) and the critic.
+    net : tuple of int
+        Hidden layers of actor and critic (tanh).
+    log_std_init : float
+        Initial log standard deviation of the exploration noise, in action units.
+    """
+
+    envs: int
+    n_steps: int
+    batch_size: int
+    n_epochs: int
+    gamma: float
+    gae_lambda: float
+    clip_range: float
+    ent_coef: float
+    actor_lr: float
+    critic_lr: float
+    net: tuple[int, ...] = (100, 100, 100)
+    log_std_init: float = -3.0
+
+
+#: ``thesis``: thesis (4.31), one environment with its horizon of 500 steps; ``default``: many
+#: environments, short rollouts and large minibatches (what is fast on two cores).
+PRESETS: dict[str, Preset] = {
+    "thesis": Preset(envs=1, n_steps=500, batch_size=20, n_epochs=5, gamma=0.998,
+                     gae_lambda=0.99, clip_range=0.5, ent_coef=0.005, actor_lr=1e-3,
+                     critic_lr=1e-4),
+    "default": Preset(envs=256, n_steps=32, batch_size=2048, n_epochs=5, gamma=0.99,
+                      gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, actor_lr=3e-4,
+                      critic_lr=1e-3),
+}
+
+
+class SplitLrPolicy(ActorCriticPolicy):
+    """SB3's actor-critic with separate learning rates: the critic's is ``critic_lr_scale``
+    times the actor's (the optimizer's parameter groups carry ``lr_scale``).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        As :class:`stable_baselines3.common.policies.ActorCriticPolicy`.
+    critic_lr_scale : float
+        Critic learning rate / actor learning rate.
+    """
+
+    def __init__(self, *args: Any, critic_lr_scale: float = 1.0, **kwargs: Any) -> None:
+        self.critic_lr_scale = critic_lr_scale
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule: Callable[[float], float]) -> None:
+        super()._build(lr_schedule)
+        with torch.no_grad():  # start from the nominal law: zero mean correction
+            self.action_net.weight.zero_()
+            self.action_net.bias.zero_()
+        critic = [*self.mlp_extractor.value_net.parameters(), *self.value_net.parameters()]
+        ids = {id(p) for p in critic}
+        actor = [p for p in self.parameters() if id(p) not in ids]
+        lr = lr_schedule(1)
+        self.optimizer = self.optimizer_class(
+            [{"params": actor, "lr": lr, "lr_scale": 1.0},
+             {"params": critic, "lr": lr * self.critic_lr_scale,
+              "lr_scale": self.critic_lr_scale}], lr=lr, **self.optimizer_kwargs)
+
+
+class ScaledLrPPO(PPO):
+    """PPO whose learning-rate schedule keeps each parameter group's ``lr_scale``."""
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        lr = self.lr_schedule(self._current_progress_remaining)
+        self.logger.record("train/learning_rate", lr)
+        for group in self.policy.optimizer.param_groups:
+            group["lr"] = lr * group.get("lr_scale", 1.0)
+
+
+class SB3VecEnv(VecEnv):
+    """Stable-Baselines3's ``VecEnv`` over a :class:`~offboard.learning.env.SlungLoadVectorEnv`.
+
+    A finished environment starts its next episode in the same step (SB3's convention), with
+    ``terminal_observation``, ``TimeLimit.truncated`` and ``episode`` (return ``r``, length
+    ``l``) in its info. :attr:`ell_sum` and :attr:`ell_count` accumulate the loss (4.28),
+    :attr:`episodes` and :attr:`full_episodes` count the episodes finished and those that ran
+    their length. The first episode of each environment after :meth:`reset` is cut at a
+    random length (uniform in 1..max_steps, a truncation), so that the environments do not
+    all start and end their episodes together (a rollout then holds every phase of an
+    episode).
+
+    Parameters
+    ----------
+    env : SlungLoadVectorEnv
+        The environments.
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self._actions: np.ndarray | None = None
+        self._return = np.zeros(env.num_envs)
+        self._length = np.zeros(env.num_envs, dtype=np.int64)
+        self._limit = np.full(env.num_envs, env.max_steps, dtype=np.int64)
+        self.ell_sum = 0.0
+        self.ell_count = 0
+        self.episodes = 0
+        self.full_episodes = 0
+
+    def reset(self) -> np.ndarray:
+        """Start every environment (seeded by :meth:`seed` when it was called).
+
+        Returns
+        -------
+        ndarray, shape (N, 24)
+            The observations.
+        """
+        seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
+        obs, _ = self.env.reset(seed=seed)
+        self._reset_seeds()
+        self._return[:] = 0.0
+        self._length[:] = 0
+        self._limit = self.env.np_random.integers(1, self.env.max_steps + 1, self.num_envs)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Keep the actions (N, 20) for :meth:`step_wait`."""
+        self._actions = actions
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """Step every environment; reset the finished ones.
+
+        Returns
+        -------
+        obs : ndarray, shape (N, 24)
+        rewards : ndarray, shape (N,), float32
+        dones : ndarray of bool, shape (N,)
+        infos : list of dict
+        """
+        obs, rew, term, trunc, info = self.env.step(self._actions)
+        if "ell" in info:
+            ell = info["ell"]
+            ok = np.isfinite(ell)
+            self.ell_sum += float(ell[ok].sum())
+            self.ell_count += int(ok.sum())
+        self._return += rew
+        self._length += 1
+        full = trunc
+        trunc = trunc | ((self._length >= self._limit) & ~term)
+        done = term | trunc
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            for i in np.flatnonzero(done):
+                infos[i] = {"terminal_observation": obs[i].copy(),
+                            "TimeLimit.truncated": bool(trunc[i]),
+                            "episode": {"r": float(self._return[i]),
+                                        "l": int(self._length[i]), "t": 0.0}}
+            self.episodes += int(done.sum())
+            self.full_episodes += int(full.sum())
+            self._return[done] = 0.0
+            self._length[done] = 0
+            self._limit[done] = self.env.max_steps
+            obs, _ = self.env.reset(options={"reset_mask": done})
+        return obs, rew.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        """Close the environments."""
+        self.env.close()
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        """The attribute of the vector environment, once per environment."""
+        return [getattr(self.env, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute of the vector environment."""
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
+                   **method_kwargs: Any) -> list[Any]:
+        """Call a method of the vector environment, once."""
+        return [getattr(self.env, method_name)(*method_args, **method_kwargs)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        """No environment is wrapped."""
+        return [False] * len(self._get_indices(indices))
+
+
+@dataclass
+class TrainConfig:
+    """What a run trains (kept as ``config.json`` in its folder, for ``--resume``).
+
+    Attributes
+    ----------
+    uncertainty : dict
+        {parameter: nominal / true factor} (see ``make_vec_env``).
+    reward : str
+        ``linearization`` or ``tracking``.
+    preset : str
+        A key of :data:`PRESETS`.
+    envs : int
+        Environments (default the preset's).
+    steps : int
+        Environment steps in all.
+    seed : int
+        Seed of torch, numpy and the environments.
+    """
+
+    uncertainty: dict[str, Any]
+    reward: str = "linearization"
+    preset: str = "default"
+    envs: int | None = None
+    steps: int = 2_000_000
+    seed: int = 0
+
+    def preset_values(self) -> Preset:
+        """Return the preset, with ``envs`` where given.
+
+        Returns
+        -------
+        Preset
+            The hyperparameters.
+
+        Raises
+        ------
+        ValueError
+            For an unknown preset or a bad count.
+        """
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
+        p = PRESETS[self.preset]
+        envs = p.envs if self.envs is None else self.envs
+        if not (isinstance(envs, int) and envs >= 1):
+            raise ValueError(f"envs must be a positive integer, got {envs!r}")
+        if not (isinstance(self.steps, int) and self.steps >= 1):
+            raise ValueError(f"steps must be a positive integer, got {self.steps!r}")
+        batch = min(p.batch_size, envs * p.n_steps)
+        return Preset(**{**asdict(p), "envs": envs, "batch_size": batch})
+
+
+def make_env(config: TrainConfig, num_envs: int | None = None, seed: int | None = None,
+             **kwargs: Any) -> SB3VecEnv:
+    """Build the training environments of a configuration.
+
+    Parameters
+    ----------
+    config : TrainConfig
+        What to train.
+    num_envs : int, optional
+        Default the configuration's.
+    seed : int, optional
+        Default the configuration's.
+    **kwargs
+        Other options of ``make_vec_env``.
+
+    Returns
+    -------
+    SB3VecEnv
+        The environments.
+    """
+    n = num_envs or config.preset_values().envs
+    return SB3VecEnv(make_vec_env(n, uncertainty=config.uncertainty, reward=config.reward,
+                                  seed=config.seed if seed is None else seed, **kwargs))
+
+
+def make_model(config: TrainConfig, env: VecEnv, logdir: Path | None = None) -> PPO:
+    """Build PPO for a configuration, its actor's mean output zero (the nominal law).
+
+    Parameters
+    ----------
+    config : TrainConfig
+        What to train.
+    env : VecEnv
+        The environments.
+    logdir : Path, optional
+        Where the logger writes.
+
+    Returns
+    -------
+    PPO
+        The model.
+    """
+    p = config.preset_values()
+    torch.set_num_threads(1)
+    model = ScaledLrPPO(
+        SplitLrPolicy, env, learning_rate=p.actor_lr, n_steps=p.n_steps,
+        batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda,
+        clip_range=p.clip_range, ent_coef=p.ent_coef, seed=config.seed, device="cpu",
+        policy_kwargs={"net_arch": {"pi": list(p.net), "vf": list(p.net)},
+                       "activation_fn": torch.nn.Tanh, "log_std_init": p.log_std_init,
+                       "critic_lr_scale": p.critic_lr / p.actor_lr})
+    if logdir is not None:
+        model.set_logger(configure(str(logdir), log_formats()))
+    return model
+
+
+def log_formats() -> list[str]:
+    """Return the logger's formats: stdout-free CSV, and TensorBoard where installed.
+
+    Returns
+    -------
+    list of str
+        ``["csv"]`` or ``["csv", "tensorboard"]``.
+    """
+    return ["csv", "tensorboard"] if importlib.util.find_spec("tensorboard") else ["csv"]
+
+
+def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) -> Policy:
+    """Return the actor's mean of a PPO model as a :class:`Policy`.
+
+    Parameters
+    ----------
+    model : PPO
+        With an MLP actor (tanh) and the structured action.
+    config : TrainConfig, optional
+        Written into the metadata.
+    **meta
+        More metadata (e.g. ``command``).
+
+    Returns
+    -------
+    Policy
+        The policy.
+    """
+    from offboard.learning import ENV_ID
+
+    linears = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    linears.append(model.policy.action_net)
+    layers = [(m.weight.detach().cpu().numpy().astype(float),
+               m.bias.detach().cpu().numpy().astype(float)) for m in linears]
+    info: dict[str, Any] = {"env": ENV_ID, "steps": int(model.num_timesteps)}
+    if config is not None:
+        info.update(uncertainty=config.uncertainty, reward=config.reward, preset=config.preset,
+                    seed=config.seed)
+    info.update(meta)
+    return Policy(layers, info)
+
+
+def validate(policy: Callable[[np.ndarray], np.ndarray] | None, uncertainty: Any,
+             episodes: int = 100, seed: int = 12345, **kwargs: Any) -> dict[str, float]:
+    """Run episodes from random initial conditions with a policy, or the nominal law.
+
+    Parameters
+    ----------
+    policy : callable or None
+        Observations (N, 24) -> actions (N, 20); None for the nominal law (zero correction),
+        ``"ideal"`` for the exact correction.
+    uncertainty : dict
+        As ``make_vec_env``.
+    episodes : int
+        Environments, one episode each (800 steps at most).
+    seed : int
+        Seed of the initial conditions.
+    **kwargs
+        Other options of ``make_vec_env``.
+
+    Returns
+    -------
+    dict
+        ``ell_mean``, ``ell_median`` (over every step run), ``full_length`` (fraction of
+        episodes that ran their length), ``return_mean``, ``position_error_mean`` (m).
+    """
+    env = make_vec_env(episodes, uncertainty=uncertainty, reward="linearization", seed=seed,
+                       **kwargs)
+    obs, _ = env.reset(seed=seed)
+    alive = np.ones(episodes, bool)
+    ells, errs, ret = [], [], np.zeros(episodes)
+    full = np.zeros(episodes, bool)
+    zero = np.zeros((episodes, 20))
+    while alive.any():
+        if policy is None:
+            a = zero
+        elif isinstance(policy, str) and policy == "ideal":
+            a = env.ideal_action()
+        else:
+            a = np.clip(policy(obs), -1.0, 1.0)
+        obs, r, term, trunc, info = env.step(a)
+        ells.append(info["ell"][alive])
+        errs.append(info["position_error"][alive])
+        ret += np.where(alive, r, 0.0)
+        full |= alive & trunc
+        alive &= ~(term | trunc)
+    ell = np.concatenate(ells)
+    ell = ell[np.isfinite(ell)]
+    return {"ell_mean": float(ell.mean()), "ell_median": float(np.median(ell)),
+            "full_length": float(full.mean()), "return_mean": float(ret.mean()),
+            "position_error_mean": float(np.nanmean(np.concatenate(errs)))}
+
+
+def track_figure8(policy: Callable[[np.ndarray], np.ndarray] | None, uncertainty: Any,
+                  seconds: float = 40.0, tail: float = 5.0) -> dict[str, float]:
+    """Fly the thesis' figure-8 from the reference's state on the thesis' plant.
+
+    Parameters
+    ----------
+    policy : callable or None
+        Observations (1, 24) -> actions (1, 20); None for the nominal law.
+    uncertainty : dict
+        As ``make_vec_env``.
+    seconds : float
+        Length, s.
+    tail : float
+        The error is also reported over the last ``tail`` s.
+
+    Returns
+    -------
+    dict
+        ``ran`` (s, until the end or a bound), ``max_error`` and ``tail_error`` (m, largest
+        load position error over all and over the last ``tail`` s), ``ell_median``.
+    """
+    steps = round(seconds * 250.0)
+    env = make_vec_env(1, uncertainty=uncertainty, seed=0, init_noise=0.0, max_steps=steps)
+    obs, _ = env.reset()
+    err, ell = [], []
+    for _ in range(steps):
+        a = np.zeros((1, 20)) if policy is None else np.clip(policy(obs), -1.0, 1.0)
+        obs, _, term, trunc, info = env.step(a)
+        err.append(float(info["position_error"][0]))
+        ell.append(float(info["ell"][0]))
+        if term[0] or trunc[0]:
+            break
+    e = np.asarray(err)
+    return {"ran": len(e) / 250.0, "max_error": float(e.max()),
+            "tail_error": float(e[-round(tail * 250.0):].max()),
+            "ell_median": float(np.median(ell))}
+
+
+class ProgressCallback(BaseCallback):
+    """Print a progress line (at most every ``every`` s) and keep checkpoints.
+
+    Parameters
+    ----------
+    total : int
+        Environment steps of the whole run.
+    out : Path
+        The run's folder (``checkpoint.zip``, ``policy.npz``).
+    config : TrainConfig
+        Written with the checkpoints.
+    every : float
+        Seconds between progress lines.
+    checkpoint_every : float
+        Seconds between checkpoints.
+    stream : file, optional
+        Where the lines go (default stderr).
+    """
+
+    def __init__(self, total: int, out: Path, config: TrainConfig, every: float = 2.0,
+                 checkpoint_every: float = 60.0, stream: Any = None) -> None:
+        super().__init__()
+        self.total, self.out, self.config = total, out, config
+        self.every, self.checkpoint_every = every, checkpoint_every
+        self.stream = stream or sys.stderr
+        self._t0 = self._last = self._last_ckpt = time.monotonic()
+        self._start_steps = 0
+
+    def _on_training_start(self) -> None:
+        self._t0 = self._last = self._last_ckpt = time.monotonic()
+        self._start_steps = self.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        env: SB3VecEnv = self.training_env
+        ell = env.ell_sum / env.ell_count if env.ell_count else math.nan
+        self.logger.record("rollout/ell_mean", ell)
+        self.logger.record("rollout/full_length", env.full_episodes / max(env.episodes, 1))
+        now = time.monotonic()
+        if now - self._last >= self.every:
+            self._last = now
+            done = self.num_timesteps - self._start_steps
+            rate = done / max(now - self._t0, 1e-9)
+            left = max(self.total - self.num_timesteps, 0) / max(rate, 1e-9)
+            reward = float(np.mean(self.locals["rollout_buffer"].rewards))
+            print(f"[{100 * self.num_timesteps / self.total:5.1f} %] steps "
+                  f"{self.num_timesteps:,}  reward {reward:.3f}  ell {ell:.3g}  "
+                  f"episodes {env.episodes} ({100 * env.full_episodes / max(env.episodes, 1):.0f}"
+                  f" % full)  {rate:,.0f} steps/s  left {left / 60:.1f} min",
+                  file=self.stream, flush=True)
+        env.ell_sum, env.ell_count = 0.0, 0
+        if now - self._last_ckpt >= self.checkpoint_every:
+            self._last_ckpt = now
+            save_run(self.model, self.out, self.config)
+
+
+def save_run(model: PPO, out: Path, config: TrainConfig) -> None:
+    """Write a run's checkpoint (``checkpoint.zip``), configuration and policy file.
+
+    Parameters
+    ----------
+    model : PPO
+        The model.
+    out : Path
+        The run's folder.
+    config : TrainConfig
+        What it trains.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "checkpoint.zip")
+    (out / "config.json").write_text(json.dumps(asdict(config), indent=1) + "\n")
+    export_policy(model, config, command=command_line(config, out)).save(out / "policy.npz")
+
+
+def command_line(config: TrainConfig, out: Path) -> str:
+    """Return the ``sls train`` command of a configuration.
+
+    Parameters
+    ----------
+    config : TrainConfig
+        What to train.
+    out : Path
+        The run's folder.
+
+    Returns
+    -------
+    str
+        The command.
+    """
+    unc = ",".join(f"{k}={v}" for k, v in config.uncertainty.items())
+    envs = f" --envs {config.envs}" if config.envs is not None else ""
+    return (f"sls train --uncertainty {unc} --reward {config.reward} --preset {config.preset}"
+            f"{envs} --steps {config.steps} --seed {config.seed} --out {out}")
+
+
+def train(config: TrainConfig, out: Path, resume: bool = False, stream: Any = None,
+          checkpoint_every: float = 60.0) -> PPO:
+    """Train, or go on training, a run; on Ctrl-C save it and say how to resume.
+
+    Parameters
+    ----------
+    config : TrainConfig
+        What to train (ignored when resuming: the folder's ``config.json`` is used).
+    out : Path
+        The run's folder: ``checkpoint.zip``, ``config.json``, ``policy.npz``, ``progress.csv``
+        (and TensorBoard events where installed).
+    resume : bool
+        Go on from ``out``'s checkpoint up to its ``steps``.
+    stream : file, optional
+        Where progress goes (default stderr).
+    checkpoint_every : float
+        Seconds between checkpoints.
+
+    Returns
+    -------
+    PPO
+        The model at the end.
+
+    Raises
+    ------
+    ValueError
+        For a bad configuration, or a folder without a run to resume.
+    KeyboardInterrupt
+        After saving, on Ctrl-C.
+    """
+    stream = stream or sys.stderr
+    out = Path(out)
+    if resume:
+        try:
+            config = TrainConfig(**json.loads((out / "config.json").read_text()))
+        except (OSError, ValueError, TypeError) as exc:
+            raise ValueError(f"{out}: no run to resume ({exc})") from None
+        if not (out / "checkpoint.zip").is_file():
+            raise ValueError(f"{out}: no checkpoint.zip to resume")
+    config.preset_values()
+    env = make_env(config)
+    out.mkdir(parents=True, exist_ok=True)
+    if resume:
+        model = ScaledLrPPO.load(out / "checkpoint.zip", env=env, device="cpu")
+        model.set_logger(configure(str(out), log_formats()))
+        torch.set_num_threads(1)
+    else:
+        model = make_model(config, env, out)
+    remaining = config.steps - model.num_timesteps
+    callback = ProgressCallback(config.steps, out, config, stream=stream,
+                                checkpoint_every=checkpoint_every)
+    try:
+        if remaining > 0:
+            model.learn(remaining, callback=callback, reset_num_timesteps=not resume)
+    except KeyboardInterrupt:
+        save_run(model, out, config)
+        print(f"interrupted at {model.num_timesteps:,} steps; saved to {out}; resume with: "
+              f"sls train --resume {out}", file=stream, flush=True)
+        raise
+    save_run(model, out, config)
+    return model
+
+
+__all__ = ["PRESETS", "Preset", "ProgressCallback", "SB3VecEnv", "ScaledLrPPO", "SplitLrPolicy",
+           "TrainConfig", "command_line", "export_policy", "log_formats", "make_env",
+           "make_model", "save_run", "track_figure8", "train", "validate"]

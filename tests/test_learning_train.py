@@ -1,0 +1,171 @@
+"""PPO training (offboard.learning.train), the policy file and the learned controller."""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+
+import numpy as np
+import pytest
+
+from airframe import Body
+from offboard.control.tracking import DEAController
+from offboard.control.trajectory import thesis_tracking
+from offboard.learning.controller import LearnedController
+from offboard.learning.policy import OBS_SCALE, Policy, PolicyError, load_policy
+
+pytest.importorskip("gymnasium", reason="needs the learn extra (Gymnasium)")
+
+
+def _policy(last_bias: float = 0.0, seed: int = 0) -> Policy:
+    """A 3 x 100 tanh actor with random hidden layers; its output layer zero, bias aside."""
+    rng = np.random.default_rng(seed)
+    hidden = [(0.1 * rng.normal(size=(100, n)), np.zeros(100)) for n in (24, 100, 100)]
+    return Policy([*hidden, (np.zeros((20, 100)), np.full(20, last_bias))])
+
+
+def _start() -> tuple[np.ndarray, object]:
+    traj = thesis_tracking()
+    x = np.zeros(16)
+    x[:3], x[8:11] = traj(0.0)[:3, 0], traj(0.0)[:3, 1]  # load position and velocity
+    return x, traj
+
+
+def test_zero_correction_is_the_nominal_law():
+    x, traj = _start()
+    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False)
+    learned = LearnedController(Body(), traj, policy=_policy(), rate_hz=250.0)
+    nominal.reset(0.0, x)
+    learned.reset(0.0, x)
+    rng = np.random.default_rng(1)
+    for k in range(20):
+        xk = x + 0.01 * rng.normal(size=16)
+        assert np.array_equal(nominal(k / 250.0, xk).u, learned(k / 250.0, xk).u)
+
+
+class _Broken(Policy):
+    """A policy whose output is ``value`` everywhere."""
+
+    def __init__(self, value: float) -> None:
+        super().__init__(_policy().layers)
+        self.value = value
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.full(20, self.value)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, 1e308])
+def test_non_finite_correction_falls_back_to_the_nominal_law(bad):
+    x, traj = _start()
+    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False)
+    learned = LearnedController(Body(), traj, policy=_Broken(bad), rate_hz=250.0)
+    nominal.reset(0.0, x)
+    learned.reset(0.0, x)
+    for k in range(10):
+        out = learned(k / 250.0, x)
+        assert np.all(np.isfinite(out.u))
+        assert out.status == "correction not finite: nominal law"
+        assert np.array_equal(out.u, nominal(k / 250.0, x).u)
+    out = learned(1.0, np.full(16, math.nan))  # and the DEA law's own guards
+    assert out.degraded and np.all(np.isfinite(out.u))
+
+
+def test_policy_file_round_trip(tmp_path):
+    p = _policy(0.01)
+    p.save(tmp_path / "p.npz")
+    q = load_policy(tmp_path / "p.npz")
+    obs = np.random.default_rng(2).normal(size=(5, 24))
+    assert np.allclose(p(obs), q(obs), atol=1e-6)
+
+
+def _one_line(exc: pytest.ExceptionInfo) -> str:
+    text = str(exc.value)
+    assert "\n" not in text
+    return text
+
+
+def test_corrupt_or_mismatched_policy_file(tmp_path):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a policy")
+    with pytest.raises(PolicyError) as exc:
+        load_policy(bad)
+    assert "not a policy file" in _one_line(exc)
+    with pytest.raises(PolicyError) as exc:
+        load_policy(tmp_path / "missing.npz")
+    assert "not found" in _one_line(exc)
+    other = _policy()
+    other.meta["obs_scale"] = [2 * s for s in OBS_SCALE]
+    other.save(tmp_path / "scale.npz")
+    with pytest.raises(PolicyError) as exc:
+        load_policy(tmp_path / "scale.npz")
+    assert "another obs_scale" in _one_line(exc)
+    np.savez(tmp_path / "shape.npz", meta=np.array('{"format": "slung-load-policy", '
+             '"version": 1, "action": "structured", "obs_scale": ' + str(list(OBS_SCALE))
+             + ', "output_scale": [10.0, 10.0, 10.0, 1.0]}'), w0=np.zeros((4, 24)),
+             b0=np.zeros(4))
+    with pytest.raises(PolicyError) as exc:
+        load_policy(tmp_path / "shape.npz")
+    assert "structured correction has 20" in _one_line(exc)
+
+
+def test_fly_with_a_corrupt_policy_is_one_line(tmp_path, capsys):
+    from offboard.cli import main
+
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"\x00" * 64)
+    rc = main(["fly", "--controller", "dea-learned", "--policy", str(bad),
+               "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "not a policy file" in err
+
+
+def test_short_training_run(tmp_path):
+    """Seconds of PPO: the loss is finite, the policy moves off zero, the run resumes."""
+    pytest.importorskip("stable_baselines3", reason="needs the learn extra (SB3, torch)")
+    from offboard.learning.train import TrainConfig, train
+
+    config = TrainConfig(uncertainty={"m_q": 0.8}, envs=16, steps=16 * 32 * 2, seed=0)
+    train(config, tmp_path, checkpoint_every=math.inf)
+    with (tmp_path / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    losses = [float(r["train/loss"]) for r in rows if r.get("train/loss")]
+    assert losses and all(math.isfinite(v) for v in losses)
+    policy = load_policy(tmp_path / "policy.npz")
+    assert np.any(policy.layers[-1][0] != 0.0)
+    assert policy.meta["uncertainty"] == {"m_q": 0.8} and policy.meta["steps"] == 1024
+    resumed = TrainConfig(uncertainty={}, steps=1)  # ignored: the folder's config is used
+    (tmp_path / "config.json").write_text((tmp_path / "config.json").read_text()
+                                          .replace("1024", "2048"))
+    model = train(resumed, tmp_path, resume=True, checkpoint_every=math.inf)
+    assert model.num_timesteps == 2048
+
+
+def test_training_is_deterministic_for_a_seed(tmp_path):
+    pytest.importorskip("stable_baselines3", reason="needs the learn extra (SB3, torch)")
+    from offboard.learning.train import TrainConfig, train
+
+    config = TrainConfig(uncertainty={"m_q": 0.8}, envs=8, steps=8 * 32, seed=3)
+    train(config, tmp_path / "a", checkpoint_every=math.inf)
+    train(config, tmp_path / "b", checkpoint_every=math.inf)
+    a, b = load_policy(tmp_path / "a" / "policy.npz"), load_policy(tmp_path / "b" / "policy.npz")
+    assert all(np.array_equal(wa, wb) for (wa, _), (wb, _) in zip(a.layers, b.layers))
+
+
+@pytest.mark.slow
+def test_learning_improves_the_loss_within_a_minute(tmp_path):
+    """PPO (default preset, 256 environments) for at most 60 s of wall time lowers the median
+    loss (4.28) of 64 validation episodes at nominal m_q = 0.8 x true by >= 2x."""
+    pytest.importorskip("stable_baselines3", reason="needs the learn extra (SB3, torch)")
+    from offboard.learning.train import TrainConfig, train, validate
+
+    config = TrainConfig(uncertainty={"m_q": 0.8}, envs=256, steps=256 * 32 * 25, seed=0)
+    t0 = time.monotonic()
+    train(config, tmp_path, checkpoint_every=math.inf)
+    took = time.monotonic() - t0
+    nominal = validate(None, {"m_q": 0.8}, episodes=64)
+    learned = validate(load_policy(tmp_path / "policy.npz"), {"m_q": 0.8}, episodes=64)
+    print(f"trained {took:.0f} s: median loss {nominal['ell_median']:.3g} nominal, "
+          f"{learned['ell_median']:.3g} learned")
+    assert took < 60.0
+    assert learned["ell_median"] * 2.0 <= nominal["ell_median"]
