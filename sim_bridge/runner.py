@@ -5,8 +5,8 @@ as they arrive. In lockstep (``docs/sim.md`` states the protocol in full):
 
 * Before the first *tick message* (SET_ACTUATOR_CONTROL_TARGET group 0 or
   SET_POSITION_TARGET_LOCAL_NED) from the offboard peer the simulated clock stands at 0; the
-  autopilot and the payload tracker send their HEARTBEAT once a second of wall-clock time and
-  answer commands, so that a client finds the vehicle and sets it up.
+  autopilot sends its HEARTBEAT once a second of wall-clock time and answers commands, so that
+  a client finds the vehicle and sets it up.
 * Each tick message from the offboard peer is applied, then the simulation advances one control
   period and the telemetry due is sent. A tick message stamped with the same non-zero time as
   the previous one (``time_usec``; ``time_boot_ms`` at control periods of 2 ms and more) is a
@@ -39,7 +39,6 @@ from sim_bridge.telemetry import (
     ENCODERS,
     ODOMETRY_PAIR,
     PAYLOAD_COMPID,
-    PAYLOAD_HEARTBEAT,
     TELEMETRY_CLAMPS,
     OdometryFrames,
     Snapshot,
@@ -133,11 +132,16 @@ class SimRunner:
 
     # ------------------------------------------------------------------ sending
     def _send_pending_text(self) -> None:
-        for severity, text in self.ap.statustext:
-            msg = mavlink.MAVLink_statustext_message(severity, text.encode())
+        """The queued STATUSTEXTs and the autopilot's other messages for every link (mission
+        progress), on every link."""
+        ap = self.ap
+        out = [mavlink.MAVLink_statustext_message(severity, text.encode())
+               for severity, text in ap.statustext] + ap.broadcast
+        for msg in out:
             for ep, _ in self.links:
                 ep.send(msg, AUTOPILOT_COMPID)
-        self.ap.statustext.clear()
+        ap.statustext.clear()
+        ap.broadcast.clear()
 
     def _fine(self) -> bool:
         """Some link has a stream due more often than once a tick."""
@@ -151,7 +155,7 @@ class SimRunner:
         first, from one snapshot of the vehicle now (a lockstep client's usual tick, the two
         ODOMETRY alone, straight from the plant's state)."""
         ap = self.ap
-        if ap.statustext:
+        if ap.statustext or ap.broadcast:
             self._send_pending_text()
         t = ap.t
         snap = None
@@ -167,13 +171,12 @@ class SimRunner:
                 _send_due(ep, due, snap)
 
     def _idle_heartbeat(self) -> None:
-        """Lockstep before the first tick message: the autopilot's and the payload tracker's
-        HEARTBEAT on every link, the clock untouched."""
+        """Lockstep before the first tick message: the autopilot's HEARTBEAT on every link, the
+        clock untouched."""
         snap = self.ap.snapshot()
+        _, comp, enc = ENCODERS["HEARTBEAT"]
         for ep, _ in self.links:
-            for name in ("HEARTBEAT", PAYLOAD_HEARTBEAT):
-                _, comp, enc = ENCODERS[name]
-                ep.send(enc(snap), comp)
+            ep.send(enc(snap), comp)
         self._flush()
 
     def _flush(self) -> None:
@@ -268,7 +271,7 @@ class SimRunner:
                     if tick:
                         self._turn()
                         ticked = True
-                    elif ap.statustext:
+                    elif ap.statustext or ap.broadcast:
                         self._send_pending_text()
         return ticked
 
@@ -306,7 +309,7 @@ class SimRunner:
                 for msg in msgs:
                     for reply, comp in ap.handle(msg, streams):
                         ep.send(reply, comp)
-                if ap.statustext:
+                if ap.statustext or ap.broadcast:
                     self._send_pending_text()
         self._flush()
 

@@ -286,20 +286,24 @@ def test_arming_rejected_by_prearm_then_accepted() -> None:
 
 
 @pytest.mark.slow
-def test_offboard_entry_needs_a_stream() -> None:
+def test_offboard_entry_needs_a_fresh_setpoint() -> None:
+    """PX4's rule (its commander's OffboardChecks): armed, OFFBOARD needs a setpoint newer than
+    COM_OF_LOSS_T (1 s), and one is enough; disarmed, any mode is taken and arming checks it."""
     with sim(45, "--lockstep") as c:
+        arm = mav.MAV_CMD_COMPONENT_ARM_DISARM
+        assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_ACCEPTED  # disarmed
+        assert c.command(arm, 1) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint
+        assert c.set_mode(MAIN_AUTO, SUB_LOITER) == mav.MAV_RESULT_ACCEPTED
+        assert c.command(arm, 1) == mav.MAV_RESULT_ACCEPTED
+        c.tick()
+        assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # none yet
+        c.tick(HOLD_POS_MASK, z=-0.1)
+        for _ in range(260):  # 1.04 s (simulated) later: too old
+            c.tick()
         assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
-        for k in range(500):  # one setpoint every 0.6 s (simulated) for 2 s: too slow
-            c.tick(HOLD_POS_MASK, z=-0.1) if k % 150 == 0 else c.tick()
-        assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
-        for k in range(125):  # 10 Hz for 0.5 s: not yet
-            c.tick(HOLD_POS_MASK, z=-0.1) if k % 25 == 0 else c.tick()
-        assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
-        for k in range(150):  # 10 Hz for 1.1 s in all: enough
-            c.tick(HOLD_POS_MASK, z=-0.1) if k % 25 == 0 else c.tick()
+        c.tick(HOLD_POS_MASK, z=-0.1)  # one setpoint: enough
         assert c.set_mode(MAIN_OFFBOARD) == mav.MAV_RESULT_ACCEPTED
-        hb = c.wait(autopilot_heartbeat, what="heartbeat")
-        assert unpack_custom_mode(hb.custom_mode) == OFFBOARD
+        c.ticks_until(lambda: c.mode == OFFBOARD, 1.5, mask=HOLD_POS_MASK, z=-0.1)
 
 
 def _takeoff(c: Client) -> None:

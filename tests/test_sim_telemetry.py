@@ -213,29 +213,26 @@ def test_millimetre_altitudes_round_to_the_nearest() -> None:
     assert (m.lat, m.lon) == (round(lat * 1e7), round(lon * 1e7))
 
 
-def test_payload_tracker_heartbeat_is_no_vehicles() -> None:
+def test_payload_tracker_sends_no_heartbeat() -> None:
+    """Only the autopilot sends a HEARTBEAT on the vehicle's system id: pymavlink reads the
+    system's last one for its mode changes by name (docs/conformance.md)."""
     ap = Autopilot(AF, sysid=SYSID, tick=TICK)
-    for kind in ("offboard", "gcs"):
-        assert StreamTable(kind, TICK).interval_us("PAYLOAD_HEARTBEAT") == 1_000_000
     with wire(ap) as w:
         beats = [m for m in w.first if m.get_type() == "HEARTBEAT"]
-        assert [m.get_srcComponent() for m in beats] == [1, PAYLOAD_COMPID]  # the tracker's last
-        hb = beats[1]
-        assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode) == (
-            mav.MAV_TYPE_GENERIC, mav.MAV_AUTOPILOT_INVALID, 0, 0)
-        # pymavlink still holds on to the autopilot as the vehicle
+        assert [m.get_srcComponent() for m in beats] == [1]
+        # pymavlink holds on to the autopilot as the vehicle, and its last HEARTBEAT is PX4's
         state = w.conn.sysid_state[SYSID]
         assert w.conn.target_system == SYSID
         assert (state.mav_type, state.mav_autopilot) == (mav.MAV_TYPE_QUADROTOR,
                                                          mav.MAV_AUTOPILOT_PX4)
-        # 1 Hz in simulated time
+        assert w.conn.field("HEARTBEAT", "autopilot", None) == mav.MAV_AUTOPILOT_PX4
+        # 1 Hz in simulated time, the autopilot's only
         arrived = []
         for _ in range(250):
             w.runner._tick()
             select.select([w.conn.port], [], [], 2.0)
             arrived += w.received()
-        assert [m.get_srcComponent() for m in arrived
-                if m.get_type() == "HEARTBEAT"] == [1, PAYLOAD_COMPID]
+        assert [m.get_srcComponent() for m in arrived if m.get_type() == "HEARTBEAT"] == [1]
         # the tracker's ODOMETRY is turned off by SET_MESSAGE_INTERVAL -1 to component 197
         replies = w.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ODOMETRY, -1,
                             target_comp=PAYLOAD_COMPID)
@@ -311,7 +308,7 @@ def test_a_non_finite_message_interval_is_denied_and_changes_nothing() -> None:
                                                mav.MAVLINK_MSG_ID_ATTITUDE, bad, 0, 0, 0, 0, 0)
         ack = ap.handle(cmd, streams)[0][0]
         assert ack.result == mav.MAV_RESULT_DENIED
-        assert streams.interval_us("ATTITUDE") == 50_000
+        assert streams.interval_us("ATTITUDE") == 10_000  # the default, 100 Hz
 
 
 def test_a_frame_torn_at_the_datagram_end_is_counted() -> None:

@@ -7,19 +7,23 @@ physics) and runs the state machine; :meth:`Autopilot.snapshot` is what telemetr
 
 It is an emulator, not PX4. PX4 behaviour reproduced (see ``docs/sim.md``): custom modes packed as
 ``px4_custom_mode.h``, COMMAND_ACK for every command, pre-arm checks with TEMPORARILY_REJECTED,
-OFFBOARD only after a setpoint stream faster than 2 Hz for 1 s, offboard loss after
-``COM_OF_LOSS_T`` → the ``COM_OBL_RC_ACT`` action, automatic take-off, hold, land (with land
-detection and disarm after ``COM_DISARM_LAND``), return, and the parameter protocol with PX4's
-byte-wise integer encoding. Its AUTOPILOT_VERSION claims no PX4 release (``identity``). Its
-motor-level command is its own convention: SET_ACTUATOR_CONTROL_TARGET group 0
-``controls[0..3]`` = motor commands W̃1..W̃4 (in MAVLink and PX4 ≤ 1.13 group 0 is normalized
-roll, pitch, yaw torque and thrust into PX4's mixer; PX4 ≥ 1.14 has no MAVLink motor path).
+any mode while disarmed, OFFBOARD armed only with a setpoint newer than ``COM_OF_LOSS_T``,
+offboard loss after ``COM_OF_LOSS_T`` → the ``COM_OBL_RC_ACT`` action, automatic take-off,
+hold, land (with land detection and disarm after ``COM_DISARM_LAND``), return, DO_REPOSITION,
+the mission protocol and missions flown in AUTO.MISSION, and the parameter protocol with PX4's
+byte-wise integer encoding and the PX4 parameters common clients read. Its AUTOPILOT_VERSION
+claims no PX4 release (``identity``). Its motor-level command is its own convention:
+SET_ACTUATOR_CONTROL_TARGET group 0 ``controls[0..3]`` = motor commands W̃1..W̃4 (in MAVLink and
+PX4 ≤ 1.13 group 0 is normalized roll, pitch, yaw torque and thrust into PX4's mixer; PX4 ≥ 1.14
+has no MAVLink motor path).
 
 Modules, one job each: ``state`` (start options and the state the others share), ``modes``
 (mode and arming state machine, offboard entry and loss, failsafe), ``status`` (HEARTBEAT fields,
 the telemetry snapshot), ``commands`` (COMMAND_LONG / COMMAND_INT), ``handlers`` (the other
 received messages and their dispatch), ``setpoints`` (offboard setpoint messages decoded),
-``params`` (parameter table and PARAM_* protocol), ``identity`` (AUTOPILOT_VERSION,
+``params`` (parameter table and PARAM_* protocol), ``px4_params`` (PX4's parameters that
+clients read), ``mission`` (the mission protocol), ``navigation`` (missions flown, DO_REPOSITION),
+``legs`` (a leg to a point; global positions in the local frame), ``identity`` (AUTOPILOT_VERSION,
 PROTOCOL_VERSION), ``tick`` (the control period and physics), ``vehicle`` (:class:`Autopilot`).
 """
 

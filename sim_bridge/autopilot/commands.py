@@ -1,12 +1,13 @@
 """COMMAND_LONG and COMMAND_INT as PX4 1.14 executes and acknowledges them: targets as its
-``evaluate_target_ok``, arming, mode changes, take-off, land, return, hold, flight termination,
-message intervals and message requests; every command gets a COMMAND_ACK."""
+``evaluate_target_ok``, arming, mode changes, take-off, land, return, hold, DO_REPOSITION,
+mission start and current item, flight termination, message intervals and message requests;
+every command gets a COMMAND_ACK."""
 
 from __future__ import annotations
 
 import math
 
-from mavwire.px4 import HOLD, LAND, RTL
+from mavwire.px4 import HOLD, LAND, MISSION, RTL
 from sim_bridge.autopilot.identity import (
     MAVLINK_MSG_ID_PROTOCOL_VERSION,
     ProtocolVersionMessage,
@@ -51,7 +52,8 @@ class CommandProtocol(StatusReport):
             if src == PAYLOAD_COMPID:
                 result = self._payload_command(msg.command, params, streams, extra)
             else:
-                result = self._command(msg.command, params, streams, extra)
+                frame = msg.frame if msg.get_type() == "COMMAND_INT" else None
+                result = self._command(msg.command, params, streams, extra, frame)
         except (ValueError, OverflowError):  # NaN or inf where an integer is meant
             result, extra = DENIED, []
         return [(_command_ack(msg, result), src), *extra]
@@ -92,9 +94,9 @@ class CommandProtocol(StatusReport):
         return UNSUPPORTED
 
     def _command(self, cmd: int, p: list[float], streams: StreamTable,
-                 extra: list[Reply]) -> int:
+                 extra: list[Reply], frame: int | None = None) -> int:
         """A command for the autopilot: its MAV_RESULT; replies other than the ACK go to
-        ``extra``."""
+        ``extra``. ``frame``: COMMAND_INT's (None for COMMAND_LONG)."""
         C = mavlink
         if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_command(p)
@@ -113,6 +115,12 @@ class CommandProtocol(StatusReport):
         if cmd == C.MAV_CMD_NAV_LOITER_UNLIM:
             self._enter(HOLD)
             return ACCEPTED
+        if cmd == C.MAV_CMD_DO_REPOSITION:
+            return self.reposition(p, frame)
+        if cmd == C.MAV_CMD_MISSION_START:
+            return self.set_mode(*MISSION) if self.missions.mission else DENIED
+        if cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
+            return self.set_current_item(int(p[0]))
         if cmd == C.MAV_CMD_DO_FLIGHTTERMINATION:
             if p[0] > 0.5:
                 self._terminate()

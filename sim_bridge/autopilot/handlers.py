@@ -1,5 +1,6 @@
 """Received MAVLink messages: the dispatch by message type, the offboard setpoints and motor
-commands, the parameter messages, TIMESYNC, and which messages are lockstep ticks.
+commands, the parameter messages, TIMESYNC, the mission protocol's messages (handled by
+:mod:`sim_bridge.autopilot.navigation`), and which messages are lockstep ticks.
 
 The motor-level command is this emulator's own convention, not PX4's: SET_ACTUATOR_CONTROL_TARGET
 group 0 with ``controls[0..3]`` = motor commands W̃1..W̃4 in [0, 1] (PX4 quad-X order). In MAVLink
@@ -13,6 +14,7 @@ import math
 from collections.abc import Callable
 
 from sim_bridge.autopilot.commands import CommandProtocol
+from sim_bridge.autopilot.navigation import MISSION_MESSAGES, Navigation
 from sim_bridge.autopilot.params import (
     apply_param_set,
     counter_values,
@@ -176,4 +178,5 @@ class MessageHandlers(CommandProtocol):
         "SET_ATTITUDE_TARGET": _on_attitude_target,
         "SET_ACTUATOR_CONTROL_TARGET": _on_actuator_target,
         "TIMESYNC": _on_timesync,
+        **dict.fromkeys(MISSION_MESSAGES, Navigation._on_mission),
     }

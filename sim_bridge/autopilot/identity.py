@@ -15,10 +15,14 @@ from sim_bridge.link import mavlink
 
 MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
 
-# what the emulator does: MAVLink 2, COMMAND_INT, local-NED and attitude offboard setpoints,
-# flight termination, byte-wise INT32 parameters
+# what the emulator does: MAVLink 2, COMMAND_INT, the mission protocol with MISSION_ITEM_INT
+# (mission, geofence and rally points), local-NED and attitude offboard setpoints, flight
+# termination, byte-wise INT32 parameters
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION

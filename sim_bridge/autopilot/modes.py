@@ -24,7 +24,11 @@ from mavwire.px4 import (
     OFFBOARD,
     POSCTL,
     RTL,
+    SUB_LAND,
+    SUB_LOITER,
     SUB_MISSION,
+    SUB_RTL,
+    SUB_TAKEOFF,
     TAKEOFF,
 )
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, REJECTED, UNSUPPORTED
@@ -33,13 +37,14 @@ from sim_bridge.link import mavlink
 from sim_bridge.px4_control import AttitudeSetpoint, Setpoint
 from sim_bridge.telemetry import HOME_ALT_M
 
-# AUTO sub modes PX4 1.14 flies that the emulator does not (0 selects Mission): mission, follow
-# target, precision land, VTOL take-off
-SUB_NOT_EMULATED = (0, SUB_MISSION, 8, 9, 10)
-EMULATED_MODES = (HOLD, TAKEOFF, LAND, RTL, POSCTL, ALTCTL, OFFBOARD)
+# PX4's AUTO sub modes: take-off, hold, mission, return, land, follow target, precision land,
+# VTOL take-off (1 Ready and 7 Return to ground station are refused by PX4's commander)
+AUTO_SUB_MODES = (SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND, 8, 9, 10)
+#: PX4 modes the emulator does not fly: they may be set while disarmed (as PX4 allows), but not
+#: armed in. Manual, Acro and Stabilized need manual control, which the emulator never has.
+MANUAL_MODES = ((MAIN_MANUAL, 0), (MAIN_ACRO, 0), (MAIN_STABILIZED, 0))
+NOT_FLOWN = (*MANUAL_MODES, (MAIN_AUTO, 8), (MAIN_AUTO, 9), (MAIN_AUTO, 10))
 
-OFFBOARD_MIN_RATE_HZ = 2.0
-OFFBOARD_ENTRY_S = 1.0
 LAND_DETECT_S = 0.3
 TAKEOFF_REACHED_M = 0.15
 RTL_REACHED_M = 0.5
@@ -59,7 +64,9 @@ class ModeMachine(AutopilotState):
 
     # ------------------------------------------------------------------ offboard stream
     def offboard_available(self) -> bool:
-        """The setpoint stream has run faster than 2 Hz for at least 1 s (simulated time).
+        """An offboard setpoint came less than ``COM_OF_LOSS_T`` ago (simulated time): PX4's
+        commander (``OffboardChecks``) then takes the offboard signal as present, so one
+        setpoint is enough.
 
         Returns
         -------
@@ -68,16 +75,11 @@ class ModeMachine(AutopilotState):
         """
         if self._sp_last_t is None:
             return False
-        fresh = self.t - self._sp_last_t <= 1.0 / OFFBOARD_MIN_RATE_HZ
-        return fresh and self.t - self._sp_stream_start >= OFFBOARD_ENTRY_S - 1e-9
+        return self.t - self._sp_last_t < self.params["COM_OF_LOSS_T"].value - 1e-9
 
     def _setpoint_received(self) -> None:
-        """An offboard setpoint arrived now: it continues the stream, or starts a new one after
-        a gap longer than 1 / OFFBOARD_MIN_RATE_HZ."""
-        t = self.t
-        if self._sp_last_t is None or t - self._sp_last_t > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            self._sp_stream_start = t
-        self._sp_last_t = t
+        """An offboard setpoint arrived now."""
+        self._sp_last_t = self.t
         self._bad_motors_since = None
 
     @property
@@ -93,8 +95,9 @@ class ModeMachine(AutopilotState):
         pos = self.plant.vehicle_position()
         if mode in (HOLD, POSCTL, ALTCTL):
             self._hold_sp = Setpoint(position=tuple(pos), yaw=self._yaw())
-        if mode == LAND:
+        if mode == LAND:  # PX4's Land holds where it began
             self._landed_since = None
+            self._land_xy = (float(pos[0]), float(pos[1]))
         self.mode = mode
         if mode != OFFBOARD:
             self._offboard_sp = None
@@ -115,8 +118,10 @@ class ModeMachine(AutopilotState):
             The STATUSTEXT PX4 would send, or None when arming would pass.
         """
         mode = self.mode if mode is None else mode
-        if mode in (POSCTL, ALTCTL):
+        if mode in (POSCTL, ALTCTL, *MANUAL_MODES):
             return "Arming denied: no manual control input"
+        if mode in NOT_FLOWN:
+            return "Arming denied: mode not supported by the emulator"
         if mode in (LAND, RTL):
             return f"Arming denied: not in {MODE_NAMES[mode]} mode"
         if mode == OFFBOARD and not self.offboard_available():
@@ -186,8 +191,9 @@ class ModeMachine(AutopilotState):
         return ACCEPTED
 
     def set_mode(self, main: int, sub: int) -> int:
-        """DO_SET_MODE with a PX4 custom mode (AUTO sub mode 0 is Mission, as in PX4's
-        commander).
+        """DO_SET_MODE with a PX4 custom mode. As PX4's commander, any mode is taken while
+        disarmed (arming then checks it); armed, a mode the emulator does not fly is refused and
+        Offboard needs a setpoint newer than ``COM_OF_LOSS_T``.
 
         Parameters
         ----------
@@ -197,24 +203,28 @@ class ModeMachine(AutopilotState):
         Returns
         -------
         int
-            MAV_RESULT: UNSUPPORTED for a mode the emulator does not fly, TEMPORARILY_REJECTED
-            for another AUTO sub mode or OFFBOARD without a setpoint stream, DENIED for an
+            MAV_RESULT: UNSUPPORTED for AUTO sub mode 0 (PX4's Mission by another number) and,
+            armed, for a mode the emulator does not fly; TEMPORARILY_REJECTED for an AUTO sub
+            mode PX4 does not have and, armed, for Offboard without a setpoint; DENIED for an
             unknown main mode.
         """
-        if (main in (MAIN_MANUAL, MAIN_ACRO, MAIN_STABILIZED)
-                or (main == MAIN_AUTO and sub in SUB_NOT_EMULATED)):
+        if main == MAIN_AUTO and sub == 0:
             self.say("Mode not supported by the emulator", mavlink.MAV_SEVERITY_WARNING)
             return UNSUPPORTED
         if main == MAIN_AUTO:
+            if sub not in AUTO_SUB_MODES:
+                self.say("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
+                return REJECTED
             target = (MAIN_AUTO, sub)
-        elif main in (MAIN_POSCTL, MAIN_ALTCTL, MAIN_OFFBOARD):
+        elif main in (MAIN_MANUAL, MAIN_ACRO, MAIN_STABILIZED, MAIN_POSCTL, MAIN_ALTCTL,
+                      MAIN_OFFBOARD):
             target = (main, 0)
         else:
             return DENIED
-        if target not in EMULATED_MODES:
-            self.say("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
-            return REJECTED
-        if target == OFFBOARD and not self.offboard_available():
+        if self.armed and target in NOT_FLOWN:
+            self.say("Mode not supported by the emulator", mavlink.MAV_SEVERITY_WARNING)
+            return UNSUPPORTED
+        if self.armed and target == OFFBOARD and not self.offboard_available():
             self.say("Switching to Offboard is currently not possible",
                      mavlink.MAV_SEVERITY_CRITICAL)
             return REJECTED
@@ -225,7 +235,9 @@ class ModeMachine(AutopilotState):
         return ACCEPTED
 
     def takeoff(self, altitude_amsl: float) -> int:
-        """MAV_CMD_NAV_TAKEOFF: climb to ``altitude_amsl``.
+        """MAV_CMD_NAV_TAKEOFF: Takeoff mode, climbing to ``altitude_amsl`` (once armed, when
+        disarmed). As PX4's navigator, an altitude below the vehicle is not descended to: it
+        holds its altitude, with the STATUSTEXT "Already higher than takeoff altitude".
 
         Parameters
         ----------
@@ -235,23 +247,20 @@ class ModeMachine(AutopilotState):
         Returns
         -------
         int
-            MAV_RESULT: TEMPORARILY_REJECTED when disarmed, DENIED for an altitude not above
-            home.
+            MAV_RESULT: ACCEPTED.
         """
-        if not self.armed:
-            self.say("Takeoff denied: disarmed", mavlink.MAV_SEVERITY_CRITICAL)
-            return REJECTED
-        if math.isfinite(altitude_amsl):
-            rel = altitude_amsl - (HOME_ALT_M - float(self.home[2]))
-        else:
-            rel = self.params["MIS_TAKEOFF_ALT"].value
-        if rel <= 0.0:
-            return DENIED
         pos = self.plant.vehicle_position()
-        self._takeoff_z = float(self.home[2]) - rel
-        self._hold_sp = Setpoint(position=(float(pos[0]), float(pos[1]), self._takeoff_z),
+        if math.isfinite(altitude_amsl):
+            target_z = HOME_ALT_M - altitude_amsl
+        else:
+            target_z = float(self.home[2]) - self.params["MIS_TAKEOFF_ALT"].value
+        if target_z > pos[2]:
+            self.say("Already higher than takeoff altitude", mavlink.MAV_SEVERITY_CRITICAL)
+            target_z = float(pos[2])
+        self._takeoff_z = target_z
+        self._hold_sp = Setpoint(position=(float(pos[0]), float(pos[1]), target_z),
                                  yaw=self._yaw())
-        self.mode = TAKEOFF
+        self._enter(TAKEOFF)
         self.failsafe = False
         return ACCEPTED
 
@@ -298,6 +307,7 @@ class ModeMachine(AutopilotState):
             home_dist = math.hypot(pos[0] - self.home[0], pos[1] - self.home[1])
             if self.mode == RTL and home_dist < RTL_REACHED_M:
                 self._enter(LAND)
+                self._land_xy = (float(self.home[0]), float(self.home[1]))
         if self.mode == LAND:
             if self.landed:
                 if self._landed_since is None:
@@ -320,13 +330,12 @@ class ModeMachine(AutopilotState):
             sp = self._hold_sp
             return Setpoint(position=sp.position, yaw=sp.yaw,
                             max_up=self.params["MPC_TKO_SPEED"].value)
-        if self.landed and mode in (HOLD, POSCTL, ALTCTL, LAND, RTL):
+        if self.landed and mode in (HOLD, POSCTL, ALTCTL, LAND, RTL, *NOT_FLOWN):
             return None
         if mode == LAND:
-            pos = self.plant.vehicle_position()
             speed = self.params["MPC_LAND_SPEED"].value
-            return Setpoint(position=(float(pos[0]), float(pos[1]), math.nan),
-                            velocity=(0.0, 0.0, speed), yaw=self._hold_sp.yaw, max_down=speed)
+            return Setpoint(position=(*self._land_xy, math.nan), velocity=(0.0, 0.0, speed),
+                            yaw=self._hold_sp.yaw, max_down=speed)
         if mode == RTL:
             z = self._hold_sp.position[2]
             return Setpoint(position=(float(self.home[0]), float(self.home[1]), z),

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from airframe import Airframe
+from sim_bridge.autopilot.px4_params import PX4_PARAMS
 from sim_bridge.link import LinkCounters, mavlink
 from sim_bridge.px4_control import DEFAULT_GAINS
 from sim_bridge.telemetry import TELEMETRY_CLAMPS
@@ -124,6 +125,8 @@ def make_params(airframe: Airframe, sysid: int, tick_s: float,
         "SLS_MOT_TC": Param(r.time_constant, writable=False),
         "SLS_TICK_US": Param(int(round(tick_s * 1e6)), PARAM_INT32, writable=False),
     })
+    for name, (value, ptype, lo, hi) in PX4_PARAMS.items():  # PX4's, read by common clients
+        p[name] = Param(value, ptype, lo=lo, hi=hi)
     for name in COUNTER_PARAMS:
         p[name] = Param(0, PARAM_INT32, writable=False)
     for name, value in airframe.px4_params:  # the airframe's own defaults, as in PX4

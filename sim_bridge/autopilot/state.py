@@ -88,8 +88,8 @@ class AutopilotState:
         self._landed_since: float | None = None
         self._hold_sp = Setpoint()
         self._takeoff_z = 0.0
+        self._land_xy = (0.0, 0.0)  # where Land holds, north and east, m
         self._sp_last_t: float | None = None
-        self._sp_stream_start = 0.0
         self._offboard_sp: Setpoint | AttitudeSetpoint | None = None
         self._offboard_motors: list[float] | None = None
         # when a non-finite motor command came after the last good setpoint (s), or None

@@ -7,20 +7,24 @@ from collections.abc import Iterator
 
 from mavwire.px4 import (
     LAND,
+    MAIN_ACRO,
     MAIN_ALTCTL,
     MAIN_AUTO,
+    MAIN_MANUAL,
     MAIN_OFFBOARD,
     MAIN_POSCTL,
+    MAIN_STABILIZED,
     TAKEOFF,
     pack_custom_mode,
 )
-from sim_bridge.autopilot.modes import BATTERY_ENDURANCE_S, ModeMachine
+from sim_bridge.autopilot.modes import BATTERY_ENDURANCE_S
+from sim_bridge.autopilot.navigation import Navigation
 from sim_bridge.link import mavlink
 from sim_bridge.physics import SlungLoadPlant
 from sim_bridge.telemetry import Snapshot
 
 
-class StatusReport(ModeMachine):
+class StatusReport(Navigation):
     """The vehicle's status as telemetry reports it (a mixin of ``Autopilot``)."""
 
     def custom_mode(self) -> int:
@@ -40,7 +44,8 @@ class StatusReport(ModeMachine):
         -------
         int
             CUSTOM_MODE_ENABLED, with AUTO, STABILIZE and GUIDED in the AUTO modes and OFFBOARD;
-            MANUAL_INPUT and STABILIZE in Altitude, and GUIDED too in Position; SAFETY_ARMED
+            MANUAL_INPUT and STABILIZE in Altitude, Manual (a multicopter's is stabilized) and
+            Stabilized, and GUIDED too in Position; MANUAL_INPUT alone in Acro; SAFETY_ARMED
             when armed.
         """
         C = mavlink
@@ -48,7 +53,8 @@ class StatusReport(ModeMachine):
                 | C.MAV_MODE_FLAG_GUIDED_ENABLED)
         manual = C.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
         flags = {MAIN_AUTO: auto, MAIN_OFFBOARD: auto, MAIN_ALTCTL: manual,
-                 MAIN_POSCTL: manual | C.MAV_MODE_FLAG_GUIDED_ENABLED}
+                 MAIN_POSCTL: manual | C.MAV_MODE_FLAG_GUIDED_ENABLED, MAIN_MANUAL: manual,
+                 MAIN_STABILIZED: manual, MAIN_ACRO: C.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED}
         m = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | flags[self.mode[0]]
         if self.armed:
             m |= C.MAV_MODE_FLAG_SAFETY_ARMED
@@ -102,7 +108,8 @@ class StatusReport(ModeMachine):
         Returns
         -------
         Snapshot
-            Time, vehicle and load state, arming, HEARTBEAT fields, battery, home, pre-arm check.
+            Time, vehicle and load state, arming, HEARTBEAT fields, battery, home, pre-arm
+            check, throttle, mission progress.
         """
         plant = self.plant
         s = plant.raw_state()
@@ -111,7 +118,8 @@ class StatusReport(ModeMachine):
             plant.t, s[0:3], s[3:6], s[6:10], s[10:13], _SpecificForce(plant), s[13:16],
             s[16:19], self.armed, base, custom, status, landed,
             max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S), self.home, self.opts.yaw,
-            self.prearm_failure)
+            self.prearm_failure, float(sum(self._motors)) / len(self._motors),
+            self.mission_status())
 
 
 class _SpecificForce:
