@@ -2,7 +2,7 @@
 over UDP loopback, one control step per simulator tick.
 
 Run:  .venv/bin/python benchmarks/bench_flight.py [--controller dea] [--rate 250] [--duration 10]
-      [--repeat 3] [--no-pin | --one-core]
+      [--repeat 3] [--pin | --one-core]
 
 Flies the whole plan (take-off, transfer, figure-8, land) ``--repeat`` times as ``sls fly`` does
 and prints, for each OFFBOARD phase, simulated seconds per wall-clock second (the speed-up over
@@ -12,10 +12,11 @@ simulator's tick and the UDP hops while the client is idle) and the client's own
 and parse the datagrams (mavwire.codec, pymavlink), telemetry bookkeeping, estimation, law, mixer,
 send (encode, UDP, the log lines of the samples and the command) and the rest (the step's log
 line, the next step's reference, bookkeeping). The timers cost about a microsecond each, so that
-flight is slower than the others. Both processes get a core each once they have started
-(``--no-pin``: left to the scheduler; ``--one-core``: both on the same core, where their polling
-must give way to each other). On a shared virtual machine the speed drifts by a factor of two
-and more over minutes, every part of the split with it: compare splits, not single speed-ups.
+flight is slower than the others. Both processes are left to the scheduler, as under ``sls fly``
+(``--pin``: a core each once they have started; ``--one-core``: both on the same core, where
+their polling must give way to each other). On a shared virtual machine the speed drifts by a
+factor of two and more over minutes, every part of the split with it: compare splits, not single
+speed-ups.
 """
 
 from __future__ import annotations
@@ -32,9 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from airframe import Airframe, load_airframe
-from offboard.flight import fly
-from offboard.flight.client import ActuatorOutput, MavlinkClient, PositionTargetOutput, UdpLink
+from mavwire.spin import lockstep_spin
+from offboard.flight.client import MavlinkClient
+from offboard.flight.guidance import CascadedGuidance, MotorGuidance, controller_factory, make_plan
+from offboard.flight.link import UdpLink
 from offboard.flight.log import FlightLog
+from offboard.flight.outputs import ActuatorOutput, PositionTargetOutput
+from offboard.flight.simproc import SIM_START_S, start_sim, stop_sim
 
 NAMES = {"wait": "wait for the sample (simulator tick, UDP)",
          "receive": "receive + parse (recvfrom, decode)", "telemetry": "telemetry bookkeeping",
@@ -78,7 +83,7 @@ def _instrument(timer: Timer, link: UdpLink, client: MavlinkClient, guidance: An
     link.receive = timer.wrap("receive", link.receive)
     client._handle = timer.wrap("telemetry", client._handle)
     client.estimate = timer.wrap("estimate", client.estimate)
-    if isinstance(guidance, fly.MotorGuidance):
+    if isinstance(guidance, MotorGuidance):
         make = guidance._make
 
         def make_timed(traj: Any) -> Any:
@@ -99,16 +104,16 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, make: Any, timer: Timer
     out = Path(tempfile.mkdtemp(prefix="bench-flight-"))
     os.sched_setaffinity(0, CPUS)  # the simulator inherits it: both see every core at start
     link = UdpLink(("127.0.0.1", 0), None)
-    proc, port = fly.start_sim(link.port, ns.rate, True, None, out / "sim.log")
+    proc, port = start_sim(link.port, ns.rate, True, None, out / "sim.log")
     link.remote = ("127.0.0.1", port)
-    link.spin_s = fly.lockstep_spin(True)
+    link.spin_s = lockstep_spin(True)
     log = FlightLog(out / "flight.jsonl")
     client = MavlinkClient(link, log, airframe.body.L, ns.rate)
-    plan = lambda p0, yaw: fly.make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
+    plan = lambda p0, yaw: make_plan("figure8", None, ns.duration, p0, yaw)  # noqa: E731
     if make is None:
-        guidance = fly.CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
+        guidance = CascadedGuidance(plan, airframe.body.L, PositionTargetOutput(client))
     else:
-        guidance = fly.MotorGuidance(make, plan, airframe, ActuatorOutput(client))
+        guidance = MotorGuidance(make, plan, airframe, ActuatorOutput(client))
     if timer is not None:
         _instrument(timer, link, client, guidance)
     marks: list[tuple[float, float]] = []
@@ -133,7 +138,7 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, make: Any, timer: Timer
     client.land = land_untimed
     gc.freeze()  # as sls fly does
     try:
-        client.connect(fly.SIM_START_S)
+        client.connect(SIM_START_S)
         if ns.pin != "none" and len(CPUS) >= 2:
             # once both have started and seen every core (so both poll, as under ``sls fly``):
             # a core each, or both on one
@@ -144,7 +149,7 @@ def fly_once(ns: argparse.Namespace, airframe: Airframe, make: Any, timer: Timer
         client.fly(guidance, takeoff_rel_alt=float(home[2]) + 3.0 + airframe.body.L,
                    progress=progress)
     finally:
-        fly.stop_sim(proc)
+        stop_sim(proc)
         link.close()
         log.close()
     (t0, w0), (t1, w1) = marks[0], marks[-1]
@@ -162,15 +167,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="figure-8 seconds")
     ap.add_argument("--repeat", type=int, default=3, help="uninstrumented flights (default 3)")
     pin = ap.add_mutually_exclusive_group()
-    pin.add_argument("--no-pin", dest="pin", action="store_const", const="none",
-                     default="cores", help="leave both processes to the scheduler")
+    pin.add_argument("--pin", dest="pin", action="store_const", const="cores", default="none",
+                     help="a core each for client and simulator once they have started")
     pin.add_argument("--one-core", dest="pin", action="store_const", const="one",
                      help="both processes on the same core")
     ns = ap.parse_args(argv)
     airframe = load_airframe(None)
     # before any simulator starts, as sls fly does: on a new machine this derives the law
     make = (None if ns.controller == "cascaded"
-            else fly.controller_factory(ns.controller, airframe, ns.rate))
+            else controller_factory(ns.controller, airframe, ns.rate))
     speeds = []
     for i in range(max(1, ns.repeat)):
         r = fly_once(ns, airframe, make, None)

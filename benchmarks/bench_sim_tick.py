@@ -13,10 +13,10 @@ RK4 substeps, STATUSTEXT and the telemetry due, encoded and sent. What the emula
 drained outside the timed region.
 
 Prints, from an uninstrumented pass, the critical path (from the tick message on the socket until
-the offboard link's telemetry batch has been sent: what the client waits for) and the whole answer
-(including what follows the send) per tick, then the split, from a second pass with timers around
-the parts: command handling (receive, parse, handle), tick (state
-machine, motors, physics) and telemetry (due streams, snapshot, encode, send).
+the tick's last telemetry datagram, the payload tracker's ODOMETRY, has been sent: what a lockstep
+client waits for) and the whole answer (including what follows that send) per tick, then the
+split, from a second pass with timers around the parts: command handling (receive, parse,
+handle), tick (state machine, motors, physics) and telemetry (due streams, encode, send).
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ import time
 from collections.abc import Callable
 
 from airframe import load_airframe
-from sim_bridge.autopilot import MAIN_OFFBOARD, Autopilot, StartOptions
+from mavwire.px4 import MAIN_OFFBOARD
+from sim_bridge.autopilot import Autopilot, StartOptions
 from sim_bridge.cli import SimRunner
 from sim_bridge.link import LOCALHOST, Endpoint, mavlink
 from sim_bridge.telemetry import PAYLOAD_COMPID, StreamTable
@@ -153,14 +154,14 @@ def main(argv: list[str] | None = None) -> int:
     frames = [client.pack(actuator_target([w + 1e-4 * ((i + k) % 7 - 3) for k, w in
                                            enumerate(hover)])) for i in range(64)]
     sock, remote = client.sock, client.remote
-    sent = [0.0]  # when the offboard link's telemetry batch of the tick was sent
-    send_batch = ep.send_batch
+    sent = [0.0]  # when the offboard link last put a datagram on its socket
+    sendto = ep._sendto
 
-    def stamped(items: list[tuple[mavlink.MAVLink_message, int]]) -> None:
-        send_batch(items)
+    def stamped(data: bytes) -> None:
+        sendto(data)
         sent[0] = time.perf_counter()
 
-    ep.send_batch = stamped
+    ep._sendto = stamped  # every datagram the link sends goes through it
     critical: list[float] = []
 
     def one(i: int) -> float:
@@ -169,7 +170,9 @@ def main(argv: list[str] | None = None) -> int:
         if not serve(runner, ep):
             raise RuntimeError("tick message not delivered")
         dt = time.perf_counter() - t0
-        critical.append(sent[0] - t0)
+        if sent[0] < t0:
+            raise RuntimeError("the tick sent no telemetry")
+        critical.append(sent[0] - t0)  # until the tick's last datagram (the lockstep sample)
         client.drain()
         return dt
 

@@ -38,23 +38,13 @@ from sim_bridge.signing import SigningState  # noqa: E402
 LOCALHOST = "127.0.0.1"
 _MAX_DATAGRAM = 65535
 BATCH_BYTES = 1200  # most bytes of telemetry frames put into one datagram
-_MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
-_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
-_FRAME_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header and checksum of a MAVLink 2 frame
-_SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 #: A covariance the autopilot does not know (MAVLink: NaN in the first element).
 UNKNOWN_COVARIANCE = (math.nan,) + (0.0,) * 20
-#: What goes over the link every tick, framed by :mod:`mavwire.codec` (the rest by pymavlink): the
-#: offboard commands in, the telemetry streams out (ODOMETRY's unknown covariances packed once).
+#: The per-tick messages, framed by :mod:`mavwire.codec` (the rest by pymavlink): the offboard
+#: commands in, the two ODOMETRY out.
 CODEC = Codec([mavlink.MAVLink_set_actuator_control_target_message,
                mavlink.MAVLink_set_position_target_local_ned_message,
-               mavlink.MAVLink_odometry_message, mavlink.MAVLink_attitude_message,
-               mavlink.MAVLink_attitude_quaternion_message,
-               mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_highres_imu_message,
-               mavlink.MAVLink_global_position_int_message],
-              constant={mavlink.MAVLink_odometry_message: {
-                  "pose_covariance": UNKNOWN_COVARIANCE,
-                  "velocity_covariance": UNKNOWN_COVARIANCE}})
+               mavlink.MAVLink_odometry_message])
 
 
 @dataclass
@@ -222,41 +212,22 @@ class Endpoint:
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         p = self._parser
         c = self.counters
-        n = len(data)
-        flags = data[2] if n > 2 else 0
-        if (n > 2 and data[0] == _MARKER_V2 and not flags & ~_IFLAG_SIGNED
-                and n == _FRAME_OVERHEAD + data[1] + (_SIGNATURE_LEN if flags else 0)):
-            # exactly one MAVLink 2 frame (the usual datagram): a per-tick command decoded by
-            # mavwire.codec unless the link verifies signatures, else as parse_buffer would, without
-            # its byte-stream bookkeeping
-            if self._key is None and (m := CODEC.decode(data)) is not None:
-                c.messages += 1
-                return [m]
-            signing = p.signing if self._key is not None else None
-            if signing is not None:
-                sig_before = signing.badsig_count + signing.reject_count
-            try:
-                m = p.decode(bytearray(data))
-            except mavlink.MAVError as reason:
-                m = mavlink.MAVLink_bad_data(bytearray(data), reason.message)
-            if signing is not None:
-                c.bad_signature += signing.badsig_count + signing.reject_count - sig_before
-            if type(m) is not mavlink.MAVLink_bad_data and type(m) is not mavlink.MAVLink_unknown:
-                c.messages += 1
-                return [m]
-            parsed = [m]
-        else:
-            p.buf, p.buf_index = bytearray(), 0
-            p.expected_length = mavlink.HEADER_LEN_V1 + 2
-            sig_before = p.signing.badsig_count + p.signing.reject_count
-            try:
-                parsed = p.parse_buffer(data) or []
-            except mavlink.MAVError:
-                c.bad_data += 1
-                return []
-            c.bad_signature += p.signing.badsig_count + p.signing.reject_count - sig_before
-            if len(p.buf) > p.buf_index:  # a frame torn at the datagram's end: never completed
-                c.bad_data += 1
+        # a datagram of exactly one per-tick command: decoded by mavwire.codec, unless the link
+        # verifies signatures; everything else by pymavlink's stream parser
+        if self._key is None and (m := CODEC.decode(data)) is not None:
+            c.messages += 1
+            return [m]
+        p.buf, p.buf_index = bytearray(), 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        sig_before = p.signing.badsig_count + p.signing.reject_count
+        try:
+            parsed = p.parse_buffer(data) or []
+        except mavlink.MAVError:
+            c.bad_data += 1
+            return []
+        c.bad_signature += p.signing.badsig_count + p.signing.reject_count - sig_before
+        if len(p.buf) > p.buf_index:  # a frame torn at the datagram's end: never completed
+            c.bad_data += 1
         good = []
         for m in parsed:
             kind = m.get_type()
@@ -310,7 +281,7 @@ class Endpoint:
             frames.append(buf)
             size += len(buf)
         if frames:
-            self._sendto(frames[0] if len(frames) == 1 else b"".join(frames))
+            self._sendto(b"".join(frames))
 
     def interpose(self, outlet: Callable[[bytes], None]) -> Callable[[bytes], None]:
         """Route every datagram this link sends through ``outlet`` (an impairment).

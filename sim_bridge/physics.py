@@ -15,6 +15,7 @@ that the controller's model can be checked against it.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -23,7 +24,13 @@ import numpy as np
 from airframe import Airframe, Body, load_airframe
 from sim_bridge import frames
 from sim_bridge.rigid_body import (
+    BODY_RATES,
+    LOAD_POSITION,
+    LOAD_VELOCITY,
+    QUATERNION,
     STATE_SIZE,
+    VEHICLE_POSITION,
+    VEHICLE_VELOCITY,
     CompiledTautStep,
     Constants,
     chain_length,
@@ -35,8 +42,7 @@ from sim_bridge.rigid_body import (
 )
 
 _PB, _VB, _QUAT, _OMEGA, _P, _V = (
-    slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 19)
-)  # fmt: skip
+    VEHICLE_POSITION, VEHICLE_VELOCITY, QUATERNION, BODY_RATES, LOAD_POSITION, LOAD_VELOCITY)
 
 
 @dataclass(frozen=True)
@@ -67,22 +73,25 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
 
 
 def clamp_motor_list(W: Sequence[float] | np.ndarray) -> tuple[list[float], int]:
-    """:func:`clamp_motor_commands` as a list of 4 floats (no numpy on the hot path)."""
-    plain = (type(W) is list or type(W) is tuple) and len(W) == 4
-    if plain:
-        w0, w1, w2, w3 = W
-        if (type(w0) is type(w1) is type(w2) is type(w3) is float and 0.0 <= w0 <= 1.0
-                and 0.0 <= w1 <= 1.0 and 0.0 <= w2 <= 1.0 and 0.0 <= w3 <= 1.0):
-            return [w0, w1, w2, w3], 0  # a decoded MAVLink command within range
-    if plain and all(type(v) is float for v in W):
-        vals = list(W)  # a decoded MAVLink command: no numpy conversion
-    elif type(W) is np.ndarray and W.shape == (4,) and W.dtype == np.float64:
-        vals = W.tolist()
-    else:
-        vals = np.asarray(W, dtype=float).reshape(4).tolist()
+    """:func:`clamp_motor_commands` on plain floats.
+
+    Parameters
+    ----------
+    W : sequence of float or ndarray, shape (4,)
+        Normalized motor commands.
+
+    Returns
+    -------
+    safe : list of float
+        The 4 commands, NaN as 0 and clipped to [0, 1].
+    changed : int
+        How many entries had to change.
+    """
+    vals = list(map(float, W))
+    if len(vals) != 4:
+        raise ValueError(f"expected 4 motor commands, got {len(vals)}")
     safe = [0.0 if v != v or v < 0.0 else 1.0 if v > 1.0 else v for v in vals]
-    changed = 0 if safe == vals else sum(1 for a, b in zip(safe, vals, strict=True) if a != b)
-    return safe, changed
+    return safe, sum(map(operator.ne, safe, vals))  # entries changed (NaN != 0.0)
 
 
 def _substeps(dt: float, rate_hz: float) -> int:
@@ -99,16 +108,15 @@ def _constants(body: Body, *, drag: bool, friction: float, slip_speed: float) ->
 
 
 def _finite(name: str, value: Sequence[float] | np.ndarray | None, n: int) -> tuple[float, ...]:
-    """``value`` as ``n`` finite floats (zeros for ``None``); a ValueError names it otherwise."""
+    """``value`` (``n`` numbers: a sequence or a flat array) as ``n`` finite floats (zeros for
+    ``None``); a ValueError names it otherwise."""
     if value is None:
         return (0.0,) * n
-    try:  # a flat list or tuple without numpy (the common case)
-        vals = tuple(map(float, value)) if isinstance(value, tuple | list) else ()
-    except TypeError:
+    try:
+        vals = tuple(map(float, value))
+    except (TypeError, ValueError):
         vals = ()
-    if len(vals) != n:
-        vals = tuple(np.asarray(value, dtype=float).ravel().tolist())
-    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+    if len(vals) != n or not all(map(math.isfinite, vals)):
         raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
     return vals
 
@@ -223,9 +231,7 @@ class SlungLoadPlant:
         self._c = _constants(body, drag=True, friction=friction, slip_speed=0.01)
         self._tau_motor = self.airframe.rotors.time_constant
         self._B: list[list[float]] | None = None  # the mixer's effectiveness matrix, on first use
-        self._d_q: tuple[object, tuple[float, ...]] = ((), ())  # last d_q tuple and its floats
         self._compiled = compiled and compiled_taut_function() is not None
-        self._substeps_of = (math.nan, 0)  # (dt, substeps) of the latest step
         self._fast: dict[int, CompiledTautStep] = {}  # by substeps per step, built on first use
         if tick is not None:
             self._fast_for(_substeps(tick, self.physics_rate_hz))
@@ -355,17 +361,17 @@ class SlungLoadPlant:
         ``d_q`` (3,): disturbance force on the vehicle (N, NED).
         ``on_substep``: called after each substep but the last, with :attr:`t` and the state at
         that substep (telemetry faster than ``dt``); the result is the same as without it.
+
+        While the cable is taut and neither body touches the ground, the substeps are compiled
+        calls (:class:`~sim_bridge.rigid_body.CompiledTautStep`); from the first substep that
+        has an event (the cable would push, a body reaches the ground, a non-finite value) on,
+        the general path takes them, with the hybrid rules of ``docs/physics.md``.
         """
         if motors is not None and wrench is not None:
             raise ValueError("give motors or wrench, not both")
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
-        if type(d_q) is tuple and d_q is self._d_q[0]:
-            d = self._d_q[1]  # the same steady disturbance as last time (a tuple cannot change)
-        else:
-            d = _finite("d_q", d_q, 3)
-            if type(d_q) is tuple:
-                self._d_q = (d_q, d)
+        d = _finite("d_q", d_q, 3)
         if motors is not None:
             self._cmd, changed = clamp_motor_list(motors)
             self.motor_commands_clamped += changed
@@ -373,58 +379,36 @@ class SlungLoadPlant:
         elif wrench is not None:
             self._w = (*_finite("wrench", wrench, 4), *d)
             self._motor_input = False
-        lagging = self._motor_input and self._tau_motor > 0.0
-        if self._motor_input and not lagging:
-            self._motors = self._cmd[:]
-            self._w = (*self._wrench_of(self._motors), *d)
-        elif not self._motor_input:
-            self._w = (*self._w[:4], *d)
-        last_dt, n = self._substeps_of
-        if dt != last_dt:  # a plant is stepped by one period again and again: worked out once
-            n = _substeps(dt, self.physics_rate_hz)
-            self._substeps_of = (dt, n)
+        n = _substeps(dt, self.physics_rate_hz)
         h = dt / n
-        fast = self._fast.get(n) or self._fast_for(n)
+        motors, inputs = self._substep_inputs(n, h, d)
+        fast = self._fast_for(n)
         zg = self.ground_z
         z_legs = math.inf if zg is None else zg - self.leg_height
         z_load = math.inf if zg is None else zg
         t0 = self._t
         observed = on_substep is not None
-        if (fast is not None and fast.chain == n > 1 and not (lagging or observed) and self._taut
-                and not (self._landed or self._grounded)):
-            # the usual step in flight: one compiled call; at an event in it, the loop below
-            # does the step again (the substeps before the event compiled, then the general path)
-            whole = fast.whole(self._s, self._w, h, z_legs, z_load)
-            if whole is not None:
-                self._s, self._tension = whole
-                self._t = t0 + dt
-                return
-        lag = self._lagged_inputs(n, 1.0 - math.exp(-h / self._tau_motor), d) if lagging else []
-        inputs = [w for _, w in lag]
         i = 0
         while i < n:
-            if lagging:
-                self._motors, self._w = lag[i]
-            if fast is not None and self._taut and not (self._landed or self._grounded):
-                # the common case compiled, the remaining substeps in as few calls as fit (each
-                # reported when observed, so that observing changes nothing); at an event the
-                # general path below takes over
-                done, results = fast.run(self._s, self._w, h, n - i, z_legs, z_load,
-                                         inputs[i:] if lagging else None, observed)
-                if done and not observed:
-                    self._s, self._tension = results[-1]
+            if (fast is not None and n - i >= fast.chain and self._taut
+                    and not (self._landed or self._grounded)):
+                done, states = fast.run(self._s, inputs[i:i + fast.chain], h, z_legs, z_load,
+                                        every=observed)
+                if observed:  # each substep's state reported, as the general path does
+                    for self._s, self._tension in states:
+                        self._motors, self._w = motors[i], inputs[i]
+                        i += 1
+                        if i < n:
+                            self._t = t0 + i * h
+                            on_substep()
+                elif done:  # the last state alone
+                    self._s, self._tension = states[-1]
                     i += done
+                    self._motors, self._w = motors[i - 1], inputs[i - 1]
+                if done == fast.chain:
                     continue
-                for state, T in results:
-                    if lagging:
-                        self._motors, self._w = lag[i]
-                    self._s, self._tension = state, T
-                    i += 1
-                    if i < n:
-                        self._t = t0 + i * h
-                        on_substep()
-                if done:
-                    continue
+            # an event in the next substep, or no compiled call for it: the general path
+            self._motors, self._w = motors[i], inputs[i]
             k1 = self._select_constraints()
             self._s = rk4_step(self._s, h, self._w, self._c, self._taut, self._landed,
                                self._grounded, k1)  # fmt: skip
@@ -433,9 +417,26 @@ class SlungLoadPlant:
             if observed and i < n:
                 self._t = t0 + i * h
                 on_substep()
-        if lagging:
-            self._motors, self._w = lag[-1]
         self._t = t0 + dt
+
+    def _substep_inputs(self, n: int, h: float, d: tuple[float, ...]
+                        ) -> tuple[list[list[float]], list[tuple[float, ...]]]:
+        """The motors and the input ``(*wrench, *d)`` of each of the ``n`` substeps of ``h`` s:
+        with motor commands, the motors move from where they are towards the held command,
+        ``m += (1 - exp(-h / tau)) (cmd - m)`` per substep (at once without a lag), and the
+        wrench is the mixer's forward map of them; with a wrench, that wrench throughout."""
+        if not self._motor_input:
+            return [self._motors] * n, [(*self._w[:4], *d)] * n
+        if self._tau_motor <= 0.0:
+            return [self._cmd[:]] * n, [(*self._wrench_of(self._cmd), *d)] * n
+        decay = 1.0 - math.exp(-h / self._tau_motor)
+        m, cmd = self._motors, self._cmd
+        motors, inputs = [], []
+        for _ in range(n):
+            m = [a + decay * (c - a) for a, c in zip(m, cmd, strict=True)]
+            motors.append(m)
+            inputs.append((*self._wrench_of(m), *d))
+        return motors, inputs
 
     def _fast_for(self, n: int) -> CompiledTautStep | None:
         """The compiled substeps for a step of ``n`` substeps (None without LLVM or with
@@ -455,30 +456,13 @@ class SlungLoadPlant:
         return self._B
 
     def _wrench_of(self, W: Sequence[float]) -> tuple[float, float, float, float]:
-        """The mixer's forward map (thesis eq. 2.4), ``B @ W²`` with W clipped to [0, 1], on
-        plain floats."""
+        """The mixer's forward map (thesis eq. 2.4), ``B @ W²`` with W (4,) clipped to [0, 1],
+        on plain floats: ``(ubar (N), tau1, tau2, tau3 (N m))``."""
         (u0, u1, u2, u3), (p0, p1, p2, p3), (q0, q1, q2, q3), (y0, y1, y2, y3) = (
-            self._B or self._mixer_rows())
-        w0, w1, w2, w3 = W
-        a = w0 if 0.0 <= w0 <= 1.0 else min(max(w0, 0.0), 1.0)
-        b = w1 if 0.0 <= w1 <= 1.0 else min(max(w1, 0.0), 1.0)
-        c = w2 if 0.0 <= w2 <= 1.0 else min(max(w2, 0.0), 1.0)
-        d = w3 if 0.0 <= w3 <= 1.0 else min(max(w3, 0.0), 1.0)
-        a, b, c, d = a * a, b * b, c * c, d * d
+            self._mixer_rows())
+        a, b, c, d = (0.0 if w < 0.0 else 1.0 if w > 1.0 else w * w for w in W)
         return (u0 * a + u1 * b + u2 * c + u3 * d, p0 * a + p1 * b + p2 * c + p3 * d,
                 q0 * a + q1 * b + q2 * c + q3 * d, y0 * a + y1 * b + y2 * c + y3 * d)
-
-    def _lagged_inputs(self, n: int, decay: float, d: tuple[float, ...]
-                       ) -> list[tuple[list[float], tuple[float, ...]]]:
-        """The lagged motors and the input ``(*wrench, *d)`` of each of ``n`` substeps from the
-        current motors towards the held command, ``m += decay (cmd - m)`` per substep (they do
-        not depend on the state)."""
-        m, cmd = self._motors, self._cmd
-        out = []
-        for _ in range(n):
-            m = [a + decay * (c - a) for a, c in zip(m, cmd, strict=True)]
-            out.append((m, (*self._wrench_of(m), *d)))
-        return out
 
     def _constraint_forces(self) -> tuple[float, float]:
         _, T, N = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)

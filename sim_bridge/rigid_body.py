@@ -22,11 +22,14 @@ from __future__ import annotations
 import array
 import math
 import struct
-from collections.abc import Callable, Iterable, Sequence
-from itertools import chain as _chain_iterables
+from collections.abc import Callable, Sequence
+from itertools import chain
 from typing import Any, NamedTuple
 
 STATE_SIZE = 19
+#: where each part of the state is (see the module docstring)
+VEHICLE_POSITION, VEHICLE_VELOCITY, QUATERNION, BODY_RATES, LOAD_POSITION, LOAD_VELOCITY = (
+    slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 19))
 
 
 class Constants(NamedTuple):
@@ -220,45 +223,41 @@ def settle_taut(s: Sequence[float], c: Constants, sqrt: Callable = math.sqrt) ->
 
 
 # ---------------------------------------------------------------------- compiled taut step
-# Inputs of the compiled function: state (19), input w (7), step h, then the constants it reads.
+# The compiled function of k chained substeps reads the state (19), the input w of each substep
+# (7 each), the substep h and the constants _CONST_FIELDS. It writes, for each substep, the state
+# after it and the tension at its start (SUBSTEP_OUT numbers), then the checks of all k at once
+# (CHECKS_OUT numbers): the sum of the tensions and heights (NaN if any of them is), the least
+# tension and the greatest heights (NED z) of the vehicle and of the load.
 _CONST_FIELDS = ("m_q", "m_p", "L", "J1", "J2", "J3", "g", "drag_q", "drag_p")
-_N_IN = STATE_SIZE + 7 + 1 + len(_CONST_FIELDS)
-_PACK_SW = struct.Struct(f"{STATE_SIZE + 8}d")  # state, input w and h, packed into a buffer
-_PACK_W = struct.Struct("7d")  # input w alone
-_CHECKS = struct.Struct("4d")  # the checks after chained substeps (see _build_taut_steps)
-_W_OFFSET = STATE_SIZE * 8  # its byte offset in the buffer
-_compiled: dict[int, Any] = {}  # the process-wide compiled functions by substeps per call
+SUBSTEP_OUT = STATE_SIZE + 1
+TENSION = STATE_SIZE  # where the tension is in a substep's outputs
+Z_VEHICLE, Z_LOAD = VEHICLE_POSITION.start + 2, LOAD_POSITION.start + 2  # heights (NED z)
+CHECKS_OUT = 4
 MAX_CHAINED = 8  # most substeps one compiled call takes
+_compiled: dict[int, Any] = {}  # the process-wide compiled functions by substeps per call
 
 
 def _build_taut_steps(k: int) -> Any:
     """Compile (symengine, LLVM, common subexpressions) ``k`` RK4 substeps on a taut cable in
-    flight, each followed by :func:`settle_taut`. Inputs: the state (19), the input w of each
-    substep (7 each), h, the constants. Outputs, for ``k == 1``: the new state (19), the other
-    inputs unchanged (so that the output of one substep is the input of the next) and the
-    tension at the start of the substep; for ``k > 1``: the state after each substep and the
-    tension at its start (20 per substep), then the sum of the tensions and of both bodies'
-    heights (z), the least tension and the greatest heights (4). One substep takes about 0.2 s
-    to build, four 0.3 s.
-    """
+    flight, each followed by :func:`settle_taut` (inputs and outputs as above). One substep
+    takes about 0.2 s to build, four 0.3 s."""
     import symengine as se
 
-    n_w = 7 * k
-    syms = se.symbols(f"x0:{STATE_SIZE + n_w + 1 + len(_CONST_FIELDS)}")
+    syms = se.symbols(f"x0:{STATE_SIZE + 7 * k + 1 + len(_CONST_FIELDS)}")
     s = list(syms[:STATE_SIZE])
-    h = syms[STATE_SIZE + n_w]
-    c = Constants(*syms[STATE_SIZE + n_w + 1:], friction=0.0, slip_speed=1.0)
-    outputs = []
+    h = syms[STATE_SIZE + 7 * k]
+    c = Constants(*syms[STATE_SIZE + 7 * k + 1:], friction=0.0, slip_speed=1.0)
+    outputs, tensions, z_vehicle, z_load = [], [], [], []
     for i in range(k):
         w = syms[STATE_SIZE + 7 * i:STATE_SIZE + 7 * (i + 1)]
         k1, T, _ = derivative(s, w, c, True, False, False, se.sqrt)
         s = settle_taut(rk4_step(s, h, w, c, True, False, False, k1, se.sqrt), c, se.sqrt)
         outputs += [*s, T]
-    if k == 1:
-        outputs[STATE_SIZE:STATE_SIZE] = syms[STATE_SIZE:]
-    else:  # what CompiledTautStep.whole checks: NaN anywhere in them, their extremes
-        T, zq, zp = outputs[19::20], outputs[2::20], outputs[15::20]
-        outputs += [se.Add(*T, *zq, *zp), se.Min(*T), se.Max(*zq), se.Max(*zp)]
+        tensions.append(T)
+        z_vehicle.append(s[Z_VEHICLE])
+        z_load.append(s[Z_LOAD])
+    outputs += [se.Add(*tensions, *z_vehicle, *z_load), se.Min(*tensions), se.Max(*z_vehicle),
+                se.Max(*z_load)]
     # chained substeps build in a quarter of the time at opt_level 2, and run as fast
     return se.Lambdify(list(syms), outputs, backend="llvm", cse=True,
                        opt_level=3 if k == 1 else 2)
@@ -283,116 +282,80 @@ def chain_length(n: int) -> int:
 
 
 Substeps = list[tuple[list[float], float]]  # (state after a substep, tension at its start)
-_flatten = _chain_iterables.from_iterable
 
 
 class CompiledTautStep:
     """Substeps of the common flight case — cable taut, neither body touching the ground — as
-    compiled calls of :func:`rk4_step` then :func:`settle_taut`: ``chain`` substeps a call
-    (see :func:`chain_length`) while that many are left, one a call after that.
+    compiled calls of :func:`rk4_step` then :func:`settle_taut`, ``chain`` substeps a call (see
+    :func:`chain_length`).
 
-    :meth:`run` stops before the first substep that has an event it does not handle (the cable
-    would push, a body reaches the ground, a non-finite value); the caller takes the general
-    path from there, starting again from the last accepted state.
+    Parameters
+    ----------
+    c : Constants
+        The plant's constants.
+    chain : int
+        Substeps per compiled call.
     """
 
     def __init__(self, c: Constants, chain: int = 1) -> None:
-        single = compiled_taut_function(1)
-        if single is None:
+        fn = compiled_taut_function(chain)
+        if fn is None:
             raise RuntimeError("symengine has no LLVM backend")
-        self._fn = single.unsafe_real
-        consts = [float(getattr(c, name)) for name in _CONST_FIELDS]
-        # one substep a call: the state stays in two buffers that take turns as input and output
-        self._a = array.array("d", [0.0] * 27 + consts + [0.0])
-        self._b = array.array("d", self._a)
+        self._fn = fn.unsafe_real
         self.chain = chain
-        if chain > 1:
-            self._chained = compiled_taut_function(chain).unsafe_real
-            self._pack_chain = struct.Struct(f"{STATE_SIZE + 7 * chain + 1}d").pack_into
-            self._in = array.array("d", [0.0] * (STATE_SIZE + 7 * chain + 1) + consts)
-            self._out = array.array("d", [0.0] * (20 * chain + 4))
-            self._last_at, self._checks_at = 20 * (chain - 1), 8 * 20 * chain
+        n_in = STATE_SIZE + 7 * chain + 1
+        self._pack = struct.Struct(f"{n_in}d").pack_into
+        self._in = array.array("d", [0.0] * n_in + [float(getattr(c, f)) for f in _CONST_FIELDS])
+        self._out = array.array("d", [0.0] * (SUBSTEP_OUT * chain + CHECKS_OUT))
+        self._checks = SUBSTEP_OUT * chain
 
-    def run(self, s: Sequence[float], w: Sequence[float], h: float, n: int, z_legs: float,
-            z_load: float, inputs: Sequence[Sequence[float]] | None = None,
-            every: bool = False) -> tuple[int, Substeps]:
-        """Up to ``n`` substeps of ``h`` s from ``s`` under input ``w``, each accepted only if the
-        tension at its start is >= 0 and it ends with the vehicle above ``z_legs`` and the load
-        above ``z_load`` (NED). ``inputs``: the input of each substep where it changes from one
-        to the next (motor lag; ``inputs[0]`` is ``w``). Returns how many were accepted and,
-        for each of them (``every``) or for the last alone, the state after it (19) and the
-        tension at its start."""
-        k, done, out = self.chain, 0, []
-        event = False
-        while k > 1 and n - done >= k and not event:
-            ws = _flatten(inputs[done:done + k]) if inputs is not None else tuple(w) * k
-            taken = self._chain(s, ws, h, z_legs, z_load, out if every else None)
-            done += taken
-            event = taken < k
-            s = self._last if taken else s
-        if done < n and not event:
-            rest = inputs[done:] if inputs is not None else None
-            done += self._singles(s, rest[0] if rest else w, h, n - done, z_legs, z_load, rest,
-                                  out if every else None)
-        if not every and done:
-            out.append((self._last, self._last_T))
-        return done, out
+    def run(self, s: Sequence[float], inputs: Sequence[Sequence[float]], h: float,
+            z_legs: float, z_load: float, every: bool = False) -> tuple[int, Substeps]:
+        """One call: :attr:`chain` substeps, accepted up to the first that fails a check (the
+        tension at its start must be >= 0 and, at its end, the vehicle above ``z_legs`` and the
+        load above ``z_load``, which NaN fails too). The caller takes the general path from
+        there.
 
-    def whole(self, s: Sequence[float], w: Sequence[float], h: float, z_legs: float,
-              z_load: float) -> tuple[list[float], float] | None:
-        """:attr:`chain` substeps of ``h`` s from ``s`` under the steady input ``w`` in one call:
-        the state after the last (19) and the tension at its start, or None when one of them
-        fails :meth:`run`'s checks (the caller then takes them one by one). The checks of all
-        substeps at once (computed in the same call): no NaN among the tensions and heights,
-        then their extremes."""
-        a, b = self._in, self._out
-        self._pack_chain(a, 0, *s, *(w * self.chain), h)
-        self._chained(a, b)
-        total, least_T, top_q, top_p = _CHECKS.unpack_from(b, self._checks_at)
-        if total == total and least_T >= 0.0 and top_q < z_legs and top_p < z_load:
-            return b[self._last_at:self._last_at + STATE_SIZE].tolist(), b[self._last_at + 19]
-        return None
+        Parameters
+        ----------
+        s : sequence of float, shape (19,)
+            The state before the first substep.
+        inputs : sequence of sequence of float, shape (chain, 7)
+            The input ``w`` of each substep (:func:`derivative`).
+        h : float
+            The substep, s.
+        z_legs, z_load : float
+            NED heights (m) the vehicle's centre of mass and the load must stay above.
+        every : bool
+            Return the state after each accepted substep, not only after the last.
 
-    def _chain(self, s: Sequence[float], ws: Iterable[float], h: float, z_legs: float,
-               z_load: float, out: Substeps | None) -> int:
-        """One call of :attr:`chain` substeps with the inputs ``ws`` (7 a substep, one after
-        the other); how many of them passed (their results in ``out`` when given, the last in
-        ``_last``, ``_last_T``)."""
-        a, b = self._in, self._out
-        self._pack_chain(a, 0, *s, *ws, h)
-        self._chained(a, b)
-        taken = 0
-        for i in range(0, 20 * self.chain, 20):
-            T = b[i + 19]
-            if not (T >= 0.0 and b[i + 2] < z_legs and b[i + 15] < z_load):
-                break
-            taken += 1
-            if out is not None:
-                out.append((b[i:i + STATE_SIZE].tolist(), T))
-        if taken:
-            i = 20 * (taken - 1)
-            self._last, self._last_T = b[i:i + STATE_SIZE].tolist(), b[i + 19]
-        return taken
+        Returns
+        -------
+        accepted : int
+            How many substeps passed.
+        states : list of (list of float, float)
+            The state after a substep (19) and the tension at its start (N): of each accepted
+            substep with ``every``, else of the last alone (empty when none passed).
+        """
+        b = self._out
+        self._pack(self._in, 0, *s, *chain.from_iterable(inputs), h)
+        self._fn(self._in, b)
+        total, least_T, top_vehicle, top_load = b[self._checks:]
+        if total == total and least_T >= 0.0 and top_vehicle < z_legs and top_load < z_load:
+            passed = self.chain  # all at once: the usual case
+        else:
+            passed = next((j for j in range(self.chain) if not self._passes(j, z_legs, z_load)),
+                          self.chain)
+        if every:
+            return passed, [self._substep(j) for j in range(passed)]
+        return passed, [self._substep(passed - 1)] if passed else []
 
-    def _singles(self, s: Sequence[float], w: Sequence[float], h: float, n: int,
-                 z_legs: float, z_load: float, inputs: Sequence[Sequence[float]] | None,
-                 out: Substeps | None) -> int:
-        """Up to ``n`` substeps, one compiled call each; how many passed (as :meth:`_chain`)."""
-        a, b, fn = self._a, self._b, self._fn
-        _PACK_SW.pack_into(a, 0, *s, *w, h)
-        done = 0
-        while done < n:
-            if done and inputs is not None:
-                _PACK_W.pack_into(a, _W_OFFSET, *inputs[done])
-            fn(a, b)
-            T = b[_N_IN]
-            if not (T >= 0.0 and b[2] < z_legs and b[15] < z_load):
-                break
-            a, b = b, a
-            done += 1
-            self._last_T = T
-            if out is not None:
-                out.append((a[:STATE_SIZE].tolist(), T))
-        if done:
-            self._last = a[:STATE_SIZE].tolist()
-        return done
+    def _substep(self, j: int) -> tuple[list[float], float]:
+        """Substep ``j`` of the last call: the state after it and the tension at its start."""
+        at = SUBSTEP_OUT * j
+        return self._out[at:at + STATE_SIZE].tolist(), self._out[at + TENSION]
+
+    def _passes(self, j: int, z_legs: float, z_load: float) -> bool:
+        """Substep ``j`` of the last call passes :meth:`run`'s checks."""
+        at, b = SUBSTEP_OUT * j, self._out
+        return b[at + TENSION] >= 0.0 and b[at + Z_VEHICLE] < z_legs and b[at + Z_LOAD] < z_load

@@ -19,19 +19,26 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mavwire.codec import checksum, record_type
+from mavwire.codec import checksum, pymavlink_version, record_type
 from mavwire.px4 import AUTOPILOT_COMPID, PAYLOAD_COMPID  # noqa: F401 (re-exported)
 from sim_bridge.link import UNKNOWN_COVARIANCE as _NO_COV
 from sim_bridge.link import mavlink
+from sim_bridge.rigid_body import (
+    BODY_RATES,
+    LOAD_POSITION,
+    LOAD_VELOCITY,
+    QUATERNION,
+    VEHICLE_POSITION,
+    VEHICLE_VELOCITY,
+)
 
 PAYLOAD_STREAM = "PAYLOAD_ODOMETRY"
-PAYLOAD_HEARTBEAT = "PAYLOAD_HEARTBEAT"
 
 # PX4 SITL's default home (Zurich), used for the geodetic messages.
 HOME_LAT_DEG = 47.397742
 HOME_LON_DEG = 8.545594
 HOME_ALT_M = 488.0
-_EARTH_RADIUS = 6371000.0
+EARTH_RADIUS_M = 6371000.0  # the flat-earth map's radius
 _MAG_NED_GAUSS = (0.21, 0.01, 0.42)  # Earth field near the default home
 _NAN4 = (math.nan, 0.0, 0.0, 0.0)  # no orientation
 _CELLS = 4
@@ -112,6 +119,9 @@ class Snapshot:
     home: Sequence[float] = (0.0, 0.0, 0.0)
     home_yaw: float = 0.0  # heading at home, rad
     prearm_check: Callable[[], str | None] = _no_prearm_failure  # why arming is refused now
+    throttle: float = 0.0  # mean motor command, in [0, 1]
+    # MISSION_CURRENT's seq, total, mission_state, mission_mode
+    mission: tuple[int, int, int, int] = (0, 0, mavlink.MISSION_STATE_NO_MISSION, 2)
 
     @property
     def time_boot_ms(self) -> int:
@@ -137,9 +147,9 @@ class Snapshot:
 
     def geodetic(self, ned: Sequence[float]) -> tuple[int, int, float]:
         """Latitude, longitude (degE7) and altitude AMSL (m) of a local NED position."""
-        lat = HOME_LAT_DEG + math.degrees(ned[0] / _EARTH_RADIUS)
+        lat = HOME_LAT_DEG + math.degrees(ned[0] / EARTH_RADIUS_M)
         lon = HOME_LON_DEG + math.degrees(
-            ned[1] / (_EARTH_RADIUS * math.cos(math.radians(HOME_LAT_DEG))))
+            ned[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))
         return saturate(lat * 1e7, INT32), saturate(lon * 1e7, INT32), HOME_ALT_M - float(ned[2])
 
     def battery_voltage(self) -> float:
@@ -176,8 +186,12 @@ def heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
 
 
 def payload_heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
-    """The payload tracker's HEARTBEAT: a component that is no flight controller (GENERIC,
-    AUTOPILOT_INVALID, no mode flags), so that no client takes it for the vehicle."""
+    """The payload tracker's HEARTBEAT on a link of its own (``sls sim --sitl``'s load link): a
+    component that is no flight controller (GENERIC, AUTOPILOT_INVALID, no mode flags). On the
+    emulated autopilot's links the tracker sends none: there a HEARTBEAT of the vehicle's system
+    id that is not the autopilot's turns pymavlink's (and so MAVProxy's) mode changes by name to
+    the ArduPilot path, since pymavlink reads the system's last HEARTBEAT, whatever its
+    component."""
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
 
@@ -200,72 +214,100 @@ def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
         s.time_boot_ms, *map(_f, s.position), *map(_f, s.velocity))
 
 
-# the streams sent every tick are built as mavwire.codec records: cheaper than pymavlink's messages,
-# the same frames; made from all their values at once (the record's own constructor is a Python
-# call), header fields (source ids, sequence) 0: the sender fills them in
+# the streams sent every tick are mavwire.codec records (the codec frames them; the sender fills
+# in the header fields)
 _Odometry = record_type(mavlink.MAVLink_odometry_message)
-_record = tuple.__new__
 _LOCAL_NED, _BODY_FRD = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD
 _NAIVE, _MOCAP = mavlink.MAV_ESTIMATOR_TYPE_NAIVE, mavlink.MAV_ESTIMATOR_TYPE_MOCAP
 
 
 def odometry(s: Snapshot) -> tuple:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
-    q = s.quat
-    return _record(_Odometry, (
-        s.time_usec, _LOCAL_NED, _BODY_FRD, *s.position, tuple(q), *_to_body(q, s.velocity),
-        *s.rates, _NO_COV, _NO_COV, 0, _NAIVE, 100, 0, 0, 0))
+    x, y, z = s.position
+    vx, vy, vz = _to_body(s.quat, s.velocity)
+    p, q, r = s.rates
+    return _Odometry(
+        time_usec=s.time_usec, frame_id=_LOCAL_NED, child_frame_id=_BODY_FRD, x=x, y=y, z=z,
+        q=tuple(s.quat), vx=vx, vy=vy, vz=vz, rollspeed=p, pitchspeed=q, yawspeed=r,
+        pose_covariance=_NO_COV, velocity_covariance=_NO_COV, reset_counter=0,
+        estimator_type=_NAIVE, quality=100)
 
 
 def payload_odometry(s: Snapshot) -> tuple:
     """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
-    return _record(_Odometry, (
-        s.time_usec, _LOCAL_NED, _LOCAL_NED, *s.load_position, _NAN4, *s.load_velocity,
-        math.nan, math.nan, math.nan, _NO_COV, _NO_COV, 0, _MOCAP, 100, 0, 0, 0))
+    x, y, z = s.load_position
+    vx, vy, vz = s.load_velocity
+    return _Odometry(
+        time_usec=s.time_usec, frame_id=_LOCAL_NED, child_frame_id=_LOCAL_NED, x=x, y=y, z=z,
+        q=_NAN4, vx=vx, vy=vy, vz=vz, rollspeed=math.nan, pitchspeed=math.nan,
+        yawspeed=math.nan, pose_covariance=_NO_COV, velocity_covariance=_NO_COV,
+        reset_counter=0, estimator_type=_MOCAP, quality=100)
 
 
 #: the streams of a lockstep client's tick (both ODOMETRY every tick), in ENCODERS order
 ODOMETRY_PAIR = ["ODOMETRY", PAYLOAD_STREAM]
-_CRC = struct.Struct("<H").pack  # a frame's checksum bytes
+# ODOMETRY's frame: the MAVLink 2 header (magic, length, incompat and compat flags, sequence,
+# system, component, message id as 16 + 8 bits), then the payload in wire order (MAVLink orders
+# fields by size, largest first): time_usec; x, y, z; q (4); vx, vy, vz; rollspeed, pitchspeed,
+# yawspeed; pose_covariance and velocity_covariance (21 each, both unknown: packed once, 168
+# bytes); frame_id, child_frame_id, reset_counter, estimator_type; quality. The checksum follows.
+_ODOMETRY_PAYLOAD = "Q3f4f3f3f168sBBBBb"
+_ODOMETRY_LEN = struct.calcsize("<" + _ODOMETRY_PAYLOAD)  # bytes
+_ODOMETRY_FRAME = struct.Struct("<BBBBBBBHB" + _ODOMETRY_PAYLOAD)
+_UNKNOWN_COVARIANCES = struct.pack("<21f", *_NO_COV) * 2
+_CRC = struct.Struct("<H").pack
 
 
 class OdometryFrames:
     """The two ODOMETRY frames of a lockstep tick straight from the plant's state: the bytes
     that framing :func:`odometry` and :func:`payload_odometry` of a snapshot gives (unsigned;
-    the tests compare them), for the tick whose telemetry is these two and nothing else. One
-    struct packs header and payload, without a snapshot, records or the codec's dispatch.
+    the tests compare them), without a snapshot or records, for the tick of a lockstep client,
+    whose telemetry is these two and nothing else (what that buys:
+    ``benchmarks/bench_instructions.py --without odometry-frames``, ``docs/comparison.md``).
 
-    ``s``: the state as :meth:`SlungLoadPlant.raw_state` gives it (19 floats, the order of
-    :mod:`sim_bridge.rigid_body`); ``t_us``: its time, µs; ``seq``: the frame's sequence number.
-    The payload is never cut short (MAVLink 2 drops trailing zeros): its last byte is the
-    quality, 100.
+    Parameters
+    ----------
+    sysid : int
+        The vehicle's MAVLink system id.
+
+    Raises
+    ------
+    RuntimeError
+        When pymavlink's ODOMETRY is not the layout above (a newer message version).
     """
 
     def __init__(self, sysid: int) -> None:
         cls = mavlink.MAVLink_odometry_message
-        payload = cls.unpacker.format.lstrip("<")
-        if "21f21f" not in payload:
-            raise RuntimeError(f"unexpected ODOMETRY layout {cls.unpacker.format}")
-        self._pack = struct.Struct("<BBBBBBBHB" + payload.replace("21f21f", "168s")).pack
-        self._size, self._id, self._id_top = cls.unpacker.size, cls.id & 0xFFFF, cls.id >> 16
-        self._extra = bytes((cls.crc_extra,))
-        self._cov = struct.pack("<21f", *_NO_COV) * 2
+        if cls.unpacker.size != _ODOMETRY_LEN:
+            raise RuntimeError(f"pymavlink {pymavlink_version()}'s ODOMETRY has "
+                               f"{cls.unpacker.size} bytes, not the layout of OdometryFrames")
         self.sysid = sysid
+        self._id_low, self._id_high = cls.id & 0xFFFF, cls.id >> 16  # the header's id fields
+        self._extra = bytes((cls.crc_extra,))
 
     def vehicle(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
-        """The autopilot's ODOMETRY (as :func:`odometry`)."""
-        bx, by, bz = _to_body(s[6:10], s[3:6])
-        f = self._pack(0xFD, self._size, 0, 0, seq, self.sysid, AUTOPILOT_COMPID, self._id,
-                       self._id_top, t_us, s[0], s[1], s[2], s[6], s[7], s[8], s[9], bx, by, bz,
-                       s[10], s[11], s[12], self._cov, _LOCAL_NED, _BODY_FRD, 0, _NAIVE, 100)
+        """The autopilot's ODOMETRY (as :func:`odometry`) of the state ``s`` (19 floats, as
+        :meth:`SlungLoadPlant.raw_state` gives it) at ``t_us`` (µs), sequence number ``seq``;
+        never cut short (its last byte is the quality, 100)."""
+        x, y, z = s[VEHICLE_POSITION]
+        qw, qx, qy, qz = q = s[QUATERNION]
+        vx, vy, vz = _to_body(q, s[VEHICLE_VELOCITY])
+        p, q, r = s[BODY_RATES]
+        f = _ODOMETRY_FRAME.pack(
+            0xFD, _ODOMETRY_LEN, 0, 0, seq, self.sysid, AUTOPILOT_COMPID, self._id_low,
+            self._id_high, t_us, x, y, z, qw, qx, qy, qz, vx, vy, vz, p, q, r,
+            _UNKNOWN_COVARIANCES, _LOCAL_NED, _BODY_FRD, 0, _NAIVE, 100)
         return f + _CRC(checksum(f[1:], self._extra))
 
     def payload(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
-        """The payload tracker's ODOMETRY (as :func:`payload_odometry`)."""
+        """The payload tracker's ODOMETRY (as :func:`payload_odometry`), as :meth:`vehicle`."""
+        x, y, z = s[LOAD_POSITION]
+        vx, vy, vz = s[LOAD_VELOCITY]
         nan = math.nan
-        f = self._pack(0xFD, self._size, 0, 0, seq, self.sysid, PAYLOAD_COMPID, self._id,
-                       self._id_top, t_us, s[13], s[14], s[15], nan, 0.0, 0.0, 0.0, s[16], s[17],
-                       s[18], nan, nan, nan, self._cov, _LOCAL_NED, _LOCAL_NED, 0, _MOCAP, 100)
+        f = _ODOMETRY_FRAME.pack(
+            0xFD, _ODOMETRY_LEN, 0, 0, seq, self.sysid, PAYLOAD_COMPID, self._id_low,
+            self._id_high, t_us, x, y, z, nan, 0.0, 0.0, 0.0, vx, vy, vz, nan, nan, nan,
+            _UNKNOWN_COVARIANCES, _LOCAL_NED, _LOCAL_NED, 0, _MOCAP, 100)
         return f + _CRC(checksum(f[1:], self._extra))
 
 
@@ -342,6 +384,31 @@ def gps_raw_int(s: Snapshot) -> mavlink.MAVLink_message:
         saturate(speed * 100, UINT16, UINT16_UNKNOWN), cog, 10)
 
 
+def vfr_hud(s: Snapshot) -> mavlink.MAVLink_message:
+    """VFR_HUD as PX4 fills it for a multicopter: air speed = ground speed (no wind estimate),
+    heading (deg), throttle (%, the mean motor command), altitude AMSL, climb rate."""
+    speed = math.hypot(float(s.velocity[0]), float(s.velocity[1]))
+    hdg = saturate(math.degrees(s.euler()[2]) % 360.0, INT16) % 360
+    _, _, alt = s.geodetic(s.position)
+    return mavlink.MAVLink_vfr_hud_message(speed, speed, hdg, saturate(s.throttle * 100, UINT16),
+                                           alt, -float(s.velocity[2]))
+
+
+def altitude(s: Snapshot) -> mavlink.MAVLink_message:
+    """ALTITUDE: AMSL (monotonic and AMSL alike: one estimate), local (up), above home, and
+    above the terrain (the flat ground at home's level) for terrain and bottom clearance."""
+    _, _, alt = s.geodetic(s.position)
+    rel = float(s.home[2]) - float(s.position[2])
+    return mavlink.MAVLink_altitude_message(s.time_usec, alt, alt, -float(s.position[2]), rel,
+                                            rel, rel)
+
+
+def mission_current(s: Snapshot) -> mavlink.MAVLink_message:
+    """MISSION_CURRENT: the current item, the mission's size, its state and whether Mission mode
+    runs it."""
+    return mavlink.MAVLink_mission_current_message(*s.mission)
+
+
 def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
     """BATTERY_STATUS: one 4S pack."""
     cell = saturate(s.battery_voltage() / _CELLS * 1000, UINT16, UINT16_UNKNOWN, int)
@@ -371,7 +438,10 @@ ENCODERS: dict[str, tuple[int, int, Encoder]] = {
                             attitude_quaternion),
     "HIGHRES_IMU": (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, AUTOPILOT_COMPID, highres_imu),
     "ODOMETRY": (mavlink.MAVLINK_MSG_ID_ODOMETRY, AUTOPILOT_COMPID, odometry),
-    PAYLOAD_HEARTBEAT: (mavlink.MAVLINK_MSG_ID_HEARTBEAT, PAYLOAD_COMPID, payload_heartbeat),
+    "VFR_HUD": (mavlink.MAVLINK_MSG_ID_VFR_HUD, AUTOPILOT_COMPID, vfr_hud),
+    "ALTITUDE": (mavlink.MAVLINK_MSG_ID_ALTITUDE, AUTOPILOT_COMPID, altitude),
+    "MISSION_CURRENT": (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, AUTOPILOT_COMPID,
+                        mission_current),
     # last on purpose: in lockstep the payload ODOMETRY closes every tick's batch
     PAYLOAD_STREAM: (mavlink.MAVLINK_MSG_ID_ODOMETRY, PAYLOAD_COMPID, payload_odometry),
 }
@@ -379,18 +449,18 @@ ENCODERS: dict[str, tuple[int, int, Encoder]] = {
 # Default rates (Hz) per link kind; 0 = off. ``None`` for the payload tracker means "every tick".
 DEFAULT_RATES: dict[str, dict[str, float | None]] = {
     "offboard": {
-        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
-        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 5.0,
-        "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 50.0,
-        "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0,
-        PAYLOAD_HEARTBEAT: 1.0, PAYLOAD_STREAM: None,
+        "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
+        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 10.0,
+        "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0,
+        "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0, "VFR_HUD": 10.0, "ALTITUDE": 10.0,
+        "MISSION_CURRENT": 1.0, PAYLOAD_STREAM: None,
     },
     "gcs": {
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
-        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0,
-        "LOCAL_POSITION_NED": 5.0, "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0,
-        "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0,
-        PAYLOAD_HEARTBEAT: 1.0, PAYLOAD_STREAM: 10.0,
+        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 5.0,
+        "LOCAL_POSITION_NED": 50.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
+        "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0, "VFR_HUD": 4.0, "ALTITUDE": 1.0,
+        "MISSION_CURRENT": 1.0, PAYLOAD_STREAM: 10.0,
     },
 }
 
@@ -423,11 +493,6 @@ class StreamTable:
         whether one of them is faster than the tick."""
         self._active = [(name, iv) for name, iv in self.intervals.items() if iv > 0]
         self.fine = any(iv < self.tick * (1.0 - 1e-9) for _, iv in self._active)
-        every = [name for name, iv in self._active if iv <= self.tick * (1.0 + 1e-9)]
-        # the streams of every tick, while none is faster (the usual lockstep case: the
-        # offboard client's ODOMETRY); until _soonest no other stream is due
-        self._every_tick = every if not self.fine else None
-        self._soonest = -math.inf
 
     def _interval(self, hz: float | None) -> float:
         if hz is None:
@@ -455,24 +520,13 @@ class StreamTable:
         return -1 if iv <= 0 else int(round(iv * 1e6))
 
     def due(self, now: float) -> list[str]:
-        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next.
-        The list is not to be changed by the caller."""
+        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next."""
         t = now + 1e-9
-        if t < self._soonest:  # only the streams of every tick (their schedule is the tick)
-            return self._every_tick  # type: ignore[return-value]
         nxt = self._next
         out = []
-        soonest = math.inf
-        slower = self.tick * (1.0 + 1e-9)  # intervals longer than a tick
         for name, iv in self._active:
             if t >= nxt[name]:
                 out.append(name)
                 n = nxt[name] + iv
-                nxt[name] = n = n if n > t else now + iv
-            else:
-                n = nxt[name]
-            if iv > slower:
-                soonest = min(soonest, n)
-        if self._every_tick is not None:
-            self._soonest = soonest
+                nxt[name] = n if n > t else now + iv
         return out

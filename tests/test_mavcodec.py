@@ -7,14 +7,22 @@ import math
 import os
 import random
 import struct
+from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from mavwire.codec import Codec, record_type  # noqa: E402
-from offboard.flight.client import _CODEC as CLIENT_CODEC  # noqa: E402
+from mavwire.codec import (  # noqa: E402
+    PER_STEP_TYPES,
+    PYMAVLINK_VERSIONS,
+    Codec,
+    PymavlinkMismatchError,
+    pymavlink_version,
+    record_type,
+)
+from offboard.flight.link import CODEC as CLIENT_CODEC  # noqa: E402
 from sim_bridge.link import CODEC as SIM_CODEC  # noqa: E402
 
 CLASSES = sorted({*CLIENT_CODEC.classes, *SIM_CODEC.classes}, key=lambda c: c.msgname)
@@ -150,9 +158,11 @@ def test_a_signing_link_packs_through_pymavlink() -> None:
     assert rx.decode(bytearray(frame)).get_type() == "SET_ACTUATOR_CONTROL_TARGET"
 
 
-def test_text_messages_are_refused() -> None:
-    with pytest.raises(ValueError, match="text"):
-        Codec([mav.MAVLink_statustext_message])
+def test_only_the_per_step_types_are_taken() -> None:
+    assert {cls.msgname for cls in CLASSES} == set(PER_STEP_TYPES)
+    for cls in (mav.MAVLink_statustext_message, mav.MAVLink_attitude_message):
+        with pytest.raises(ValueError, match="not a per-step message type"):
+            Codec([cls])
 
 
 def test_the_emulator_verifies_signatures_whatever_the_type() -> None:
@@ -173,18 +183,6 @@ def test_the_emulator_verifies_signatures_whatever_the_type() -> None:
         ep.close()
 
 
-def test_the_checksum_without_fastcrc(monkeypatch: pytest.MonkeyPatch) -> None:
-    import mavwire.codec
-
-    msg = random_message(mav.MAVLink_odometry_message, random.Random(8))
-    frame = msg.pack(mav.MAVLink(None, 1, 1))
-    monkeypatch.setattr(mavwire.codec, "_MCRF4XX", None)  # pymavlink's pure-Python CRC then
-    codec = Codec([mav.MAVLink_odometry_message])  # (a codec chooses its CRC when it is built)
-    assert codec.pack(msg, mav.MAVLink(None, 1, 1)) == frame
-    assert codec.decode(frame) is not None
-    assert codec.decode(frame[:-1] + bytes([frame[-1] ^ 0x80])) is None
-
-
 def test_skipped_fields_are_none_and_the_rest_as_pymavlink_decodes() -> None:
     cls = mav.MAVLink_odometry_message
     codec = Codec([cls], skip={cls: ("pose_covariance", "velocity_covariance")})
@@ -203,30 +201,47 @@ def test_skipped_fields_are_none_and_the_rest_as_pymavlink_decodes() -> None:
         Codec([cls], skip={cls: ("covariance",)})
 
 
-def test_constant_fields_frame_as_pymavlink_packs_them_whatever_the_record_holds() -> None:
-    """A constant array field's bytes are packed once; a record holding that tuple, another
-    tuple, or a list (a pymavlink message) gives pymavlink's frame all the same."""
+def test_the_pyproject_range_is_the_codecs() -> None:
+    """pyproject.toml requires the pymavlink versions the codec is tested with."""
+    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
+    assert f'"pymavlink{PYMAVLINK_VERSIONS}"' in pyproject
+
+
+def _assert_mismatch(excinfo: pytest.ExceptionInfo) -> None:
+    text = str(excinfo.value)
+    assert "\n" not in text and f"pymavlink {pymavlink_version()} " in text
+    assert PYMAVLINK_VERSIONS in text
+
+
+@pytest.mark.parametrize("name", ["unpacker", "orders", "lengths", "array_lengths",
+                                  "crc_extra"])
+def test_a_missing_internal_is_one_line_naming_pymavlinks_version(name: str) -> None:
     cls = mav.MAVLink_odometry_message
-    unknown = (math.nan,) + (0.0,) * 20
-    codec = Codec([cls], constant={cls: {"pose_covariance": unknown}})
-    R = record_type(cls)
-    rng = random.Random(12)
-    for k in range(200):
-        msg = random_message(cls, rng)
-        if k % 2:
-            msg.pose_covariance = list(unknown)
-        rec = R(*(tuple(v) if isinstance(v, list) else v
-                  for v in (getattr(msg, name) for name in cls.fieldnames)))
-        if k % 2:
-            rec = rec._replace(pose_covariance=unknown)
-        seq = rng.randrange(256)
-        mav_enc = mav.MAVLink(None, 1, 1)
-        mav_enc.seq = seq
-        want = bytes(msg.pack(mav_enc))
-        mav_enc.seq = seq
-        assert codec.pack(rec, mav_enc) == want
-        assert codec.pack(msg, mav_enc) == want
-    with pytest.raises(ValueError, match="tuple of 21"):
-        Codec([cls], constant={cls: {"pose_covariance": [0.0] * 21}})
-    with pytest.raises(ValueError, match="no fields"):
-        Codec([cls], constant={cls: {"covariance": unknown}})
+    kept = ("msgname", "id", "crc_extra", "fieldnames", "fieldtypes", "unpacker", "orders",
+            "lengths", "array_lengths")
+    changed = type(cls.__name__, (), {"__module__": cls.__module__,
+                                      **{a: getattr(cls, a) for a in kept if a != name}})
+    with pytest.raises(PymavlinkMismatchError, match=f"has no {name} in ODOMETRY") as excinfo:
+        Codec([changed])
+    _assert_mismatch(excinfo)
+
+
+def test_a_changed_layout_or_checksum_is_one_line_naming_pymavlinks_version(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import mavwire.codec
+
+    cls = mav.MAVLink_odometry_message
+    reordered = type(cls.__name__, (cls,), {"orders": [*cls.orders[1:], cls.orders[0]]})
+    other_extra = type(cls.__name__, (cls,), {"crc_extra": 256})
+    for changed in (reordered, other_extra):
+        with pytest.raises(PymavlinkMismatchError) as excinfo:
+            Codec([changed])
+        _assert_mismatch(excinfo)
+    monkeypatch.setattr(mavwire.codec, "_MCRF4XX", lambda data, crc: 0)  # another checksum
+    with pytest.raises(PymavlinkMismatchError, match="frames ODOMETRY otherwise") as excinfo:
+        Codec([cls])
+    _assert_mismatch(excinfo)
+    monkeypatch.setattr(mavwire.codec, "_MCRF4XX", None)  # no fastcrc
+    with pytest.raises(PymavlinkMismatchError, match="mcrf4xx") as excinfo:
+        Codec([cls])
+    _assert_mismatch(excinfo)

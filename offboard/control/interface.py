@@ -53,8 +53,7 @@ class ControlOutput:
             if type(u) is not np.ndarray or u.dtype is not _FLOAT64 or u.shape != (4,):
                 u = np.array(u, dtype=float).reshape(4)
             values = u.tolist()
-        # a finite sum proves every entry finite; otherwise look at each (overflow)
-        if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
+        if not all(map(math.isfinite, values)):
             raise ValueError(f"control output must be finite, got {u}")
         self.u = u
 

@@ -54,8 +54,8 @@ def _margins(x: Sequence[float]) -> tuple[float, float, float, float]:
 
 
 def _all_finite(values: list[float]) -> bool:
-    """Every entry is finite (a finite sum proves it at once; otherwise look at each)."""
-    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+    """Every entry is finite."""
+    return all(map(math.isfinite, values))
 
 
 # the modules whose source decides the slung-load law (part of its cache key)
