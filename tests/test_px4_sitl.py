@@ -4,7 +4,8 @@ disarm; and the simulator's loss.
 Runs when a PX4 SITL build (``run.sh`` and ``bin/px4``, see its README) is at ``../shared/px4-sitl``
 from the repository root or at ``$SLS_PX4_SITL``; skipped otherwise. Each test starts
 ``sls sim --sitl --instance N``, then ``run.sh ext N`` with its working folder in a temporary
-directory, and talks to PX4 with pymavlink on PX4's offboard link. Every process runs in a
+directory (:class:`offboard.flight.px4sitl.Px4Sitl`, as ``sls fly --px4`` does), and talks to
+PX4 with pymavlink on PX4's offboard link. Every process runs in a
 process group of its own and is stopped (and checked gone) in a ``finally`` block.
 """
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,6 +25,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
 from mavwire.px4 import PAYLOAD_COMPID  # noqa: E402
+from offboard.flight.px4sitl import Px4Sitl, group_gone, stop_group  # noqa: E402
 from sim_bridge.sitl import LOAD_PORT  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,33 +40,12 @@ pytestmark = [
 ]
 
 
-def _start(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> subprocess.Popen:
-    """A process in a session (and process group) of its own, stdout and stderr to ``log``."""
-    with open(log, "wb") as out:
-        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT,
-                                env=env, start_new_session=True)
-
-
-def _stop_group(proc: subprocess.Popen, grace: float = 10.0) -> float:
-    """SIGTERM the process group, SIGKILL what is left after ``grace`` s; the seconds it took.
+def _stop_group(proc) -> float:
+    """Stop a process group (:func:`offboard.flight.px4sitl.stop_group`); the seconds it took.
     Asserts the group is gone."""
-    t0 = time.monotonic()
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(grace)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
-    took = time.monotonic() - t0
-    for _ in range(50):  # children of the group exit after its leader
-        try:
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            return took
-        time.sleep(0.1)
-    os.killpg(proc.pid, signal.SIGKILL)
-    raise AssertionError(f"process group {proc.pid} ({proc.args[0]}) outlived its stop")
+    took = stop_group(proc)
+    assert group_gone(proc), f"process group {proc.pid} ({proc.args[0]}) outlived its stop"
+    return took
 
 
 class Companion:
@@ -155,47 +134,11 @@ class Companion:
         self.load.close()
 
 
-def _sim(instance: int, tmp: Path, *options: str) -> subprocess.Popen:
-    return _start([sys.executable, "-m", "sim_bridge", "--sitl", "--instance", str(instance),
-                   *options], tmp / "sim.log")
-
-
-def _px4_tree(tmp: Path) -> Path:
-    """The PX4 SITL folder to run: ``PX4_DIR`` itself, or, where its ``bin/px4-*`` client
-    commands are not runnable (links turned into plain files by a copy), a folder of links to it
-    whose ``bin/px4-*`` link to ``px4`` again (PX4's start script runs them)."""
-    if os.access(PX4_DIR / "bin" / "px4-param", os.X_OK):
-        return PX4_DIR
-    tree = tmp / "px4-sitl"
-    (tree / "bin").mkdir(parents=True)
-    for name in ("run.sh", "etc"):
-        (tree / name).symlink_to(PX4_DIR / name)
-    for f in (PX4_DIR / "bin").iterdir():
-        command = f.name.startswith("px4-") and f.stat().st_size < 8  # a link's target, "px4"
-        (tree / "bin" / f.name).symlink_to("px4" if command else f)
-    return tree
-
-
-def _px4(instance: int, tmp: Path) -> subprocess.Popen:
-    env = dict(os.environ, PX4_WORKDIR=str(tmp / "px4"))
-    return _start(["bash", str(_px4_tree(tmp) / "run.sh"), "ext", str(instance)],
-                  tmp / "px4.log", env)
-
-
-def _wait_for_line(log: Path, text: str, timeout: float, proc: subprocess.Popen) -> None:
-    """Wait until ``text`` is in ``log``, while ``proc`` (writing it) runs."""
-    t0 = time.monotonic()
-    while text not in (out := log.read_text(errors="replace")):
-        tail = " | ".join(out.strip().splitlines()[-2:])
-        assert proc.poll() is None, f"{log.stem} exited ({proc.returncode}): {tail}"
-        assert time.monotonic() - t0 < timeout, f"no {text!r} in {log.name}: {tail}"
-        time.sleep(0.05)
-
-
-def _px4_said(tmp: Path, *keys: str) -> list[str]:
-    """PX4's console lines that contain one of ``keys``."""
-    lines = (tmp / "px4.log").read_text(errors="replace").splitlines()
-    return [ln.strip() for ln in lines if any(k in ln for k in keys)]
+def _pair(instance: int, tmp: Path, *options: str) -> Px4Sitl:
+    """``sls sim --sitl --instance N`` (with ``options``), then ``run.sh ext N`` with its working
+    folder in ``tmp``, each in a process group of its own; consoles ``tmp/sim.log``,
+    ``tmp/px4.log``."""
+    return Px4Sitl(PX4_DIR, instance, tmp, tmp / "px4", list(options))
 
 
 _SAID = ("Preflight", "commander", "health_and_arming", "simulator_mavlink", "ekf2", "Fail")
@@ -205,13 +148,11 @@ def test_px4_ready_arm_takeoff_land_disarm(tmp_path: Path) -> None:
     """From a cold start PX4 gets ready on the simulated sensors, arms, takes off to 5 m, holds,
     lands and disarms; the load link's load hangs a cable length below PX4's vehicle."""
     n = INSTANCE
-    sim = _sim(n, tmp_path)
-    px4 = None
+    pair = _pair(n, tmp_path)
     com = Companion(n)
     try:
-        _wait_for_line(tmp_path / "sim.log", "waiting for PX4", 20, sim)
-        t_start = time.monotonic()
-        px4 = _px4(n, tmp_path)
+        pair.start()
+        t_start = pair.px4_started
         com.wait("HEARTBEAT from PX4", lambda: "HEARTBEAT" in com.last, 30)
         com.wait("pre-arm checks passed and home set",
                  lambda: com.prearm_ok() and "HOME_POSITION" in com.last, READY_TIMEOUT_S)
@@ -255,48 +196,41 @@ def test_px4_ready_arm_takeoff_land_disarm(tmp_path: Path) -> None:
         print(f"landed and disarmed {com.px4_time() - t_land:.1f} s (PX4 time) after the land "
               f"command; landed state {com.landed_state()}")
         assert com.landed_state() == mav.MAV_LANDED_STATE_ON_GROUND
-        print("PX4 said:\n  " + "\n  ".join(_px4_said(tmp_path, *_SAID)))
-        _stop_group(px4)
-        assert sim.wait(10) == 0  # PX4 gone: the simulator ends by itself
+        print("PX4 said:\n  " + "\n  ".join(pair.said(*_SAID)))
+        _stop_group(pair.px4)
+        assert pair.sim.wait(10) == 0  # PX4 gone: the simulator ends by itself
     finally:
         com.close()
-        if px4 is not None:
-            _stop_group(px4)
-        _stop_group(sim)
+        assert pair.stop(), "a process group outlived its stop"
 
 
 def test_px4_refuses_ideal_sensors(tmp_path: Path) -> None:
     """Without noise (``--sensor-noise 0``) PX4 marks the sensors stale and never gets ready."""
     n = INSTANCE + 1
-    sim = _sim(n, tmp_path, "--sensor-noise", "0", "--speed-factor", "0")
-    px4 = None
+    pair = _pair(n, tmp_path, "--sensor-noise", "0", "--speed-factor", "0")
     com = Companion(n)
     try:
-        _wait_for_line(tmp_path / "sim.log", "waiting for PX4", 20, sim)
-        px4 = _px4(n, tmp_path)
+        pair.start()
         com.wait("30 s of PX4 time", lambda: com.px4_time() > 30.0, 60)
         assert not com.prearm_ok()
         result = com.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         print(f"\narming at {com.px4_time():.0f} s PX4 time: result {result}; PX4 said:\n  "
-              + "\n  ".join(_px4_said(tmp_path, *_SAID)))
+              + "\n  ".join(pair.said(*_SAID)))
         assert result != mav.MAV_RESULT_ACCEPTED
     finally:
         com.close()
-        if px4 is not None:
-            _stop_group(px4)
-        _stop_group(sim)
+        assert pair.stop(), "a process group outlived its stop"
 
 
 def test_px4_notices_the_simulator_lost_and_stops_cleanly(tmp_path: Path) -> None:
     """Kill ``sls sim`` under a running PX4: PX4's clock (lockstep) stops, its link goes silent,
     and PX4 then stops on SIGTERM like any other time, leaving no process behind."""
     n = INSTANCE + 2
-    sim = _sim(n, tmp_path)
-    px4 = None
+    pair = _pair(n, tmp_path)
     com = Companion(n)
     try:
-        _wait_for_line(tmp_path / "sim.log", "waiting for PX4", 20, sim)
-        px4 = _px4(n, tmp_path)
+        pair.start()
+        sim, px4 = pair.sim, pair.px4
         com.wait("HEARTBEAT from PX4", lambda: "HEARTBEAT" in com.last, 30)
         com.pump(2.0)
         os.killpg(sim.pid, signal.SIGKILL)
@@ -307,7 +241,7 @@ def test_px4_notices_the_simulator_lost_and_stops_cleanly(tmp_path: Path) -> Non
         com.pump(3.0)
         silent = "HEARTBEAT" not in com.last
         print(f"\nafter the simulator's loss PX4's link is silent: {silent}; PX4 said:\n  "
-              + "\n  ".join(_px4_said(tmp_path, *_SAID)[-4:]))
+              + "\n  ".join(pair.said(*_SAID)[-4:]))
         assert silent, "PX4 went on without its simulator"  # its clock stopped with it
         assert px4.poll() is None, "PX4 exited on the simulator's loss"
         took = _stop_group(px4)
@@ -316,6 +250,4 @@ def test_px4_notices_the_simulator_lost_and_stops_cleanly(tmp_path: Path) -> Non
         assert took < 10
     finally:
         com.close()
-        if px4 is not None:
-            _stop_group(px4)
-        _stop_group(sim)
+        assert pair.stop(), "a process group outlived its stop"

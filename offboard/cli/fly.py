@@ -7,10 +7,19 @@ settled, a smooth transfer from where the load is to the trajectory's start, the
 LAND, disarm. What is flown in OFFBOARD, with which controller and output stage:
 :mod:`offboard.flight.guidance`.
 
+With ``--px4 DIR`` it starts a real PX4 SITL from DIR instead, on a free instance, with ``sls sim
+--sitl`` as its physics (:mod:`offboard.flight.px4sitl`), flies through PX4 (its own estimate of
+the vehicle, the load from the simulator's load link: :mod:`offboard.flight.px4link`; ``dea`` and
+``geometric`` through the rate stage, :mod:`offboard.flight.rates`), stops both and keeps PX4's
+ULog. ``--output`` picks the output stage of ``dea`` and ``geometric`` (``motors``, the default
+without ``--px4``; ``rates``), ``--cable`` where the cable's direction comes from (``geometry``,
+the default without ``--px4``: the vehicle's and the load's positions; ``dynamics``: the load's
+own motion, :mod:`offboard.flight.cable`).
+
 Output in DIR: ``flight.jsonl`` (:mod:`offboard.flight.log`), ``flight.tlog`` (every MAVLink
 frame, :mod:`offboard.flight.tlog`), ``summary.json`` (:mod:`offboard.flight.summary`, with the
 flight's ``outcome``), PNG plots (:mod:`offboard.flight.plots`) and ``sim.log`` (the embedded
-simulator's messages).
+simulator's messages); with ``--px4`` also ``px4.log`` (PX4's console) and ``px4-*.ulg``.
 
 Every number of the command line is checked before anything starts (finite, in its range: a
 setpoint within :data:`MAX_SETPOINT_DISTANCE_M` of the local origin and of home); a bad one is one
@@ -25,16 +34,19 @@ import argparse
 import gc
 import json
 import math
+import shutil
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from airframe import load_airframe
+from airframe import Airframe, load_airframe
 from mavwire.keyfile import KeyFileError, read_key_file
 from mavwire.spin import lockstep_spin
 from offboard.cli.args import ArgumentParser, finite_float
+from offboard.flight.cable import LoadCable
 from offboard.flight.client import FlightError, MavlinkClient
 from offboard.flight.guidance import (
     CascadedGuidance,
@@ -46,6 +58,16 @@ from offboard.flight.guidance import (
 from offboard.flight.link import UdpLink, parse_url
 from offboard.flight.log import FlightLog, read_log
 from offboard.flight.outputs import ActuatorOutput, PositionTargetOutput
+from offboard.flight.px4link import PairedLink, px4_link, wait_ready
+from offboard.flight.px4sitl import Px4Sitl, Px4SitlError, check_build, free_instance
+from offboard.flight.rates import (
+    RATE_PARAMS,
+    RateGuidance,
+    RateLoop,
+    RateOutput,
+    read_params,
+    set_param,
+)
 from offboard.flight.simproc import SIM_START_S, sim_exit, start_sim, stop_sim
 from offboard.flight.summary import format_summary, outcome, summarize
 
@@ -54,6 +76,11 @@ MIN_SETPOINT_HEIGHT = 0.5  # m above ground (NED z = 0) for --trajectory setpoin
 MAX_SETPOINT_DISTANCE_M = 50.0  # m: farthest a setpoint may be from the local origin and home
 MAX_DURATION_S = 3600.0
 RATE_RANGE_HZ = (10.0, 1000.0)
+MAX_INSTANCE = 99  # PX4 SITL instances searched (its ports are clear of each other up to here)
+PX4_START_S = 60.0  # wall s for PX4 to answer and get ready (a cold start takes about 5)
+#: Set on a PX4 started by --px4 for the rate stage: PX4 1.17 and later low-pass the yaw torque
+#: at MC_YAW_TQ_CUTOFF (2 Hz), a lag the law's torque does not expect (docs/px4-sitl.md)
+PX4_RATE_STAGE_PARAMS = {"MC_YAW_TQ_CUTOFF": 0.0}
 PROGRESS_S = 0.1  # wall clock between updates of the progress line
 
 
@@ -89,6 +116,17 @@ def build_parser() -> ArgumentParser:
                    help="sign the link (MAVLink 2) with the key in FILE: 64 hex digits or 32 "
                    "bytes, readable by its owner only (chmod 600); the embedded simulator "
                    "signs with it too")
+    p.add_argument("--px4", metavar="DIR",
+                   help="fly through a real PX4 SITL started from DIR (a folder with run.sh, or "
+                   "a PX4 build folder with bin/px4 and etc/), with sls sim --sitl as its physics")
+    p.add_argument("--px4-instance", type=int, metavar="N",
+                   help=f"--px4: PX4 instance N (default: the first free one in 0..{MAX_INSTANCE})")
+    p.add_argument("--output", choices=("motors", "rates"),
+                   help="dea, geometric: motor commands (default without --px4) or body rates "
+                   "and thrust (SET_ATTITUDE_TARGET; the default and only choice with --px4)")
+    p.add_argument("--cable", choices=("geometry", "dynamics"),
+                   help="the cable's direction from the vehicle's and the load's positions "
+                   "(default without --px4) or from the load's own motion (default with --px4)")
     return p
 
 
@@ -126,6 +164,27 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, str, list[float] | 
             parse_url(ns.connect)
         except ValueError as exc:
             p.error(str(exc))
+    if ns.px4 is None:
+        if ns.px4_instance is not None:
+            p.error("--px4-instance needs --px4")
+    else:
+        for given, name in ((ns.connect, "--connect"), (ns.realtime, "--realtime"),
+                            (ns.signing_key, "--signing-key")):
+            if given:
+                p.error(f"--px4 and {name} exclude each other")
+        if ns.output == "motors":
+            p.error("--px4: a PX4 >= 1.14 has no motor-level MAVLink path; use --output rates")
+        if ns.px4_instance is not None and not 0 <= ns.px4_instance <= MAX_INSTANCE:
+            p.error(f"--px4-instance must be in [0, {MAX_INSTANCE}], got {ns.px4_instance}")
+        try:
+            ns.px4 = check_build(ns.px4)
+        except Px4SitlError as exc:
+            p.error(f"--px4: {exc}")
+    if ns.controller == "cascaded" and ns.output is not None:
+        p.error("--output applies to dea, dea-learned and geometric (cascaded sends position "
+                "setpoints)")
+    ns.output = ns.output or ("rates" if ns.px4 else "motors")
+    ns.cable = ns.cable or ("dynamics" if ns.px4 else "geometry")
     ns.key = None
     if ns.signing_key is not None:
         try:
@@ -213,7 +272,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         print("DEA gains, closed-loop poles of the error dynamics (3.15):\n"
               + spec_gains().describe())
-    if ns.connect:
+    px4 = work = None
+    if ns.px4 is not None:
+        started = _start_px4(ns, out)
+        if isinstance(started, int):
+            return started
+        px4, work, link = started
+        proc = None
+    elif ns.connect:
         link, proc = UdpLink.from_url(ns.connect), None
     else:
         link = UdpLink(("127.0.0.1", 0), None)
@@ -228,12 +294,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.write("header", math.nan, format="sls-flight-log/1", controller=ns.controller,
               trajectory=kind, target=target, duration=ns.duration, rate_hz=ns.rate,
               cable_length=L, airframe=airframe.name, connect=ns.connect,
-              signing=ns.key is not None, sim_pid=proc.pid if proc else None,
+              signing=ns.key is not None, output=ns.output, cable=ns.cable,
+              sim_pid=proc.pid if proc else px4.sim.pid if px4 else None,
+              px4=str(ns.px4) if px4 else None, px4_instance=px4.instance if px4 else None,
+              px4_pid=px4.px4.pid if px4 else None,
               argv=_recorded_argv(sys.argv[1:] if argv is None else argv))
-    client = MavlinkClient(link, log, L, ns.rate)
+    client = MavlinkClient(link, log, L, ns.rate, pure_ticks=px4 is None)
+    if ns.cable == "dynamics":
+        client.cable = LoadCable(airframe.body)
     plan_of = lambda p0, yaw: make_plan(kind, target, ns.duration, p0, yaw)  # noqa: E731
     if make is None:
         guidance = CascadedGuidance(plan_of, L, PositionTargetOutput(client))
+    elif ns.output == "rates":
+        guidance = RateGuidance(make, plan_of, airframe,
+                                RateOutput(client, tick=client.pure_ticks))
     else:
         guidance = MotorGuidance(make, plan_of, airframe, ActuatorOutput(client))
     progress = _Progress()
@@ -247,9 +321,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     def sim_running() -> None:
         if proc is not None and proc.poll() is not None:
             raise FlightError(sim_exit(proc, out / "sim.log"))
+        if px4 is not None:
+            try:
+                px4.check()
+            except Px4SitlError as exc:
+                raise FlightError(str(exc)) from None
 
     try:
-        client.connect(SIM_START_S, sim_running)
+        client.connect(PX4_START_S if px4 else SIM_START_S, sim_running)
+        if px4 is not None:
+            ready = wait_ready(client, PX4_START_S)
+            client.log.write("event", ready, text="PX4 ready for take-off")
+        if isinstance(guidance, RateGuidance):
+            _configure_rates(client, guidance, airframe, px4 is not None)
         start = start_point(kind, target)
         home = client.tel.home
         if target is not None and math.dist(target, home) > MAX_SETPOINT_DISTANCE_M:
@@ -268,6 +352,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sls fly: aborted: {exc}", file=sys.stderr)
         if proc is not None and proc.poll() is not None and not str(exc).startswith("the sim"):
             print(f"sls fly: {sim_exit(proc, out / 'sim.log')}", file=sys.stderr)
+        if px4 is not None:
+            try:
+                px4.check()
+            except Px4SitlError as gone:
+                if str(gone) != str(exc):
+                    print(f"sls fly: {gone}", file=sys.stderr)
         if client.tel.sysid and client.abort(str(exc)):
             print("sls fly: the autopilot landed and disarmed", file=sys.stderr)
     except (KeyboardInterrupt, Signalled) as exc:
@@ -286,12 +376,75 @@ def main(argv: Sequence[str] | None = None) -> int:
         if proc is not None:
             stop_sim(proc)
         link.close()
+        if px4 is not None:
+            _stop_px4(px4, work, out)
     if progress.shown and status == 0:
         sys.stderr.write("\n")
     try:
         return _report(out, log, guidance, status, reason, ns.no_plots)
     finally:
         log.close()
+
+
+def _start_px4(ns: argparse.Namespace, out: Path) -> tuple[Px4Sitl, Path, PairedLink] | int:
+    """Start PX4 SITL from ``--px4`` with ``sls sim --sitl`` on a free instance (or
+    ``--px4-instance``), PX4's working folder a new temporary one, and open the client's links.
+
+    Returns
+    -------
+    tuple of (Px4Sitl, Path, PairedLink) or int
+        PX4 and its simulator, the temporary folder, the links; or the exit status after a
+        failure (1, said in one line) or Ctrl-C (130), with nothing left running.
+    """
+    work = Path(tempfile.mkdtemp(prefix="sls-px4-"))
+    px4, link, status = None, None, 1
+    try:
+        n = ns.px4_instance
+        if n is None:
+            n = free_instance(0, MAX_INSTANCE)
+        px4 = Px4Sitl(ns.px4, n, out, work / "px4",
+                      ["--airframe", ns.airframe] if ns.airframe else [])
+        link = px4_link(px4.offboard_port, px4.load_port)
+        print(f"PX4 SITL instance {n} from {ns.px4}, sls sim --sitl as its physics; consoles "
+              f"{px4.px4_log}, {px4.sim_log}")
+        px4.start()
+        return px4, work, link
+    except (Px4SitlError, OSError) as exc:
+        print(f"sls fly: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("sls fly: stopped by SIGINT", file=sys.stderr)
+        status = 128 + signal.SIGINT
+    if link is not None:
+        link.close()
+    if px4 is not None:
+        px4.stop()
+    shutil.rmtree(work, ignore_errors=True)
+    return status
+
+
+def _stop_px4(px4: Px4Sitl, work: Path, out: Path) -> None:
+    """Stop PX4 and its simulator, keep PX4's ULog in ``out``, remove the temporary folder."""
+    if not px4.stop():
+        print("sls fly: a process of PX4 or its simulator outlived its stop", file=sys.stderr)
+    for ulog in px4.keep_ulogs(out):
+        print(f"PX4's ULog: {ulog}")
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def _configure_rates(client: MavlinkClient, guidance: RateGuidance, airframe: Airframe,
+                     px4: bool) -> None:
+    """Give the rate stage the model of the autopilot's rate loop, from its parameters
+    (logged as an ``event``); a PX4 started here first has its yaw-torque low-pass turned off
+    (:data:`PX4_RATE_STAGE_PARAMS`, docs/px4-sitl.md)."""
+    if px4:
+        for name, value in PX4_RATE_STAGE_PARAMS.items():
+            set_param(client, name, value)
+    params = read_params(client, RATE_PARAMS)
+    client.log.write("event", client.tel.t, text="rate loop parameters", params=params)
+    try:
+        guidance.configure(RateLoop.from_params(params, airframe))
+    except ValueError as exc:
+        raise FlightError(f"rate stage: {exc}") from None
 
 
 def _report(out: Path, log: FlightLog, guidance: MotorGuidance | CascadedGuidance,

@@ -9,7 +9,9 @@ high-rate streams of its link off.
 
 **The stream never pauses.** Every new sample is answered with one message of the current
 phase's stream: a control step's command while the guidance flies (pre-stream, OFFBOARD), a pure
-tick (a SET_POSITION_TARGET_LOCAL_NED that sets nothing) while the autopilot flies. Waiting for a
+tick (a SET_POSITION_TARGET_LOCAL_NED that sets nothing) while the autopilot flies — against a
+PX4, which calls that setpoint invalid and has a clock of its own, a hold-position setpoint
+instead (:attr:`MavlinkClient.pure_ticks`). Waiting for a
 COMMAND_ACK does not stop it: the wait answers each sample as it comes. Against a lockstep
 simulator each answer advances simulated time by one tick, so the loop runs as fast as both
 sides compute; against a real-time autopilot it runs at the telemetry rate. When the sample
@@ -51,6 +53,7 @@ from offboard.flight.log import FlightLog
 from offboard.flight.telemetry import Telemetry
 
 if TYPE_CHECKING:
+    from offboard.flight.cable import LoadCable
     from offboard.flight.guidance import Guidance
 
 HEARTBEAT_PERIOD_S = 1.0  # PX4's heartbeat period (autopilot clock)
@@ -79,6 +82,7 @@ LIFT_MARGIN_M = 0.2  # the load is lifted this far above the ground it started o
 SETPOINT_POS, SETPOINT_VEL, SETPOINT_ACC = slice(0, 3), slice(3, 6), slice(6, 9)
 SETPOINT_PVA, SETPOINT_YAW, SETPOINT_SIZE = slice(0, 9), 9, 10
 _IGNORE_ALL = 0x0DFF  # SET_POSITION_TARGET type_mask: no setpoint at all (a pure tick)
+_HOLD = 0x09F8  # SET_POSITION_TARGET type_mask: position and yaw only
 
 #: ``progress(t, mode_name, step_record)``, called after each control step.
 Progress = Callable[[float, str, dict], None]
@@ -101,17 +105,26 @@ class MavlinkClient:
         L, m (for the state estimate).
     rate_hz : float
         Control rate, Hz: the rate asked of the ODOMETRY streams.
+    pure_ticks : bool
+        The keep-alive is a pure tick (a lockstep emulator's clock); False: a setpoint holding
+        the vehicle where it is (a PX4, which runs on its own clock and refuses a setpoint that
+        sets nothing).
 
     Attributes
     ----------
     stale_s : float
         Age (autopilot clock, s) past which the vehicle's or the load's state is stale:
         :data:`STATE_STALE_S`, or :data:`STALE_PERIODS` control periods when that is longer.
+    cable : LoadCable or None
+        When set, the cable's direction and rate come from the load's own motion
+        (:mod:`offboard.flight.cable`) instead of the vehicle's and the load's positions.
     """
 
     def __init__(self, link: UdpLink, log: FlightLog, cable_length: float,
-                 rate_hz: float = 250.0) -> None:
+                 rate_hz: float = 250.0, pure_ticks: bool = True) -> None:
         self.link = link
+        self.pure_ticks = pure_ticks
+        self.cable: LoadCable | None = None
         self.log = log
         self.L = float(cable_length)
         self.rate_hz = float(rate_hz)
@@ -181,8 +194,16 @@ class MavlinkClient:
 
     def keepalive(self) -> None:
         """A SET_POSITION_TARGET_LOCAL_NED with everything ignored: no setpoint, but it keeps a
-        lockstep simulator's clock moving while the autopilot flies (take-off, land)."""
-        self.position_target(np.zeros(SETPOINT_SIZE), _IGNORE_ALL)
+        lockstep simulator's clock moving while the autopilot flies (take-off, land). Without
+        :attr:`pure_ticks`: the vehicle's latest position and heading (nothing before the first
+        vehicle sample), which a PX4 takes as a valid setpoint and flies only in OFFBOARD."""
+        if self.pure_ticks:
+            self.position_target(np.zeros(SETPOINT_SIZE), _IGNORE_ALL)
+        elif self.tel.vehicle_samples:
+            hold = np.zeros(SETPOINT_SIZE)
+            hold[SETPOINT_POS] = self.tel.p_vehicle
+            hold[SETPOINT_YAW] = self.tel.euler[2]
+            self.position_target(hold, _HOLD)
         self._resend = self.keepalive
         self._answered = self._latest()
 
@@ -431,8 +452,12 @@ class MavlinkClient:
             command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, target=PAYLOAD_COMPID)
 
     def estimate(self) -> Estimate:
-        """The thesis state from the latest samples."""
+        """The thesis state from the latest samples (the cable from :attr:`cable` when set)."""
         t = self.tel
+        if self.cable is not None:
+            self.cable.update(t.t, t.v_load)
+            return self.cable.estimate(t.euler, t.rates, t.p_vehicle, t.v_vehicle, t.p_load,
+                                       t.v_load)
         return estimate_from_euler(t.euler, t.rates, t.p_vehicle, t.v_vehicle, t.p_load,
                                    t.v_load, self.L)
 

@@ -306,18 +306,21 @@ class CascadedGuidance:
                 "degraded": bool(est.singular), "status": ""}
 
 
-def controller_factory(name: str, airframe: Airframe,
-                       rate_hz: float) -> Callable[[tr.Trajectory], Controller]:
-    """A constructor of the ``dea`` or ``geometric`` controller, built now.
+def controller_factory(name: str, airframe: Airframe, rate_hz: float,
+                       policy: str | None = None) -> Callable[[tr.Trajectory], Controller]:
+    """A constructor of the ``dea``, ``dea-learned`` or ``geometric`` controller, built now.
 
     Parameters
     ----------
     name : str
-        ``dea`` or ``geometric``.
+        ``dea``, ``dea-learned`` (:class:`offboard.learning.LearnedController`) or
+        ``geometric``.
     airframe : Airframe
         The vehicle.
     rate_hz : float
         Control rate, Hz.
+    policy : str, optional
+        ``dea-learned``: the policy file (default the shipped policy).
 
     Returns
     -------
@@ -330,6 +333,7 @@ def controller_factory(name: str, airframe: Airframe,
         When the controller's module cannot be loaded.
     """
     module, cls_name = {"dea": ("offboard.control.tracking", "DEAController"),
+                        "dea-learned": ("offboard.learning.controller", "LearnedController"),
                         "geometric": ("offboard.control.geometric", "GeometricController")}[name]
     try:
         cls = getattr(importlib.import_module(module), cls_name)
@@ -337,7 +341,8 @@ def controller_factory(name: str, airframe: Airframe,
         raise ValueError(f"controller {name!r} is not available ({exc})") from None
     # Built now, before the flight: the first construction may derive and compile the law
     # (tens of seconds on a new machine), which must not stall the lockstep loop mid-flight.
-    ctrl = cls(airframe.body, tr.hold((0.0, 0.0, 0.0)), rate_hz=rate_hz)
+    extra = {"policy": policy} if name == "dea-learned" else {}
+    ctrl = cls(airframe.body, tr.hold((0.0, 0.0, 0.0)), rate_hz=rate_hz, **extra)
 
     def make(traj: tr.Trajectory) -> Controller:
         ctrl.trajectory = traj
