@@ -156,9 +156,9 @@ async def mission(url: str, side: float, duration: float) -> float:
     n0, e0, d0 = pv.position.north_m, pv.position.east_m, pv.position.down_m
     print(f"took off: vehicle at N {n0:.2f} E {e0:.2f} D {d0:.2f} m")
 
-    # PX4 (and the emulator) enter OFFBOARD only after setpoints have streamed for about 1 s at
-    # more than 2 Hz, and refuse it before; MAVSDK repeats the latest setpoint at 20 Hz, so set
-    # one and wait longer than that before offboard.start().
+    # PX4 (and the emulator) enter OFFBOARD only with a fresh setpoint (newer than
+    # COM_OF_LOSS_T); MAVSDK repeats the latest setpoint at 20 Hz, so set one and let it stream
+    # a moment before offboard.start().
     await drone.offboard.set_position_ned(PositionNedYaw(n0, e0, d0, 0.0))
     await asyncio.sleep(1.5)
     await drone.offboard.start()

@@ -54,7 +54,7 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
         idle = ActuatorControl([ActuatorControlGroup([0.2, 0.2, 0.2, 0.2] + [0.0] * 4),
                                 ActuatorControlGroup([math.nan] * 8)])
         await drone.offboard.set_actuator_control(idle)
-        # PX4's rule: > 2 Hz for about 1 s of the vehicle's clock before OFFBOARD; a busy
+        # PX4's rule: a setpoint newer than COM_OF_LOSS_T when OFFBOARD is asked for; a busy
         # machine's emulator may lag the wall clock, so ask again until it accepts
         await asyncio.sleep(1.3)
         for attempt in range(40):

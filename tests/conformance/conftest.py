@@ -24,10 +24,11 @@ _CHOSEN = tuple(t for t in os.environ.get("SLS_CONFORMANCE_TARGETS", ",".join(TA
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Every conformance flow is bounded in time by its own waits; pytest's limit is the last
-    resort."""
+    resort. Each flow starts a vehicle process (the emulator or PX4), so all are ``slow``."""
     for item in items:
         if "conformance" in item.nodeid:
             item.add_marker(pytest.mark.timeout(240))
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(params=TARGETS)
