@@ -31,7 +31,23 @@ class AirframeError(ValueError):
 
 @dataclass(frozen=True)
 class Body:
-    """Rigid-body parameters of the slung-load system (thesis Table 3.1), SI units."""
+    """Rigid-body parameters of the slung-load system (thesis Table 3.1), SI units.
+
+    Attributes
+    ----------
+    m_q : float
+        Vehicle mass, kg.
+    m_p : float
+        Load mass, kg (a point mass).
+    L : float
+        Cable length, m.
+    J : tuple of float, shape (3,)
+        Vehicle inertia about the FRD body axes, kg m^2.
+    g : float
+        Gravity, m/s^2.
+    drag_q, drag_p : float
+        Linear drag coefficients of the vehicle and of the load, N s/m (simulator only).
+    """
 
     m_q: float = 1.6
     m_p: float = 0.16
@@ -44,7 +60,25 @@ class Body:
 
 @dataclass(frozen=True)
 class Rotors:
-    """Rotor geometry and constants for the mixer (thesis eq. 2.4)."""
+    """Rotor geometry and constants for the mixer (thesis eq. 2.4).
+
+    Attributes
+    ----------
+    configuration : str
+        ``"x"`` (PX4 quad X) or ``"+"``.
+    arm_length : float
+        Centre to rotor hub, m.
+    arm_angle_deg : float
+        Angle between each arm and the body x axis, degrees (quad X only).
+    k_u : float
+        Thrust of one rotor at normalized command 1, N (thrust = K_u W^2).
+    k_tau : float
+        Counter torque of one rotor at normalized command 1, N m.
+    pwm_min, pwm_max : float
+        PWM where thrust starts and full command, us.
+    time_constant : float
+        First-order motor lag, s (simulator only; 0: none).
+    """
 
     configuration: str = "x"
     arm_length: float = 0.25
@@ -58,7 +92,23 @@ class Rotors:
 
 @dataclass(frozen=True)
 class Airframe:
-    """A whole vehicle: name, rigid-body parameters and rotors."""
+    """A whole vehicle: name, rigid-body parameters and rotors.
+
+    Attributes
+    ----------
+    name : str
+        The airframe's name.
+    body : Body
+        Rigid-body parameters.
+    rotors : Rotors
+        Rotor geometry and constants.
+    source : str
+        Where it was read from: the file, ``<packaged default.toml>`` or ``<defaults>``.
+    px4_params : tuple of (str, float)
+        PX4 parameter defaults of this airframe (its ``[px4]`` table).
+    defaulted : tuple of str
+        The optional keys (``"section.key"``) the file left out, which took their defaults.
+    """
 
     name: str = "thesis-table-3.1"
     body: Body = field(default_factory=Body)

@@ -73,17 +73,7 @@ def read_key_file(path: str | os.PathLike[str]) -> bytes:
     """
     p = Path(path)
     try:
-        st = p.stat()
-    except OSError as exc:
-        raise KeyFileError(f"{p}: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise KeyFileError(f"{p}: not a regular file")
-    if st.st_mode & 0o077:
-        raise KeyFileError(f"{p}: permissions {stat.S_IMODE(st.st_mode):04o} are too open "
-                           "(group or others have access); chmod 600 it")
-    if st.st_size > _MAX_FILE_BYTES:
-        raise KeyFileError(f"{p}: {st.st_size} bytes is not a key file")
-    try:
+        _check_file(p, p.stat())  # before reading: a FIFO or a huge file is never read
         data = p.read_bytes()
     except OSError as exc:
         raise KeyFileError(f"{p}: {exc.strerror or exc}") from None
@@ -94,6 +84,17 @@ def read_key_file(path: str | os.PathLike[str]) -> bytes:
     except (UnicodeDecodeError, KeyFileError):
         raise KeyFileError(f"{p}: holds neither {_HEX_DIGITS} hexadecimal digits nor "
                            f"{KEY_BYTES} bytes") from None
+
+
+def _check_file(p: Path, st: os.stat_result) -> None:
+    """Raise :class:`KeyFileError` unless ``p`` is a regular, private file of a key's size."""
+    if not stat.S_ISREG(st.st_mode):
+        raise KeyFileError(f"{p}: not a regular file")
+    if st.st_mode & 0o077:
+        raise KeyFileError(f"{p}: permissions {stat.S_IMODE(st.st_mode):04o} are too open "
+                           "(group or others have access); chmod 600 it")
+    if st.st_size > _MAX_FILE_BYTES:
+        raise KeyFileError(f"{p}: {st.st_size} bytes is not a key file")
 
 
 def _usable(key: bytes) -> bytes:

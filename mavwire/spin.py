@@ -62,3 +62,30 @@ def spin(poll: Callable[[int], list[Any]], spin_s: float) -> list[Any]:
                 return []
             os.sched_yield()  # returns at once unless a peer waits for this core
             n = 0
+
+
+def wait_events(poll: Callable[[float], list[Any]], spin_s: float,
+                timeout: float) -> list[Any]:
+    """Wait for events: poll without sleeping for up to ``spin_s`` (:func:`spin`), then sleep in
+    ``poll`` for the rest of ``timeout``.
+
+    Parameters
+    ----------
+    poll : callable
+        A :class:`select.poll` object's ``poll`` method (its argument in ms).
+    spin_s : float
+        Wall time to poll without sleeping first, s (0: sleep at once).
+    timeout : float
+        Wall time to wait in all, s.
+
+    Returns
+    -------
+    list
+        The ``(fd, event)`` pairs ``poll`` answered; ``[]`` when none came in time.
+    """
+    if spin_s > 0.0 and timeout > 0.0:
+        events = spin(poll, min(spin_s, timeout))
+        if events:
+            return events
+        timeout -= spin_s
+    return poll(max(0.0, timeout) * 1e3)

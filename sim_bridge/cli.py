@@ -20,9 +20,10 @@ import math
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from airframe import load_airframe
+from mavwire.argtypes import finite_float, finite_floats
 from mavwire.keyfile import KeyFileError, key_from_hex, read_key_file
 from sim_bridge.autopilot import Autopilot, StartOptions
 from sim_bridge.flight_ulog import FlightUlog
@@ -48,36 +49,6 @@ class _ArgError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, no usage dump
         raise _ArgError(message)
-
-
-def _number(text: str) -> float:
-    """An option's finite number: NaN and infinities are refused at parsing, the option named."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
-
-
-def _numbers(names: str) -> Callable[[str], tuple[float, ...]]:
-    """An option's comma-separated finite numbers, as many as ``names`` (e.g. ``"N,E"``) has."""
-    count = len(names.split(","))
-
-    def parse(text: str) -> tuple[float, ...]:
-        try:
-            parts = tuple(float(v) for v in text.split(","))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {names} numbers, got {text!r}") from None
-        if len(parts) != count:
-            raise argparse.ArgumentTypeError(
-                f"expected {count} comma-separated numbers, got {text!r}")
-        if not all(math.isfinite(v) for v in parts):
-            raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
-        return parts
-
-    return parse
 
 
 def _impair(text: str) -> tuple[ImpairSpec, int | None]:
@@ -134,30 +105,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=("landed", "airborne"), default="landed",
                    help="landed (load on the ground beneath) or airborne (armed hover, taut "
                    "cable, Hold mode)")
-    p.add_argument("--altitude", type=_number, default=1.5,
+    p.add_argument("--altitude", type=finite_float, default=1.5,
                    help="airborne start: load height above ground, m (default 1.5)")
-    p.add_argument("--position", type=_numbers("N,E"), default=(0.0, 0.0), metavar="N,E",
+    p.add_argument("--position", type=finite_floats("N,E"), default=(0.0, 0.0), metavar="N,E",
                    help="where the vehicle (and home) starts, m north and east of the local "
                    "origin (default 0,0)")
-    p.add_argument("--heading", type=_number, default=0.0, metavar="DEG",
+    p.add_argument("--heading", type=finite_float, default=0.0, metavar="DEG",
                    help="start heading, degrees from north, positive east (default 0)")
-    p.add_argument("--wind", type=_numbers("FX,FY,FZ"), default=(0.0, 0.0, 0.0),
+    p.add_argument("--wind", type=finite_floats("FX,FY,FZ"), default=(0.0, 0.0, 0.0),
                    metavar="FX,FY,FZ",
                    help="steady wind force on the vehicle, N, NED (default 0,0,0)")
-    p.add_argument("--gust", type=_number, default=0.0, metavar="SIGMA",
+    p.add_argument("--gust", type=finite_float, default=0.0, metavar="SIGMA",
                    help="gust force standard deviation, N (Gauss-Markov, 2 s; default 0)")
     p.add_argument("--seed", type=int, default=0,
                    help="random seed (gusts; --sitl: sensor noise and bias; default 0)")
-    p.add_argument("--rate", type=_number, default=250.0,
+    p.add_argument("--rate", type=finite_float, default=250.0,
                    help="control rate = tick rate, Hz (default 250; lockstep period 1/rate)")
-    p.add_argument("--physics-rate", type=_number, default=1000.0,
+    p.add_argument("--physics-rate", type=finite_float, default=1000.0,
                    help="physics integration rate, Hz (default 1000)")
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time advances one tick per offboard command (docs/sim.md)")
-    p.add_argument("--grace", type=_number, default=GRACE_S,
+    p.add_argument("--grace", type=finite_float, default=GRACE_S,
                    help="lockstep: wall-clock seconds without any datagram from the offboard "
                    f"peer after which time free-runs (default {GRACE_S:g})")
-    p.add_argument("--duration", type=_number, default=0.0,
+    p.add_argument("--duration", type=finite_float, default=0.0,
                    help="stop after this much simulated time, s (default: run until stopped)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex digits or 32 bytes, mode 0600): "
@@ -173,12 +144,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="impair only what the vehicle sends (replaces --impair that way)")
     p.add_argument("--sitl", action="store_true",
                    help="serve the PX4 simulator API (TCP 4560+N) for a real PX4 SITL instead")
-    p.add_argument("--sensor-noise", type=_number, default=1.0, metavar="SCALE",
+    p.add_argument("--sensor-noise", type=finite_float, default=1.0, metavar="SCALE",
                    help="--sitl: sensor noise and bias times SCALE (default 1: near PX4's own "
                    "simulators; 0: ideal sensors, which PX4 refuses)")
     p.add_argument("--load-port", type=int,
                    help="--sitl: UDP port the load's state is sent to (14700+N)")
-    p.add_argument("--speed-factor", type=_number, default=1.0, metavar="F",
+    p.add_argument("--speed-factor", type=finite_float, default=1.0, metavar="F",
                    help="--sitl: lockstep at most F times real time (default 1; 0: as fast as "
                    "PX4 goes)")
     p.add_argument("--log-dir", metavar="DIR",

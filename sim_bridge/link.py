@@ -49,7 +49,20 @@ CODEC = Codec([mavlink.MAVLink_set_actuator_control_target_message,
 
 @dataclass
 class LinkCounters:
-    """What a link received and could not use; all monotonically increasing."""
+    """What a link received and could not use; all monotonically increasing.
+
+    Attributes
+    ----------
+    datagrams : int
+        Datagrams received.
+    messages : int
+        Valid messages in them.
+    bad_crc, bad_data, unknown_id, bad_signature : int
+        Frames dropped: checksum wrong, malformed or torn, message id unknown, signature
+        refused (unsigned, wrong key, replayed, stamped before the start).
+    foreign : int
+        Valid datagrams from another address than the peer's.
+    """
 
     datagrams: int = 0
     messages: int = 0
@@ -60,13 +73,27 @@ class LinkCounters:
     foreign: int = 0  # valid datagrams from another address than the peer's
 
     def dropped(self) -> int:
-        """Everything rejected at the framing level."""
+        """Everything rejected at the framing level.
+
+        Returns
+        -------
+        int
+            Frames dropped, all reasons together.
+        """
         return self.bad_crc + self.bad_data + self.unknown_id + self.bad_signature
 
 
 @dataclass(frozen=True)
 class PortPlan:
-    """The UDP ports of one emulated instance (see the module docstring)."""
+    """The UDP ports of one emulated instance (see the module docstring).
+
+    Parameters
+    ----------
+    offboard_bind, offboard_remote : int
+        The offboard link's port bound and the one it sends to until a peer speaks.
+    gcs_bind, gcs_remote : int
+        The same for the ground-station link.
+    """
 
     offboard_bind: int
     offboard_remote: int
@@ -75,7 +102,18 @@ class PortPlan:
 
     @classmethod
     def for_instance(cls, instance: int) -> PortPlan:
-        """PX4 SITL's port offsets for instance ``instance`` (the GCS remote port is shared)."""
+        """PX4 SITL's ports for an instance (the GCS remote port is shared).
+
+        Parameters
+        ----------
+        instance : int
+            The instance number N (0 for the first).
+
+        Returns
+        -------
+        PortPlan
+            14580+N / 14540+N offboard, 18570+N / 14550 GCS.
+        """
         return cls(
             OFFBOARD_BIND_PORT + instance,
             OFFBOARD_REMOTE_PORT + instance,
@@ -163,11 +201,28 @@ class Endpoint:
         self.sock.setblocking(False)
 
     def fileno(self) -> int:
-        """The socket's descriptor, for ``select``."""
+        """The socket's descriptor, for ``select``.
+
+        Returns
+        -------
+        int
+            The file descriptor.
+        """
         return self.sock.fileno()
 
     def encoder(self, compid: int) -> mavlink.MAVLink:
-        """The encoder that stamps messages as coming from component ``compid``."""
+        """The encoder that stamps messages as coming from one component.
+
+        Parameters
+        ----------
+        compid : int
+            The MAVLink component id.
+
+        Returns
+        -------
+        MAVLink
+            Its pymavlink encoder (own sequence number; the link's signing).
+        """
         enc = self._encoders.get(compid)
         if enc is None:
             enc = _new_parser(self.sysid, compid)
@@ -177,15 +232,27 @@ class Endpoint:
         return enc
 
     def receive(self) -> list[mavlink.MAVLink_message]:
-        """All complete, valid messages waiting on the socket (never blocks)."""
+        """All complete, valid messages waiting on the socket (never blocks).
+
+        Returns
+        -------
+        list of MAVLink_message
+            In the order they came; empty when nothing waits.
+        """
         out: list[mavlink.MAVLink_message] = []
         while (msgs := self.receive_datagram()) is not None:
             out.extend(msgs)
         return out
 
     def receive_datagram(self) -> list[mavlink.MAVLink_message] | None:
-        """The valid messages of the next waiting datagram (possibly none), or None when the
-        socket is empty (never blocks). Lets the caller act on a datagram before reading on."""
+        """The valid messages of the next waiting datagram (never blocks). Lets the caller act
+        on a datagram before reading on.
+
+        Returns
+        -------
+        list of MAVLink_message or None
+            Its valid messages (possibly none); None when the socket is empty.
+        """
         recvfrom = self.sock.recvfrom
         while True:
             try:
@@ -249,26 +316,57 @@ class Endpoint:
         return self._key is not None
 
     def send_frame(self, frame: bytes) -> None:
-        """Send a frame the caller packed, numbered by :meth:`next_seq` (unsigned links)."""
+        """Send a frame the caller packed (unsigned links).
+
+        Parameters
+        ----------
+        frame : bytes
+            The whole MAVLink 2 frame, its sequence number from :meth:`next_seq`.
+        """
         self._sendto(frame)
 
     def next_seq(self, compid: int) -> int:
-        """The sequence number of the next frame from component ``compid`` (taken)."""
+        """Take the sequence number of the next frame from a component.
+
+        Parameters
+        ----------
+        compid : int
+            The component whose frame the number is for (its counter moves on).
+
+        Returns
+        -------
+        int
+            The number, 0..255.
+        """
         enc = self._encoders.get(compid) or self.encoder(compid)
         seq = enc.seq
         enc.seq = (seq + 1) % 256
         return seq
 
     def send(self, msg: mavlink.MAVLink_message, compid: int = 1) -> None:
-        """Encode ``msg`` as component ``compid`` and send it to the current peer."""
+        """Encode a message and send it to the current peer.
+
+        Parameters
+        ----------
+        msg : MAVLink_message or record
+            A pymavlink message or a :mod:`mavwire.codec` record.
+        compid : int
+            The component it comes from.
+        """
         enc = self._encoders.get(compid) or self.encoder(compid)
         buf = CODEC.pack(msg, enc)
         enc.seq = (enc.seq + 1) % 256
         self._sendto(buf)
 
     def send_batch(self, items: list[tuple[mavlink.MAVLink_message, int]]) -> None:
-        """Encode ``(message, compid)`` pairs and send them in as few datagrams as fit in
-        :data:`BATCH_BYTES` each, in order (as PX4 fills its UDP packets)."""
+        """Encode messages and send them in as few datagrams as fit in :data:`BATCH_BYTES`
+        each, in order (as PX4 fills its UDP packets).
+
+        Parameters
+        ----------
+        items : list of (MAVLink_message, int)
+            Each message and the component it comes from.
+        """
         frames: list[bytes] = []
         size = 0
         for msg, compid in items:

@@ -12,14 +12,8 @@ import pytest
 from airframe import load_airframe
 from offboard.flight.cable import LoadCable
 from offboard.flight.client import FlightError
-from offboard.flight.rates import (
-    I_FACTOR_RATE,
-    RateLoop,
-    RateOutput,
-    RateStage,
-    ThrustModel,
-    px4_allocation,
-)
+from offboard.flight.px4model import I_FACTOR_RATE, RateLoop, ThrustModel, px4_allocation
+from offboard.flight.rates import RateOutput, RateStage
 
 # PX4 SITL airframe 10016 none_iris: CA_ROTORn_PX, PY, KM (CT 6.5), and its defaults
 IRIS = [(0.1515, 0.245, 0.05), (-0.1515, -0.1875, 0.05), (0.1515, -0.245, -0.05),

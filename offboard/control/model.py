@@ -268,26 +268,8 @@ def parameter_vector(params: Body | Airframe | None = None) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ParametricSLS:
-    """The SLS as a control-affine system whose parameters stay symbols.
-
-    Attributes
-    ----------
-    f : sympy.Matrix, shape (16, 1)
-        Drift.
-    g : sympy.Matrix, shape (16, 4)
-        Input fields of u = [ubar, tau].
-    w : sympy.Matrix, shape (16, 3)
-        Disturbance field of the force d_q on the vehicle.
-    h : sympy.Matrix, shape (4, 1)
-        Output y = [p, psi].
-    x : list of sympy.Symbol
-        The state (:data:`STATE_NAMES`).
-    u : list of sympy.Symbol
-        The input (:data:`INPUT_NAMES`).
-    p : list of sympy.Symbol
-        The parameters (:data:`PARAM_NAMES`).
-    """
+class _Fields:
+    """The control-affine fields every form of the SLS model has (see :class:`SLSModel`)."""
 
     f: sp.Matrix
     g: sp.Matrix
@@ -295,6 +277,20 @@ class ParametricSLS:
     h: sp.Matrix
     x: list[sp.Symbol]
     u: list[sp.Symbol]
+
+
+@dataclass(frozen=True)
+class ParametricSLS(_Fields):
+    """The SLS as a control-affine system whose parameters stay symbols.
+
+    Attributes
+    ----------
+    f, g, w, h, x, u
+        As for :class:`SLSModel`; f, g and w are expressions of the state and of ``p``.
+    p : list of sympy.Symbol
+        The parameters (:data:`PARAM_NAMES`).
+    """
+
     p: list[sp.Symbol]
 
 
@@ -328,7 +324,7 @@ def _body_of(params: Body | Airframe | None) -> Body:
 
 
 @dataclass(frozen=True)
-class SLSModel:
+class SLSModel(_Fields):
     """The SLS as a control-affine system with numeric parameters.
 
     :meth:`xdot` evaluates the model numerically.
@@ -351,12 +347,6 @@ class SLSModel:
         The parameter values.
     """
 
-    f: sp.Matrix
-    g: sp.Matrix
-    w: sp.Matrix
-    h: sp.Matrix
-    x: list[sp.Symbol]
-    u: list[sp.Symbol]
     params: Body
 
     @cached_property
@@ -439,18 +429,11 @@ def slung_load(params: Body | Airframe | None = None) -> SLSModel:
     True
     """
     body = _body_of(params)
-    sym = _symbolic_cached()
-    s = _symbols()
-    values = {s["m_q"]: body.m_q, s["m_p"]: body.m_p, s["L"]: body.L, s["g"]: body.g,
-              s["J1"]: body.J[0], s["J2"]: body.J[1], s["J3"]: body.J[2]}
-    values = {k: sp.Float(v) if not float(v).is_integer() else sp.Integer(int(v))
-              for k, v in values.items()}
-    x = [s[n] for n in STATE_NAMES]
-    return SLSModel(
-        f=sym.f.xreplace(values), g=sym.g.xreplace(values), w=sym.w.xreplace(values),
-        h=sp.Matrix([s["p1"], s["p2"], s["p3"], s["psi"]]), x=x,
-        u=[s[n] for n in INPUT_NAMES], params=body,
-    )
+    model = slung_load_parametric()
+    values = {k: sp.Float(v) if not v.is_integer() else sp.Integer(int(v))
+              for k, v in zip(model.p, parameter_vector(body).tolist(), strict=True)}
+    return SLSModel(f=model.f.xreplace(values), g=model.g.xreplace(values),
+                    w=model.w.xreplace(values), h=model.h, x=model.x, u=model.u, params=body)
 
 
 __all__ = [

@@ -479,9 +479,23 @@ class DEAController:
                f2 + sum(map(mul, k2, (i2, *e[6:12]))),
                f3 + sum(map(mul, k3, (i3, *e[12:18]))),
                f_yaw + sum(map(mul, k_yaw, e[18:20]))]
+        v_r, note = self._corrected(xs, e, v_r)
         flat = self._evaluate(self.xi, v_r)
-        return self._commit(x, xs, flat[self._u], self._heun_xi(flat[self._xi_dot], v_r),
-                            [i1, i2, i3], flat[self._det], flat)
+        out = self._commit(x, xs, flat[self._u], self._heun_xi(flat[self._xi_dot], v_r),
+                           [i1, i2, i3], flat[self._det], flat)
+        if note and not out.degraded:
+            return ControlOutput(out.u, status=note)
+        return out
+
+    def _corrected(self, xs: list[float], e: list[float],
+                   v_r: list[float]) -> tuple[list[float], str]:
+        """Return the reference input the law is evaluated at, and a note for ``status``.
+
+        The nominal law takes v_r as it is (a learned correction replaces this:
+        :class:`offboard.learning.controller.LearnedController`). ``xs``: the state (16,);
+        ``e``: the output errors and their derivatives (20,), output by output; ``v_r`` (4,).
+        """
+        return v_r, ""
 
     def _compiled(self, x: np.ndarray | list[float], xs: list[float], ref: Sequence[float],
                   dt: float) -> ControlOutput:

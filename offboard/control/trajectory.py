@@ -81,6 +81,10 @@ def _scalar(name: str, value: float, *, positive: bool = False, nonneg: bool = F
     return v
 
 
+def _duration(value: float) -> float:
+    return value if value == math.inf else _scalar("duration", value, positive=True)
+
+
 def _time(t: float) -> float:
     t = float(t)
     if not math.isfinite(t):
@@ -232,8 +236,46 @@ def _leibniz_block(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- trajectories
+class _Evaluated:
+    """What every trajectory here shares: ``traj(t)`` and ``traj.sample(ts)``, the times checked.
+
+    A subclass gives ``_at(t)`` (4, 7) and ``_block(ts)`` (N, 4, 7) for times already checked
+    finite.
+    """
+
+    def __call__(self, t: float) -> np.ndarray:
+        """Evaluate at a time.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (4, 7)
+            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
+        """
+        return self._at(_time(t))
+
+    def sample(self, ts: np.ndarray) -> np.ndarray:
+        """Evaluate at many times in one vectorized pass.
+
+        Parameters
+        ----------
+        ts : ndarray, shape (N,)
+            Times, s (finite).
+
+        Returns
+        -------
+        ndarray, shape (N, 4, 7)
+            Entry n is ``self(ts[n])``.
+        """
+        return self._block(_times(ts))
+
+
 @dataclass(frozen=True)
-class Hold:
+class Hold(_Evaluated):
     """A constant output; all derivatives 0 (see :func:`hold`).
 
     Attributes
@@ -250,49 +292,19 @@ class Hold:
     yaw: float = 0.0
     duration: float = math.inf
 
-    def __call__(self, t: float) -> np.ndarray:
-        """Evaluate at a time.
-
-        Parameters
-        ----------
-        t : float
-            Time, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (4, 7)
-            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
-        """
-        _time(t)
+    def _at(self, t: float) -> np.ndarray:
+        """The value (4, 7) at a time ``t`` already checked finite."""
         out = np.zeros((N_OUT, ORDER + 1))
         out[:3, 0] = self.position
         out[3, 0] = self.yaw
         return out
 
-    def sample(self, ts: np.ndarray) -> np.ndarray:
-        """Evaluate at many times in one vectorized pass.
-
-        Parameters
-        ----------
-        ts : ndarray, shape (N,)
-            Times, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (N, 4, 7)
-            Entry n is ``self(ts[n])``.
-        """
-        out = np.zeros((_times(ts).size, N_OUT, ORDER + 1))
+    def _block(self, ts: np.ndarray) -> np.ndarray:
+        """The values (N, 4, 7) at times ``ts`` (N,) already checked finite."""
+        out = np.zeros((ts.size, N_OUT, ORDER + 1))
         out[:, :3, 0] = self.position
         out[:, 3, 0] = self.yaw
         return out
-
-
-def _hold(position: Sequence[float] | np.ndarray, yaw: float, duration: float) -> Hold:
-    p = _vector("position", position, 3)
-    y = _scalar("yaw", yaw)
-    d = duration if duration == math.inf else _scalar("duration", duration, positive=True)
-    return Hold((float(p[0]), float(p[1]), float(p[2])), y, d)
 
 
 def hold(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
@@ -318,7 +330,8 @@ def hold(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
     ValueError
         For a non-finite value or a duration that is not > 0.
     """
-    return _hold(position, yaw, duration)
+    p = _vector("position", position, 3)
+    return Hold((float(p[0]), float(p[1]), float(p[2])), _scalar("yaw", yaw), _duration(duration))
 
 
 def setpoint(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
@@ -331,28 +344,20 @@ def setpoint(position: Sequence[float] | np.ndarray, yaw: float = 0.0,
 
     Parameters
     ----------
-    position : sequence of float, shape (3,)
-        Target load position, m, NED.
-    yaw : float
-        Target heading, rad.
-    duration : float
-        s; default endless.
+    position, yaw, duration
+        As for :func:`hold`: the target load position (3,), m, NED; the target heading, rad;
+        how long, s.
 
     Returns
     -------
     Hold
-        The trajectory.
-
-    Raises
-    ------
-    ValueError
-        For a non-finite value or a duration that is not > 0.
+        The trajectory (errors as :func:`hold` raises them).
     """
-    return _hold(position, yaw, duration)
+    return hold(position, yaw, duration)
 
 
 @dataclass(frozen=True)
-class PointToPoint:
+class PointToPoint(_Evaluated):
     """Smooth transfer along the degree-13 blend: derivatives 1..6 vanish at both ends.
 
     See :func:`point_to_point`.
@@ -376,40 +381,18 @@ class PointToPoint:
                                                                       strict=True))
         object.__setattr__(self, "_ends", ends)
 
-    def __call__(self, t: float) -> np.ndarray:
-        """Evaluate at a time.
-
-        Parameters
-        ----------
-        t : float
-            Time, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (4, 7)
-            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
-        """
-        s0, *ds = _blend_values(_time(t), self.duration)
+    def _at(self, t: float) -> np.ndarray:
+        """The value (4, 7) at a time ``t`` already checked finite."""
+        s0, *ds = _blend_values(t, self.duration)
         flat = []
         for a, d in self._ends:
             flat.append(a + d * s0)
             flat += [d * v for v in ds]
         return np.array(flat).reshape(N_OUT, ORDER + 1)
 
-    def sample(self, ts: np.ndarray) -> np.ndarray:
-        """Evaluate at many times in one vectorized pass.
-
-        Parameters
-        ----------
-        ts : ndarray, shape (N,)
-            Times, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (N, 4, 7)
-            Entry n is ``self(ts[n])``.
-        """
-        sigma = _blend_block(_times(ts), self.duration)  # (N, 7)
+    def _block(self, ts: np.ndarray) -> np.ndarray:
+        """The values (N, 4, 7) at times ``ts`` (N,) already checked finite."""
+        sigma = _blend_block(ts, self.duration)  # (N, 7)
         a, d = np.array(self._ends).T  # (4,) starts and differences
         out = d[None, :, None] * sigma[:, None, :]
         out[:, :, 0] += a
@@ -445,7 +428,7 @@ def point_to_point(start: Sequence[float] | np.ndarray, end: Sequence[float] | n
 
 
 @dataclass(frozen=True)
-class Figure8:
+class Figure8(_Evaluated):
     """Load on p_i = c_i + a_i r(t) sin(k_i 2 pi t / T), k = (1, 2, 1); yaw = psi0 + rate t.
 
     See :func:`figure8`.
@@ -487,20 +470,8 @@ class Figure8:
                                                                     (1, 2, 1), strict=True))
         object.__setattr__(self, "_axes", axes)
 
-    def __call__(self, t: float) -> np.ndarray:
-        """Evaluate at a time.
-
-        Parameters
-        ----------
-        t : float
-            Time, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (4, 7)
-            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
-        """
-        t = _time(t)
+    def _at(self, t: float) -> np.ndarray:
+        """The value (4, 7) at a time ``t`` already checked finite."""
         faded = self.ramp > 0.0 and t < self.ramp  # fading in (or not yet started)
         r = _leibniz_matrix(_blend_values(t, self.ramp)) if faded else None
         waves: dict[float, list[float]] = {}  # n1 and n3 share their frequency
@@ -516,20 +487,8 @@ class Figure8:
         flat += (self.yaw + self.yaw_rate * t, self.yaw_rate, *_REST[1:])
         return np.array(flat).reshape(N_OUT, ORDER + 1)
 
-    def sample(self, ts: np.ndarray) -> np.ndarray:
-        """Evaluate at many times in one vectorized pass.
-
-        Parameters
-        ----------
-        ts : ndarray, shape (N,)
-            Times, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (N, 4, 7)
-            Entry n is ``self(ts[n])``.
-        """
-        ts = _times(ts)
+    def _block(self, ts: np.ndarray) -> np.ndarray:
+        """The values (N, 4, 7) at times ``ts`` (N,) already checked finite."""
         out = np.zeros((ts.size, N_OUT, ORDER + 1))
         faded = (ts < self.ramp) if self.ramp > 0.0 else np.zeros(ts.size, bool)
         r = _blend_block(ts[faded], self.ramp) if faded.any() else None
@@ -601,7 +560,7 @@ def figure8(center: Sequence[float] | np.ndarray = THESIS_CENTER,
         _vector("center", center, 3), _vector("amplitude", amplitude, 3),
         _scalar("period", period, positive=True), _scalar("yaw", yaw),
         _scalar("yaw_rate", yaw_rate), _scalar("ramp", ramp, nonneg=True),
-        duration if duration == math.inf else _scalar("duration", duration, positive=True),
+        _duration(duration),
     )  # fmt: skip
 
 
@@ -620,7 +579,7 @@ def thesis_tracking() -> Figure8:
 
 # --------------------------------------------------------------------------- composition
 @dataclass(frozen=True)
-class Shifted:
+class Shifted(_Evaluated):
     """``traj`` started at time ``t0``: value traj(t - t0); duration t0 + traj.duration.
 
     Attributes
@@ -641,35 +600,13 @@ class Shifted:
         """Set ``duration`` = t0 + traj.duration."""
         object.__setattr__(self, "duration", self.t0 + self.traj.duration)
 
-    def __call__(self, t: float) -> np.ndarray:
-        """Evaluate at a time.
+    def _at(self, t: float) -> np.ndarray:
+        """The value (4, 7) at a time ``t`` already checked finite."""
+        return self.traj(t - self.t0)
 
-        Parameters
-        ----------
-        t : float
-            Time, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (4, 7)
-            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
-        """
-        return self.traj(_time(t) - self.t0)
-
-    def sample(self, ts: np.ndarray) -> np.ndarray:
-        """Evaluate at many times in one vectorized pass.
-
-        Parameters
-        ----------
-        ts : ndarray, shape (N,)
-            Times, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (N, 4, 7)
-            Entry n is ``self(ts[n])``.
-        """
-        return sample(self.traj, _times(ts) - self.t0)
+    def _block(self, ts: np.ndarray) -> np.ndarray:
+        """The values (N, 4, 7) at times ``ts`` (N,) already checked finite."""
+        return sample(self.traj, ts - self.t0)
 
 
 def shifted(traj: Trajectory, t0: float) -> Shifted:
@@ -691,7 +628,7 @@ def shifted(traj: Trajectory, t0: float) -> Shifted:
 
 
 @dataclass(frozen=True)
-class Chain:
+class Chain(_Evaluated):
     """Segments run one after the other, each in its own time from 0 (see :func:`chain`).
 
     Attributes
@@ -708,37 +645,13 @@ class Chain:
     starts: tuple[float, ...]
     duration: float
 
-    def __call__(self, t: float) -> np.ndarray:
-        """Evaluate at a time.
-
-        Parameters
-        ----------
-        t : float
-            Time, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (4, 7)
-            Outputs x derivative orders 0..6 (see :meth:`Trajectory.__call__`).
-        """
-        t = _time(t)
+    def _at(self, t: float) -> np.ndarray:
+        """The value (4, 7) at a time ``t`` already checked finite."""
         i = max(0, bisect_right(self.starts, t) - 1)
         return self.segments[i](t - self.starts[i])
 
-    def sample(self, ts: np.ndarray) -> np.ndarray:
-        """Evaluate at many times in one vectorized pass.
-
-        Parameters
-        ----------
-        ts : ndarray, shape (N,)
-            Times, s (finite).
-
-        Returns
-        -------
-        ndarray, shape (N, 4, 7)
-            Entry n is ``self(ts[n])``.
-        """
-        ts = _times(ts)
+    def _block(self, ts: np.ndarray) -> np.ndarray:
+        """The values (N, 4, 7) at times ``ts`` (N,) already checked finite."""
         out = np.empty((ts.size, N_OUT, ORDER + 1))
         which = np.maximum(np.searchsorted(self.starts, ts, side="right") - 1, 0)
         for i in np.unique(which).tolist():

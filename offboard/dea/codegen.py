@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
 import symengine as se
 import sympy as sp
@@ -26,12 +27,30 @@ from offboard.dea.law import GeneratedLaw, LawOutput, Layout, StepLayout, Tracki
 
 FORMAT_VERSION = "2"
 BACKENDS = ("auto", "llvm", "python")
+T = TypeVar("T")
 
 
 def _have_llvm() -> bool:
     from symengine.lib import symengine_wrapper
 
     return bool(getattr(symengine_wrapper, "have_llvm", False))
+
+
+def _backend(backend: str) -> str:
+    """The backend ``backend`` names, ``"auto"`` resolved; ValueError for one this build lacks."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "auto":
+        return "llvm" if _have_llvm() else "python"
+    if backend == "llvm" and not _have_llvm():
+        raise ValueError("this symengine build has no LLVM backend; use backend='python'")
+    return backend
+
+
+def _cached(path: Path | None, kind: type[T]) -> T | None:
+    """The object of ``kind`` stored at ``path``, or None (no path, no file, or another kind)."""
+    value = None if path is None else load_pickle(path)
+    return value if isinstance(value, kind) else None
 
 
 def adjugate_expressions(A: Sequence[Sequence[Any]]) -> tuple[Any, list[list[Any]]]:
@@ -231,18 +250,12 @@ def generate_law(result: DEAResult, backend: str = "auto", cache: bool = True) -
     >>> out.det, out.u
     (1.0, array([0., 2.]))
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    if backend == "auto":
-        backend = "llvm" if _have_llvm() else "python"
-    if backend == "llvm" and not _have_llvm():
-        raise ValueError("this symengine build has no LLVM backend; use backend='python'")
+    backend = _backend(backend)
     key = system_key(result, backend)
     path = cache_dir() / f"law-{key}.pkl"
-    if cache:
-        law = load_pickle(path)
-        if isinstance(law, GeneratedLaw):
-            return law
+    law = _cached(path if cache else None, GeneratedLaw)
+    if law is not None:
+        return law
     inputs, outputs, layout = law_expressions(result)
     source = None
     if backend == "llvm":
@@ -358,10 +371,9 @@ def generate_tracking_step(result: DEAResult, integral: Sequence[bool],
     key = hashlib.sha256((system_key(result, "llvm") + repr(flags) + repr(watched)).encode()
                          ).hexdigest()[:20]
     path = cache_dir() / f"step-{key}.pkl"
-    if cache:
-        step = load_pickle(path)
-        if isinstance(step, TrackingStep):
-            return step
+    step = _cached(path if cache else None, TrackingStep)
+    if step is not None:
+        return step
     inputs, outputs, layout = tracking_step_expressions(result, flags, monitors)
     fn = se.Lambdify(inputs, outputs, backend="llvm", cse=True, opt_level=2)
     step = TrackingStep(layout=layout, key=key, _fn=fn)
@@ -433,14 +445,12 @@ def compile_system(f: sp.Matrix, g: sp.Matrix, h: sp.Matrix, x: Sequence[sp.Symb
     ValueError, DEAError
         As :func:`~offboard.dea.algorithm.dynamic_extension` and :func:`generate_law` raise.
     """
-    if backend == "auto":
-        backend = "llvm" if _have_llvm() else "python"
+    backend = _backend(backend)
     key = input_key(f, g, h, x, x0, k, s, max_steps, backend, params) if cache else None
     path = cache_dir() / f"sys-{key}.pkl" if key else None
-    if path is not None:
-        law = load_pickle(path)
-        if isinstance(law, GeneratedLaw):
-            return law
+    law = _cached(path, GeneratedLaw)
+    if law is not None:
+        return law
     result = dynamic_extension(f, g, h, x, x0, k=k, s=s, max_steps=max_steps, params=params)
     law = generate_law(result, backend=backend, cache=cache)
     if path is not None:

@@ -15,8 +15,19 @@ from typing import Any
 import numpy as np
 
 
-def _slices(sizes: list[tuple[str, int]]) -> dict[str, slice]:
-    """Consecutive slices of the given sizes, by name."""
+def named_slices(sizes: Sequence[tuple[str, int]]) -> dict[str, slice]:
+    """Lay quantities out one after the other in a flat array.
+
+    Parameters
+    ----------
+    sizes : sequence of (str, int)
+        Each quantity's name and size, in order.
+
+    Returns
+    -------
+    dict of str to slice
+        Each quantity's consecutive slice of the flat array, by name.
+    """
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -61,8 +72,8 @@ class Layout:
     @property
     def slices(self) -> dict[str, slice]:
         """Name -> slice of the flat output: lie, b, A, det, vbar, u, xi_dot."""
-        return _slices([("lie", self.n_lie), ("b", self.m), ("A", self.m * self.m), ("det", 1),
-                        ("vbar", self.m), ("u", self.m), ("xi_dot", self.n_xi)])
+        return named_slices([("lie", self.n_lie), ("b", self.m), ("A", self.m * self.m), ("det", 1),
+                             ("vbar", self.m), ("u", self.m), ("xi_dot", self.n_xi)])
 
     @property
     def size(self) -> int:
@@ -365,8 +376,9 @@ class StepLayout:
     @property
     def inputs(self) -> dict[str, slice]:
         """Name -> slice of the input: xbar, ref, integral, gains, dt, h, params."""
-        return _slices([("xbar", self.n_state), ("ref", self.n_ref), ("integral", self.n_int),
-                        ("gains", self.n_gains), ("dt", 1), ("h", 1), ("params", self.n_param)])
+        return named_slices([("xbar", self.n_state), ("ref", self.n_ref),
+                             ("integral", self.n_int), ("gains", self.n_gains), ("dt", 1),
+                             ("h", 1), ("params", self.n_param)])
 
     @property
     def n_out(self) -> int:
@@ -376,8 +388,8 @@ class StepLayout:
     @property
     def outputs(self) -> dict[str, slice]:
         """Name -> slice of the output: u, xi, integral, det, monitor."""
-        return _slices([("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1),
-                        ("monitor", self.n_monitor)])
+        return named_slices([("u", self.m), ("xi", self.n_xi), ("integral", self.n_int), ("det", 1),
+                             ("monitor", self.n_monitor)])
 
 
 @dataclass

@@ -29,7 +29,7 @@ from airframe import Airframe
 from mixer.mixer import mixer_for
 from offboard.control import trajectory as tr
 from offboard.control.interface import Controller
-from offboard.flight.client import (
+from offboard.flight.companion import (
     SETPOINT_ACC,
     SETPOINT_POS,
     SETPOINT_SIZE,

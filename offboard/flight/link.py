@@ -19,6 +19,8 @@ from __future__ import annotations
 import os
 import select
 import socket
+from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -27,7 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from mavwire.codec import Codec  # noqa: E402
 from mavwire.px4 import AUTOPILOT_COMPID, CLIENT_COMPID  # noqa: E402
-from mavwire.spin import spin  # noqa: E402
+from mavwire.spin import wait_events  # noqa: E402
 from offboard.flight.signing import LinkSigning  # noqa: E402
 from offboard.flight.tlog import Tlog  # noqa: E402
 
@@ -76,7 +78,68 @@ def parse_url(url: str) -> tuple[str, str, int]:
     return modes[scheme], host or "0.0.0.0", int(port_s)
 
 
-class UdpLink:
+class PolledLink(ABC):
+    """What the client receives on: sockets polled together, read one datagram at a time.
+
+    Parameters
+    ----------
+    socks : iterable of socket.socket
+        The sockets polled.
+
+    Attributes
+    ----------
+    spin_s : float
+        Wall s to poll without sleeping before each wait sleeps (:func:`mavwire.spin.spin`;
+        0: sleep at once).
+    """
+
+    def __init__(self, socks: Iterable[socket.socket]) -> None:
+        self._poller = select.poll()
+        for sock in socks:
+            self._poller.register(sock, select.POLLIN)
+        self.spin_s = 0.0
+
+    def wait(self, timeout: float) -> bool:
+        """Block until a datagram is waiting or ``timeout`` has passed (first polling without
+        sleeping for up to :attr:`spin_s`).
+
+        Parameters
+        ----------
+        timeout : float
+            Wall-clock seconds.
+
+        Returns
+        -------
+        bool
+            True if a datagram is waiting.
+        """
+        return bool(wait_events(self._poller.poll, self.spin_s, timeout))
+
+    def receive(self, timeout: float) -> list[Any]:
+        """The valid messages of the next datagram to arrive. One datagram at a time: the caller
+        acts on each as it comes (the vehicle's sample while the load's is on its way) and stops
+        reading once it has what it waits for.
+
+        Parameters
+        ----------
+        timeout : float
+            Wall-clock seconds to wait for a datagram.
+
+        Returns
+        -------
+        list
+            Its valid messages (pymavlink messages and :mod:`mavwire.codec` records); empty when
+            none came.
+        """
+        ready = wait_events(self._poller.poll, self.spin_s, timeout)
+        return self._read(ready) if ready else []
+
+    @abstractmethod
+    def _read(self, ready: list[tuple[int, int]]) -> list[Any]:
+        """The valid messages of a datagram waiting on one of the ``ready`` descriptors."""
+
+
+class UdpLink(PolledLink):
     """One UDP MAVLink 2 link (see the module docstring).
 
     Parameters
@@ -100,11 +163,9 @@ class UdpLink:
             self.sock.close()
             raise OSError(f"cannot bind UDP {bind[0]}:{bind[1]} ({exc.strerror})") from None
         self.sock.setblocking(False)
-        self._poller = select.poll()
-        self._poller.register(self.sock, select.POLLIN)
+        super().__init__([self.sock])
         self.remote = remote
         self._follow = remote is None
-        self.spin_s = 0.0  # see wait()
         self.tlog: Tlog | None = None  # where every valid frame received and sent goes
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=CLIENT_COMPID)
         self.mav.robust_parsing = True
@@ -159,8 +220,6 @@ class UdpLink:
         if self.remote is None:
             return
         mav = self.mav
-        if self.signing is not None:
-            self.signing.stamp(mav)
         buf = CODEC.pack(msg, mav)
         mav.seq = (mav.seq + 1) & 0xFF
         try:  # noqa: SIM105 (per cycle: cheaper than contextlib.suppress)
@@ -170,45 +229,8 @@ class UdpLink:
         if self.tlog is not None:
             self.tlog.frame(buf)
 
-    def wait(self, timeout: float) -> bool:
-        """Block until a datagram is waiting or ``timeout`` has passed. With :attr:`spin_s` > 0
-        it first polls without sleeping for up to that long (:func:`mavwire.spin.spin`).
-
-        Parameters
-        ----------
-        timeout : float
-            Wall-clock seconds.
-
-        Returns
-        -------
-        bool
-            True if a datagram is waiting.
-        """
-        poll = self._poller.poll
-        if self.spin_s > 0.0:
-            if spin(poll, min(self.spin_s, timeout)):
-                return True
-            timeout -= self.spin_s
-        return bool(poll(max(0.0, timeout) * 1e3))
-
-    def receive(self, timeout: float) -> list[Any]:
-        """The valid messages of the next datagram to arrive. One datagram at a time: the caller
-        acts on each as it comes (the vehicle's sample while the load's is on its way) and stops
-        reading once it has what it waits for.
-
-        Parameters
-        ----------
-        timeout : float
-            Wall-clock seconds to wait for a datagram.
-
-        Returns
-        -------
-        list
-            Its valid messages (pymavlink messages and :mod:`mavwire.codec` records); empty when
-            none came.
-        """
-        if not self.wait(timeout):
-            return []
+    def _read(self, ready: list[tuple[int, int]]) -> list[Any]:
+        """The valid messages of the datagram waiting on the socket (see the module docstring)."""
         try:
             data, addr = self.sock.recvfrom(65535)
         except OSError:  # a spurious wake-up, or an ICMP error of an earlier send

@@ -23,7 +23,7 @@ import numpy as np
 
 from mavwire.codec import record_type
 from mavwire.px4 import AUTOPILOT_COMPID
-from offboard.flight.client import SETPOINT_SIZE, FlightError
+from offboard.flight.companion import SETPOINT_SIZE, FlightError
 from offboard.flight.link import mavlink
 
 if TYPE_CHECKING:

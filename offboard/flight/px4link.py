@@ -12,21 +12,19 @@ Every frame of both goes into the tlog. :func:`wait_ready` waits for PX4's pre-a
 
 from __future__ import annotations
 
-import select
 import time
 from typing import TYPE_CHECKING, Any
 
 from mavwire.px4 import AUTOPILOT_COMPID
-from mavwire.spin import spin
-from offboard.flight.client import FlightError
-from offboard.flight.link import UdpLink, mavlink
+from offboard.flight.companion import FlightError
+from offboard.flight.link import PolledLink, UdpLink, mavlink
 from offboard.flight.tlog import Tlog
 
 if TYPE_CHECKING:
-    from offboard.flight.client import MavlinkClient
+    from offboard.flight.companion import Companion
 
 
-class PairedLink:
+class PairedLink(PolledLink):
     """PX4's offboard link and the load link as one (see the module docstring).
 
     Parameters
@@ -39,11 +37,8 @@ class PairedLink:
 
     def __init__(self, autopilot: UdpLink, load: UdpLink) -> None:
         self.autopilot, self.load = autopilot, load
-        self._poller = select.poll()
-        for link in (autopilot, load):
-            self._poller.register(link.sock, select.POLLIN)
+        super().__init__([autopilot.sock, load.sock])
         self._turn = 0  # which link is read first when both have a datagram waiting
-        self.spin_s = 0.0
 
     def __getattr__(self, name: str) -> Any:
         """Everything else is the autopilot link's (``mav``, ``remote``, ``port``, ...)."""
@@ -68,50 +63,12 @@ class PairedLink:
         """
         self.autopilot.send(msg)
 
-    def _ready(self, timeout: float) -> list[UdpLink]:
-        poll = self._poller.poll
-        if self.spin_s > 0.0 and timeout > 0.0:
-            if spin(poll, min(self.spin_s, timeout)):
-                timeout = 0.0
-            else:
-                timeout -= self.spin_s
-        ready = {fd for fd, _ in poll(max(0.0, timeout) * 1e3)}
-        return [link for link in (self.autopilot, self.load) if link.sock.fileno() in ready]
-
-    def wait(self, timeout: float) -> bool:
-        """Block until a datagram is waiting on either link or ``timeout`` has passed.
-
-        Parameters
-        ----------
-        timeout : float
-            Wall-clock seconds.
-
-        Returns
-        -------
-        bool
-            True if a datagram is waiting.
-        """
-        return bool(self._ready(timeout))
-
-    def receive(self, timeout: float) -> list[Any]:
-        """The valid messages of the next datagram on either link (in turns when both have one
-        waiting).
-
-        Parameters
-        ----------
-        timeout : float
-            Wall-clock seconds to wait for a datagram.
-
-        Returns
-        -------
-        list
-            Its valid messages; empty when none came.
-        """
-        ready = self._ready(timeout)
-        if not ready:
-            return []
+    def _read(self, ready: list[tuple[int, int]]) -> list[Any]:
+        """The next datagram of a link with one waiting, in turns when both have one."""
+        fds = {fd for fd, _ in ready}
+        links = [link for link in (self.autopilot, self.load) if link.sock.fileno() in fds]
         self._turn ^= 1
-        return ready[self._turn % len(ready)].receive(0.0)
+        return links[self._turn % len(links)].receive(0.0)
 
     def close(self) -> None:
         """Release both sockets."""
@@ -150,14 +107,14 @@ def px4_link(offboard_port: int, load_port: int) -> PairedLink:
     return PairedLink(autopilot, load)
 
 
-def wait_ready(client: MavlinkClient, timeout: float) -> float:
+def wait_ready(client: Companion, timeout: float) -> float:
     """Wait until PX4 would arm: SYS_STATUS with the pre-arm check healthy (PX4 gets there a
     few seconds after a cold start, once its estimator has aligned). What else comes goes to
     the client's telemetry; the client's heartbeat goes on.
 
     Parameters
     ----------
-    client : MavlinkClient
+    client : Companion
         Connected to PX4.
     timeout : float
         Wall-clock seconds.

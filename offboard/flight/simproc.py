@@ -42,7 +42,8 @@ def start_sim(client_port: int, rate: float, lockstep: bool, airframe: str | Non
     lockstep : bool
         Advance one tick per command instead of in real time.
     airframe : str or None
-        Airframe TOML file (None: the default vehicle).
+        Airframe TOML file of the vehicle it simulates (None: the default vehicle); ``sls fly``
+        gives ``--sim-airframe``, else ``--airframe``.
     log_path : Path
         Where the simulator's stdout and stderr go.
     signing_key : str or None

@@ -18,13 +18,11 @@ went (1 m, 2 m/s: the environment's termination bounds).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from operator import mul, sub
 from pathlib import Path
 
 import numpy as np
 
-from offboard.control.interface import ControlOutput
-from offboard.control.tracking import _ZERO_V, DEAController, _all_finite
+from offboard.control.tracking import DEAController, _all_finite
 from offboard.learning.policy import Policy, load_policy, shipped_policy_path
 
 
@@ -79,60 +77,20 @@ class LearnedController(DEAController):
         self._s = self.policy.output_scale.tolist()
         self.correction = np.zeros(20)
 
-    def __call__(self, t: float, x: np.ndarray | list[float]) -> ControlOutput:
-        """Compute (ubar, tau) for the measured state, the law corrected by the policy.
+    def _corrected(self, xs: list[float], e: list[float],
+                   v_r: list[float]) -> tuple[list[float], str]:
+        """Return v_r' = v_r + s a_beta + a_alpha v_r, and a note when a correction is dropped.
 
-        Parameters
-        ----------
-        t : float
-            Time, s.
-        x : ndarray or list of float, shape (16,)
-            Thesis state.
-
-        Returns
-        -------
-        ControlOutput
-            [ubar (N), tau (N m)], or the hover fallback (``degraded``) for an invalid state or
-            near a singular point; ``status`` says when a non-finite correction was dropped.
+        v_r itself (no note) where the load is farther off its reference than the policy was
+        trained for, or v_r is not finite (the law's guards take that); v_r with a note when
+        the correction is not finite. ``xs``: the state (16,); ``e``: the output errors and
+        their derivatives (20,), output by output.
         """
-        dt = t - self._t if self._started else 0.0
-        self._t = float(t)
-        self._started = True
-        xa = np.asarray(x, dtype=float)
-        if xa.shape != (16,) or not np.all(np.isfinite(xa)):
-            return self._fallback(xa, "invalid state (non-finite or wrong shape)")
-        xs = xa.tolist()
-        dt = dt if dt > 0 else 0.0
-        prepared = self._prepared
-        yd = prepared[1] if prepared is not None and prepared[0] == t else self._reference(t)
-        self._in[:16] = xa
-        lie = self._evaluate(self.xi, _ZERO_V)[self._lie]
-        e = list(map(sub, lie, self._yd_lie(yd)))
-        i1, i2, i3 = self.integral
-        i1, i2, i3 = i1 + dt * e[0], i2 + dt * e[6], i3 + dt * e[12]
-        k1, k2, k3, k_yaw = self._K
-        f1, f2, f3, f_yaw = self._yd_top(yd)
-        v_r = [f1 + sum(map(mul, k1, (i1, *e[0:6]))),
-               f2 + sum(map(mul, k2, (i2, *e[6:12]))),
-               f3 + sum(map(mul, k3, (i3, *e[12:18]))),
-               f_yaw + sum(map(mul, k_yaw, e[18:20]))]
         trained = (e[0] ** 2 + e[6] ** 2 + e[12] ** 2 <= self.trained_error[0] ** 2
                    and e[1] ** 2 + e[7] ** 2 + e[13] ** 2 <= self.trained_error[1] ** 2)
-        v_c, dropped = self._corrected(xs, v_r) if trained else (v_r, False)
-        if not trained:
+        if not (trained and _all_finite(v_r)):
             self.correction = np.zeros(20)
-        flat = self._evaluate(self.xi, v_c)
-        out = self._commit(xa, xs, flat[self._u], self._heun_xi(flat[self._xi_dot], v_c),
-                           [i1, i2, i3], flat[self._det], flat)
-        if dropped and not out.degraded:
-            return ControlOutput(out.u, status="correction not finite: nominal law")
-        return out
-
-    def _corrected(self, xs: list[float], v_r: list[float]) -> tuple[list[float], bool]:
-        """Return v_r' = v_r + s a_beta + a_alpha v_r, or (v_r, True) if it is not finite."""
-        if not _all_finite(v_r):
-            self.correction = np.zeros(20)
-            return v_r, False
+            return v_r, ""
         a = np.asarray(self.policy(self.policy.observe([*xs, *self.xi], v_r)), dtype=float)
         v = np.asarray(v_r)
         if a.shape == (20,):
@@ -140,9 +98,9 @@ class LearnedController(DEAController):
                 v_c = v + np.asarray(self._s) * a[:4] + a[4:20].reshape(4, 4) @ v
         if a.shape != (20,) or not np.all(np.isfinite(v_c)):
             self.correction = np.zeros(20)
-            return v_r, True
+            return v_r, "correction not finite: nominal law"
         self.correction = a
-        return v_c.tolist(), False
+        return v_c.tolist(), ""
 
 
 __all__ = ["LearnedController"]
