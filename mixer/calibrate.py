@@ -35,8 +35,19 @@ class CalibrationError(ValueError):
 
 @dataclass(frozen=True)
 class StandData:
-    """One stand run: commands (µs), thrust (N) and, where measured, torque (N·m, NaN if absent
-    in a row), all shape (n,), sorted by command."""
+    """One stand run, sorted by command.
+
+    Attributes
+    ----------
+    source : str
+        Where the run came from (file name, or several joined by `` + ``).
+    pwm_us : ndarray, shape (n,)
+        ESC commands, µs.
+    thrust_n : ndarray, shape (n,)
+        Thrust, N.
+    torque_nm : ndarray, shape (n,), or None
+        Torque, N·m, NaN in a row without it; None where the run has no torque column.
+    """
 
     source: str
     pwm_us: np.ndarray
@@ -294,7 +305,19 @@ def _fit_parabola(pc: _PerCommand) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class Exclusion:
-    """Commands (µs) left out at the top of one run, and why."""
+    """Commands left out at the top of one run, and why.
+
+    Attributes
+    ----------
+    source : str
+        The run (:attr:`StandData.source`).
+    pwm_us : tuple of float
+        The commands left out, µs.
+    kind : str
+        ``"fall-off"`` or ``"plateau"``.
+    detail : str
+        One line of text: the thrusts (N) that led to it.
+    """
 
     source: str
     pwm_us: tuple[float, ...]
@@ -405,7 +428,17 @@ def top_of_range(data: StandData) -> tuple[np.ndarray, list[Exclusion]]:
 
 @dataclass(frozen=True)
 class Quality:
-    """Fit quality over the used points: R², max and rms residual (in the fitted unit)."""
+    """Fit quality over the used points.
+
+    Attributes
+    ----------
+    r2 : float
+        Coefficient of determination R² (NaN when the measurements do not vary).
+    max_residual : float
+        Largest absolute residual, in the fitted unit (N for thrust, N·m for torque).
+    rms : float
+        Root-mean-square residual, same unit.
+    """
 
     r2: float
     max_residual: float
@@ -423,9 +456,42 @@ def _quality(pred: np.ndarray, meas: np.ndarray) -> Quality:
 class Calibration:
     """Fitted constants for one motor/propeller, with the data they come from.
 
-    pwm_min/pwm_max/k_u: airframe model (µs, µs, N). px4_pwm_min/px4_ct/thr_mdl_fac: PX4 model
-    on [px4_pwm_min, pwm_max]. km (m), k_tau (N·m), torque_tare (N·m), torque_sign (+1/−1 as the
-    stand reported it) exist where torque was measured, else None.
+    The torque fields exist where torque was measured, else they are None.
+
+    Attributes
+    ----------
+    data : StandData
+        The points used, all runs pooled, top-of-range exclusions removed.
+    exclusions : tuple of Exclusion
+        What was left out at the top of each run.
+    pwm_min : float
+        Airframe model's W_min, µs (the fitted parabola's start, or as given).
+    pwm_max : float
+        Airframe model's W_max, µs (also PX4's PWM_MAX).
+    pwm_min_fitted : bool
+        ``pwm_min`` was fitted (not given).
+    k_u : float
+        Airframe model's thrust at W̃ = 1, N (thrust = k_u W̃²).
+    quality : Quality
+        Airframe model's fit to the thrust, N.
+    px4_pwm_min : float
+        PX4 model's PWM_MIN, µs.
+    px4_ct : float
+        PX4 model's CT, N (thrust at full command).
+    thr_mdl_fac : float
+        PX4's THR_MDL_FAC, in [0, 1].
+    px4_quality : Quality
+        PX4 model's fit to the thrust, N.
+    km : float or None
+        Torque per thrust, m (|torque| = km · thrust + tare).
+    k_tau : float or None
+        ``km · k_u``, N·m: the rotor's torque at W̃ = 1.
+    torque_tare : float or None
+        Torque offset of the fit, N·m.
+    torque_sign : int or None
+        +1 or −1: the sign the stand reported torque with, relative to thrust.
+    torque_quality : Quality or None
+        Torque fit, N·m.
     """
 
     data: StandData
@@ -446,13 +512,35 @@ class Calibration:
     torque_quality: Quality | None = None
 
     def thrust(self, pwm_us: np.ndarray) -> np.ndarray:
-        """Airframe-model thrust, N, at commands pwm_us (µs); 0 below W_min."""
+        """Airframe-model thrust at the given commands.
+
+        Parameters
+        ----------
+        pwm_us : array-like, shape (n,)
+            ESC commands, µs.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Thrust, N; 0 below W_min.
+        """
         x = np.clip((np.asarray(pwm_us, float) - self.pwm_min) / (self.pwm_max - self.pwm_min),
                     0.0, None)
         return self.k_u * x * x
 
     def px4_thrust(self, pwm_us: np.ndarray) -> np.ndarray:
-        """PX4-model thrust, N, at commands pwm_us (µs); 0 below PWM_MIN."""
+        """PX4-model thrust at the given commands.
+
+        Parameters
+        ----------
+        pwm_us : array-like, shape (n,)
+            ESC commands, µs.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Thrust, N; 0 below PWM_MIN.
+        """
         return _px4_model(np.asarray(pwm_us, float), self.px4_pwm_min, self.pwm_max,
                           self.px4_ct, self.thr_mdl_fac)
 
@@ -489,8 +577,25 @@ def calibrate(runs: list[StandData], pwm_min: float | None = None,
               pwm_max: float | None = None) -> Calibration:
     """Exclude each run's top-of-range limit, pool the rest and fit every model.
 
-    pwm_min fixes W_min (and PX4's PWM_MIN) instead of fitting it; pwm_max defaults to the
-    highest usable command (so W̃ = 1 is thrust the rotor really delivered).
+    Parameters
+    ----------
+    runs : list of StandData
+        The stand runs of one motor/propeller.
+    pwm_min : float, optional
+        Fixes W_min (and PX4's PWM_MIN), µs, instead of fitting it.
+    pwm_max : float, optional
+        W_max, µs; default the highest usable command (so W̃ = 1 is thrust the rotor really
+        delivered).
+
+    Returns
+    -------
+    Calibration
+        The fitted constants.
+
+    Raises
+    ------
+    CalibrationError
+        Too few usable points, thrust not rising with the command, or W_min not below W_max.
     """
     masks, exclusions = [], []
     for run in runs:
@@ -542,8 +647,27 @@ def calibrate(runs: list[StandData], pwm_min: float | None = None,
 
 @dataclass(frozen=True)
 class Hover:
-    """Hover of a take-off mass on n rotors: thrust per rotor (N), airframe W̃ and PWM (µs),
-    PX4 relative thrust (MPC_THR_HOVER) and PWM; feasible is False when thrust > K_u."""
+    """Hover of a take-off mass on n rotors.
+
+    Attributes
+    ----------
+    mass : float
+        Take-off mass, kg.
+    rotors : int
+        Number of rotors sharing it.
+    thrust : float
+        Thrust per rotor, N.
+    w_tilde : float
+        Airframe-model normalized command W̃.
+    pwm_us : float
+        Airframe-model command, µs.
+    px4_thr_hover : float
+        PX4 relative thrust (MPC_THR_HOVER), thrust / CT.
+    px4_pwm_us : float
+        PX4-model command, µs.
+    feasible : bool
+        False when the thrust exceeds K_u or CT (W̃ or relative thrust above 1).
+    """
 
     mass: float
     rotors: int
@@ -556,7 +680,24 @@ class Hover:
 
 
 def hover(cal: Calibration, mass: float, rotors: int = 4, g: float = 9.81) -> Hover:
-    """Hover command for take-off mass ``mass`` (kg) shared by ``rotors`` rotors."""
+    """Hover command for a take-off mass shared by several rotors.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The fitted constants.
+    mass : float
+        Take-off mass, kg.
+    rotors : int
+        Rotors sharing it.
+    g : float
+        Gravity, m/s².
+
+    Returns
+    -------
+    Hover
+        Thrust per rotor and the commands of both models.
+    """
     t = mass * g / rotors
     wt = math.sqrt(t / cal.k_u)
     rel = t / cal.px4_ct
@@ -568,7 +709,19 @@ def hover(cal: Calibration, mass: float, rotors: int = 4, g: float = 9.81) -> Ho
 
 
 def airframe_toml(cal: Calibration) -> str:
-    """The ``[rotors]`` section with the fitted keys of ``airframe/__init__.py``."""
+    """The airframe file's ``[rotors]`` section with the fitted keys.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The fitted constants.
+
+    Returns
+    -------
+    str
+        TOML text: ``k_u`` (N), ``k_tau`` (N·m, where torque was measured), ``pwm_min``,
+        ``pwm_max`` (µs), with comment lines on the source and fit.
+    """
     lines = [f"# Rotor constants fitted by `sls calibrate` from {cal.data.source}",
              f"# thrust = k_u W~^2, W~ = (W - pwm_min)/(pwm_max - pwm_min); R^2 = "
              f"{cal.quality.r2:.5f}, max residual {cal.quality.max_residual:.4g} N",
@@ -584,8 +737,23 @@ def airframe_toml(cal: Calibration) -> str:
 
 
 def px4_params(cal: Calibration, rotors: int = 4, hv: Hover | None = None) -> str:
-    """QGroundControl ``.params`` text: CA_ROTORn_CT/KM (n from 0), THR_MDL_FAC,
-    PWM_MAIN_MINn/MAXn (n from 1), MPC_THR_HOVER when a feasible hover is given."""
+    """QGroundControl ``.params`` text for PX4.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The fitted constants.
+    rotors : int
+        Number of rotors (CA_ROTORn_* for n from 0, PWM_MAIN_*n for n from 1).
+    hv : Hover, optional
+        Where given and feasible, adds MPC_THR_HOVER.
+
+    Returns
+    -------
+    str
+        The file: CA_ROTORn_CT (N), CA_ROTORn_KM (m, signed by spin, where torque was
+        measured), THR_MDL_FAC, PWM_MAIN_MINn / MAXn (µs), MPC_THR_HOVER.
+    """
     real, int32 = 9, 6
     entries: list[tuple[str, float, int]] = []
     for i in range(rotors):

@@ -185,7 +185,18 @@ def _plot(cal: Calibration, runs: list, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``sls calibrate``; bad input gives one line on stderr and exit status 2."""
+    """Run ``sls calibrate``: fit, write the output files and print a summary.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the command name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 2 for bad input (one line on stderr).
+    """
     args = _parser().parse_args(argv)
     try:
         _check_options(args)

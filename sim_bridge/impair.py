@@ -251,23 +251,51 @@ class Impairment:
         return out
 
     def next_due(self) -> float | None:
-        """The earliest time a timed item is due or a held item's hold ends, s (-inf: an
-        untimed item waits), or None."""
+        """When something is next due.
+
+        Returns
+        -------
+        float or None
+            The earliest time a timed item is due or a held item's hold ends, s (-inf: an
+            untimed item waits); None when nothing waits.
+        """
         times = [self._heap[0][0]] if self._heap else []
         times += [h[3] for h in self._held.values()]
         return min(times) if times else None
 
 
 def datagram_key(data: bytes) -> int:
-    """The kind of a datagram for :meth:`Impairment.push`: its first MAVLink 2 frame's
-    ``(message id << 8) | source component``, or -1."""
+    """The kind of a datagram for :meth:`Impairment.push`.
+
+    Parameters
+    ----------
+    data : bytes
+        The datagram.
+
+    Returns
+    -------
+    int
+        Its first MAVLink 2 frame's ``(message id << 8) | source component``, or -1 when it
+        does not start with a MAVLink 2 frame.
+    """
     if len(data) < 10 or data[0] != _MARKER_V2:
         return -1
     return ((data[7] | data[8] << 8 | data[9] << 16) << 8) | data[6]
 
 
 def messages_key(msgs: list[Any]) -> int:
-    """The kind of a datagram's decoded messages for :meth:`Impairment.push`."""
+    """The kind of a datagram's decoded messages for :meth:`Impairment.push`.
+
+    Parameters
+    ----------
+    msgs : list
+        The decoded messages (not empty); the first one counts.
+
+    Returns
+    -------
+    int
+        ``(message id << 8) | source component``, as :func:`datagram_key`.
+    """
     m = msgs[0]
     return (m.get_msgId() << 8) | m.get_srcComponent()
 
@@ -395,11 +423,24 @@ class ImpairedLink:
         self.up.push(msgs, messages_key(msgs), self._clock(), timed)
 
     def delivered(self) -> list[list[Any]]:
-        """The received datagrams' messages due now, in order."""
+        """The received datagrams' messages due now, in order.
+
+        Returns
+        -------
+        list of list
+            Each datagram's decoded messages.
+        """
         return self.up.pop_due(self._clock())
 
     def wake_at(self) -> float | None:
-        """When the run loop must look again, wall clock (None: no deadline of its own)."""
+        """When the run loop must look again.
+
+        Returns
+        -------
+        float or None
+            The time, s of the wall clock (``time.monotonic``), or -inf: at once; None: no
+            deadline of its own (with a simulated clock only untimed items, due at once, count).
+        """
         times = []
         wall_clock = self._clock is time.monotonic
         for imp in (self.up, self.down):
@@ -409,7 +450,13 @@ class ImpairedLink:
         return min(times) if times else None
 
     def summary(self) -> str:
-        """The counts of both directions, one line."""
+        """The counts of both directions, one line.
+
+        Returns
+        -------
+        str
+            Datagrams dropped, doubled and reordered per active direction ('' when neither is).
+        """
         parts = []
         for name, imp in (("up", self.up), ("down", self.down)):
             if imp.spec.active:

@@ -47,7 +47,35 @@ _PB, _VB, _QUAT, _OMEGA, _P, _V = (
 
 @dataclass(frozen=True)
 class PlantState:
-    """A snapshot of the plant (SI units, NED world, FRD body)."""
+    """A snapshot of the plant (SI units, NED world, FRD body).
+
+    Attributes
+    ----------
+    t : float
+        Simulated time, s.
+    vehicle_position : ndarray, shape (3,)
+        Vehicle centre of mass, m, NED.
+    vehicle_velocity : ndarray, shape (3,)
+        Vehicle velocity, m/s, NED.
+    quaternion : ndarray, shape (4,)
+        Attitude ``(w, x, y, z)``, body FRD to NED.
+    body_rates : ndarray, shape (3,)
+        Body rates, rad/s, FRD.
+    load_position : ndarray, shape (3,)
+        Load position, m, NED.
+    load_velocity : ndarray, shape (3,)
+        Load velocity, m/s, NED.
+    motors : ndarray, shape (4,)
+        Normalized motor commands after the motor lag, in [0, 1], PX4 quad-X order.
+    cable_taut : bool
+        The cable is taut (the distance constraint is active).
+    vehicle_landed : bool
+        The vehicle stands on its legs.
+    load_grounded : bool
+        The load rests on the ground.
+    tension : float
+        Cable tension, N (0 when slack).
+    """
 
     t: float  # simulated time, s
     vehicle_position: np.ndarray  # (3,) m
@@ -67,6 +95,23 @@ def clamp_motor_commands(W: Sequence[float] | np.ndarray) -> tuple[np.ndarray, i
     """Normalized motor commands (4,) made safe to apply, and how many entries had to change.
 
     NaN becomes 0 (motor off); values outside [0, 1] (infinities included) are clipped.
+
+    Parameters
+    ----------
+    W : sequence of float or ndarray, shape (4,)
+        Normalized motor commands, PX4 quad-X order.
+
+    Returns
+    -------
+    safe : ndarray, shape (4,)
+        The commands, NaN as 0 and clipped to [0, 1].
+    changed : int
+        How many entries had to change.
+
+    Raises
+    ------
+    ValueError
+        Not 4 commands.
     """
     safe, changed = clamp_motor_list(W)
     return np.array(safe), changed
@@ -124,8 +169,22 @@ def _finite(name: str, value: Sequence[float] | np.ndarray | None, n: int) -> tu
 def state_from_thesis(x: Sequence[float] | np.ndarray, L: float) -> list[float]:
     """Plant state (19 floats, taut cable) of a thesis-coordinate state ``x`` (16,).
 
-    ``x = [p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]`` (thesis 2.17);
-    ``L`` is the cable length (m). The vehicle sits at ``p - L q`` and moves with ``v - L q_dot``.
+    The vehicle sits at ``p - L q`` and moves with ``v - L q_dot``.
+
+    Parameters
+    ----------
+    x : sequence of float or ndarray, shape (16,)
+        ``[p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]`` (thesis 2.17):
+        load position (m, NED), cable angles (rad), ZYX Euler angles (rad), load velocity
+        (m/s), cable-angle rates (rad/s), body rates (rad/s, FRD).
+    L : float
+        Cable length, m.
+
+    Returns
+    -------
+    list of float, length 19
+        Vehicle position (m), velocity (m/s), quaternion (w, x, y, z), body rates (rad/s), load
+        position (m), velocity (m/s): the order of :mod:`sim_bridge.rigid_body`.
     """
     x = np.asarray(x, dtype=float).reshape(16)
     alpha, beta, phi, theta, psi = x[3:8]
@@ -142,7 +201,19 @@ def state_from_thesis(x: Sequence[float] | np.ndarray, L: float) -> list[float]:
 
 
 def thesis_from_state(s: Sequence[float]) -> np.ndarray:
-    """Thesis-coordinate state (16,) of a plant state (19 floats), the cable as ``p - p_bar``."""
+    """Thesis-coordinate state (16,) of a plant state (19 floats), the cable as ``p - p_bar``.
+
+    Parameters
+    ----------
+    s : sequence of float, length 19
+        Plant state in the order of :mod:`sim_bridge.rigid_body` (m, m/s, quaternion, rad/s).
+
+    Returns
+    -------
+    ndarray, shape (16,)
+        ``[p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]`` (m, rad, m/s,
+        rad/s); with a slack cable the angles describe the direction from vehicle to load.
+    """
     a = np.asarray(s, dtype=float)
     r = a[_P] - a[_PB]
     rn = float(np.linalg.norm(r))
@@ -165,11 +236,28 @@ def thesis_xdot(
 ) -> np.ndarray:
     """The plant's time derivative (16,) in thesis coordinates, taut cable, no drag or ground.
 
-    ``x`` (16,) thesis state, ``u = [ubar (N), tau (N m)]`` (4,), ``d_q`` (3,) force on the vehicle
-    (N, NED), ``body`` the parameters (default: the packaged airframe). The state is mapped to the
-    plant's coordinates, the Newton–Euler accelerations are evaluated, and the result is mapped
-    back: cable-angle rates and accelerations from the cable direction's derivatives, Euler rates
-    from the quaternion's derivative.
+    The state is mapped to the plant's coordinates, the Newton–Euler accelerations are evaluated,
+    and the result is mapped back: cable-angle rates and accelerations from the cable direction's
+    derivatives, Euler rates from the quaternion's derivative.
+
+    Parameters
+    ----------
+    x : sequence of float or ndarray, shape (16,)
+        Thesis state ``[p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]``
+        (m, rad, m/s, rad/s).
+    u : sequence of float or ndarray, shape (4,)
+        ``[ubar (N), tau1, tau2, tau3 (N·m, FRD)]``.
+    d_q : sequence of float or ndarray, shape (3,), optional
+        Disturbance force on the vehicle, N, NED (default zero).
+    body : Body or Airframe, optional
+        The vehicle parameters (default: the packaged airframe).
+
+    Returns
+    -------
+    ndarray, shape (16,)
+        ``x_dot`` in the same order: ``[p_dot (m/s), alpha_dot, beta_dot, phi_dot, theta_dot,
+        psi_dot (rad/s), v_dot (m/s^2), gamma_alpha_dot, gamma_beta_dot (rad/s^2), omega_dot
+        (rad/s^2)]``.
     """
     if body is None:
         body = load_airframe().body
@@ -197,15 +285,32 @@ def thesis_xdot(
 class SlungLoadPlant:
     """A quadrotor with a cable-suspended point load, ground contact and motor lag.
 
-    ``airframe``: vehicle parameters (default: the packaged airframe). ``physics_rate_hz``: the
-    RK4 rate (>= 1000). ``ground_z``: NED height of the ground (m; ``None`` for no ground, as the
-    thesis' simulations). ``leg_height``: height of the vehicle's centre of mass above the ground
-    when landed (m). ``friction``: Coulomb coefficient between load and ground. ``compiled``:
-    take substeps on a taut cable in flight as compiled calls (see :meth:`step`; False: the
-    plain-Python equations throughout). ``tick``: the step (s) most calls of :meth:`step` take
-    (the control period), whose substeps are then compiled now, chained into few calls, rather
-    than on its first use in flight. The plant starts landed at the origin (with ground) or
-    hovering with the load at the origin (without).
+    The plant starts landed at the origin (with ground) or hovering with the load at the origin
+    (without).
+
+    Parameters
+    ----------
+    airframe : Airframe, optional
+        Vehicle parameters (default: the packaged airframe).
+    physics_rate_hz : float
+        The RK4 rate, Hz (>= 1000).
+    ground_z : float or None
+        NED height of the ground, m; ``None`` for no ground, as the thesis' simulations.
+    leg_height : float
+        Height of the vehicle's centre of mass above the ground when landed, m (in (0, L)).
+    friction : float
+        Coulomb coefficient between load and ground (dimensionless).
+    compiled : bool
+        Take substeps on a taut cable in flight as compiled calls (see :meth:`step`); False:
+        the plain-Python equations throughout.
+    tick : float, optional
+        The step (s) most calls of :meth:`step` take (the control period), whose substeps are
+        then compiled now, chained into few calls, rather than on its first use in flight.
+
+    Raises
+    ------
+    ValueError
+        ``physics_rate_hz`` below 1000 or ``leg_height`` outside (0, L).
     """
 
     def __init__(
@@ -253,10 +358,22 @@ class SlungLoadPlant:
         self._tension = 0.0
 
     def reset_hover(self, load_position: Sequence[float], yaw: float = 0.0) -> None:
-        """Hover trim: load at ``load_position`` (3,) (m, NED) on a taut vertical cable, at rest.
+        """Hover trim: load at ``load_position`` on a taut vertical cable, at rest.
 
-        Vehicle level with heading ``yaw`` (rad), ``L`` above the load; the input is the trim
-        ``ubar = (m_q + m_p) g``, zero torque (and the motors, lag included, at its command).
+        Vehicle level, ``L`` above the load; the input is the trim ``ubar = (m_q + m_p) g``, zero
+        torque (and the motors, lag included, at its command).
+
+        Parameters
+        ----------
+        load_position : sequence of float, shape (3,)
+            Load position, m, NED.
+        yaw : float
+            Vehicle heading, rad.
+
+        Raises
+        ------
+        ValueError
+            The state would be below the ground.
         """
         p = np.asarray(load_position, dtype=float).reshape(3)
         x = np.zeros(16)
@@ -278,10 +395,23 @@ class SlungLoadPlant:
         yaw: float = 0.0,
         load_offset: Sequence[float] = (0.0, 0.0),
     ) -> None:
-        """On the ground: vehicle level on its legs at NED ``position`` (x, y) (m), heading ``yaw``
-        (rad); load resting on the ground at horizontal ``load_offset`` (m) from it. Motors off.
+        """On the ground: vehicle level on its legs, load resting on the ground. Motors off.
 
         The cable is slack, or just taut if the offset puts the load at the cable's length.
+
+        Parameters
+        ----------
+        position : sequence of float, shape (2,)
+            Vehicle's NED (x, y), m.
+        yaw : float
+            Vehicle heading, rad.
+        load_offset : sequence of float, shape (2,)
+            Load's horizontal (x, y) offset from the vehicle, m (NED).
+
+        Raises
+        ------
+        ValueError
+            No ground (``ground_z is None``), or the offset puts the load beyond the cable.
         """
         if self.ground_z is None:
             raise ValueError("reset_landed needs a ground (ground_z is None)")
@@ -297,9 +427,20 @@ class SlungLoadPlant:
         self._reset(s, dist >= L * (1 - 1e-9), True, True)
 
     def set_thesis_state(self, x: Sequence[float] | np.ndarray) -> None:
-        """Set the plant from a thesis-coordinate state (16,): taut cable, both bodies in the air.
+        """Set the plant from a thesis-coordinate state: taut cable, both bodies in the air.
 
         The time and motor state are kept; the input is held until the next :meth:`step`.
+
+        Parameters
+        ----------
+        x : sequence of float or ndarray, shape (16,)
+            ``[p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]`` (m, rad,
+            m/s, rad/s), thesis 2.17.
+
+        Raises
+        ------
+        ValueError
+            A non-finite state, or one below the ground.
         """
         s = state_from_thesis(x, self._c.L)
         if not all(math.isfinite(v) for v in s):
@@ -315,6 +456,16 @@ class SlungLoadPlant:
         The cable must not be longer than ``L`` (it is taut when at ``L``, within 1e-9 relative,
         and ``state.cable_taut``); the bodies must not be below the ground. Landed and grounded
         flags are taken from the snapshot.
+
+        Parameters
+        ----------
+        state : PlantState
+            The snapshot; its quaternion is normalized and its motors clamped to [0, 1].
+
+        Raises
+        ------
+        ValueError
+            A non-finite or incomplete state, bodies farther apart than ``L``, or below ground.
         """
         q = np.asarray(state.quaternion, dtype=float)
         parts = (state.vehicle_position, state.vehicle_velocity, q / np.linalg.norm(q),
@@ -352,20 +503,36 @@ class SlungLoadPlant:
         d_q: Sequence[float] | np.ndarray | None = None,
         on_substep: Callable[[], None] | None = None,
     ) -> None:
-        """Advance by ``dt`` (s) in equal RK4 substeps no longer than 1 / physics_rate_hz.
+        """Advance by ``dt`` in equal RK4 substeps no longer than 1 / physics_rate_hz.
 
-        Input, held over ``dt``: either ``motors``, normalized commands W (4,) in PX4 quad-X order
-        (clamped to [0, 1], NaN to 0, then through the motor lag and the mixer's forward map), or
-        ``wrench = [ubar (N), tau1, tau2, tau3 (N m, FRD)]`` applied as is; with neither, the
-        previous input is held (motor commands keep going through the lag).
-        ``d_q`` (3,): disturbance force on the vehicle (N, NED).
-        ``on_substep``: called after each substep but the last, with :attr:`t` and the state at
-        that substep (telemetry faster than ``dt``); the result is the same as without it.
+        The input is held over ``dt``; with neither ``motors`` nor ``wrench``, the previous input
+        is held (motor commands keep going through the lag).
 
         While the cable is taut and neither body touches the ground, the substeps are compiled
         calls (:class:`~sim_bridge.rigid_body.CompiledTautStep`); from the first substep that
         has an event (the cable would push, a body reaches the ground, a non-finite value) on,
         the general path takes them, with the hybrid rules of ``docs/physics.md``.
+
+        Parameters
+        ----------
+        dt : float
+            The step, s (> 0).
+        motors : sequence of float or ndarray, shape (4,), optional
+            Normalized motor commands W in PX4 quad-X order (clamped to [0, 1], NaN to 0, then
+            through the motor lag and the mixer's forward map).
+        wrench : sequence of float or ndarray, shape (4,), optional
+            ``[ubar (N), tau1, tau2, tau3 (N·m, FRD)]``, applied as is.
+        d_q : sequence of float or ndarray, shape (3,), optional
+            Disturbance force on the vehicle, N, NED (default zero).
+        on_substep : callable, optional
+            Called with no arguments after each substep but the last, with :attr:`t` and the
+            state at that substep (telemetry faster than ``dt``); the result is the same as
+            without it.
+
+        Raises
+        ------
+        ValueError
+            Both ``motors`` and ``wrench``, ``dt <= 0``, or a non-finite ``wrench`` / ``d_q``.
         """
         if motors is not None and wrench is not None:
             raise ValueError("give motors or wrench, not both")
@@ -543,14 +710,30 @@ class SlungLoadPlant:
         return self._landed
 
     def substep(self, dt: float) -> float:
-        """The RK4 substep (s) :meth:`step` takes for ``dt``: how finely the state can be
-        observed within it."""
+        """The RK4 substep :meth:`step` takes for ``dt``: how finely the state can be observed.
+
+        Parameters
+        ----------
+        dt : float
+            The step, s.
+
+        Returns
+        -------
+        float
+            The substep, s (``dt`` over a whole number of substeps, each <= 1 / physics_rate_hz).
+        """
         return dt / _substeps(dt, self.physics_rate_hz)
 
     def raw_state(self) -> list[float]:
-        """The integrated state as 19 floats (a copy): vehicle position, velocity, quaternion
-        (w, x, y, z), body rates, load position, velocity — the order of
-        :mod:`sim_bridge.rigid_body`."""
+        """The integrated state (a copy).
+
+        Returns
+        -------
+        list of float, length 19
+            Vehicle position (m, NED), velocity (m/s), quaternion (w, x, y, z), body rates
+            (rad/s, FRD), load position (m), velocity (m/s): the order of
+            :mod:`sim_bridge.rigid_body`.
+        """
         return self._s[:]
 
     @property
@@ -573,50 +756,112 @@ class SlungLoadPlant:
         )
 
     def vehicle_position(self) -> np.ndarray:
-        """Vehicle centre of mass (3,), m, NED."""
+        """Vehicle centre of mass.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Position, m, NED.
+        """
         return np.array(self._s[_PB])
 
     def vehicle_velocity(self) -> np.ndarray:
-        """Vehicle velocity (3,), m/s, NED."""
+        """Vehicle velocity.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Velocity, m/s, NED.
+        """
         return np.array(self._s[_VB])
 
     def quaternion(self) -> np.ndarray:
-        """Attitude quaternion (4,) (w, x, y, z), body FRD to NED."""
+        """Attitude quaternion.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            ``(w, x, y, z)``, body FRD to NED.
+        """
         return np.array(self._s[_QUAT])
 
     def body_rates(self) -> np.ndarray:
-        """Body rates (3,), rad/s, FRD."""
+        """Body rates.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Angular velocity, rad/s, FRD.
+        """
         return np.array(self._s[_OMEGA])
 
     def load_position(self) -> np.ndarray:
-        """Load position (3,), m, NED."""
+        """Load position.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Position, m, NED.
+        """
         return np.array(self._s[_P])
 
     def load_velocity(self) -> np.ndarray:
-        """Load velocity (3,), m/s, NED."""
+        """Load velocity.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Velocity, m/s, NED.
+        """
         return np.array(self._s[_V])
 
     def cable_tension(self) -> float:
-        """Cable tension (N) at the start of the last substep; 0 when slack."""
+        """Cable tension at the start of the last substep.
+
+        Returns
+        -------
+        float
+            Tension, N; 0 when slack.
+        """
         return self._tension
 
     def accelerations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Vehicle acceleration (3,) (m/s^2, NED), load acceleration (3,), body angular acceleration
-        (3,) (rad/s^2, FRD), under the current input and constraints."""
+        """Accelerations under the current input and constraints.
+
+        Returns
+        -------
+        vehicle : ndarray, shape (3,)
+            Vehicle acceleration, m/s^2, NED.
+        load : ndarray, shape (3,)
+            Load acceleration, m/s^2, NED.
+        angular : ndarray, shape (3,)
+            Body angular acceleration, rad/s^2, FRD.
+        """
         ds = derivative(self._s, self._w, self._c, self._taut, self._landed, self._grounded)[0]
         return np.array(ds[3:6]), np.array(ds[16:19]), np.array(ds[10:13])
 
     def specific_force(self) -> np.ndarray:
-        """What an accelerometer at the vehicle's centre of mass reads (3,), m/s^2, FRD body:
-        ``R^T (a - g e3)`` (about ``[0, 0, -g]`` at rest)."""
+        """What an accelerometer at the vehicle's centre of mass reads.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            ``R^T (a - g e3)``, m/s^2, FRD body (about ``[0, 0, -g]`` at rest).
+        """
         a = self.accelerations()[0]
         a[2] -= self._c.g
         return frames.quat_to_rotation(self.quaternion()).T @ a
 
     def thesis_state(self) -> np.ndarray:
-        """The state in thesis coordinates (16,): [p, alpha, beta, phi, theta, psi, v,
-        gamma_alpha, gamma_beta, omega] (m, rad, m/s, rad/s). With a slack cable the angles
-        describe the direction from vehicle to load."""
+        """The state in thesis coordinates.
+
+        Returns
+        -------
+        ndarray, shape (16,)
+            ``[p, alpha, beta, phi, theta, psi, v, gamma_alpha, gamma_beta, omega]`` (m, rad,
+            m/s, rad/s). With a slack cable the angles describe the direction from vehicle to
+            load.
+        """
         return thesis_from_state(self._s)
 
     def thesis_xdot(
@@ -625,5 +870,20 @@ class SlungLoadPlant:
         u: Sequence[float] | np.ndarray,
         d_q: Sequence[float] | np.ndarray | None = None,
     ) -> np.ndarray:
-        """:func:`thesis_xdot` with this plant's airframe."""
+        """:func:`thesis_xdot` with this plant's airframe.
+
+        Parameters
+        ----------
+        x : sequence of float or ndarray, shape (16,)
+            Thesis state (m, rad, m/s, rad/s).
+        u : sequence of float or ndarray, shape (4,)
+            ``[ubar (N), tau1, tau2, tau3 (N·m, FRD)]``.
+        d_q : sequence of float or ndarray, shape (3,), optional
+            Disturbance force on the vehicle, N, NED.
+
+        Returns
+        -------
+        ndarray, shape (16,)
+            ``x_dot`` in thesis order (see :func:`thesis_xdot`).
+        """
         return thesis_xdot(x, u, d_q, self.airframe.body)

@@ -33,7 +33,29 @@ VEHICLE_POSITION, VEHICLE_VELOCITY, QUATERNION, BODY_RATES, LOAD_POSITION, LOAD_
 
 
 class Constants(NamedTuple):
-    """Physical constants the equations read, SI units."""
+    """Physical constants the equations read, SI units.
+
+    Attributes
+    ----------
+    m_q : float
+        Vehicle mass, kg.
+    m_p : float
+        Load mass, kg.
+    L : float
+        Cable length, m.
+    J1, J2, J3 : float
+        Body inertia about FRD x, y, z, kg·m^2.
+    g : float
+        Gravity along +z (NED down), m/s^2.
+    drag_q : float
+        Linear drag coefficient of the vehicle, N·s/m.
+    drag_p : float
+        Linear drag coefficient of the load, N·s/m.
+    friction : float
+        Coulomb friction coefficient between load and ground (dimensionless).
+    slip_speed : float
+        Friction regularization speed, m/s (friction is viscous below it).
+    """
 
     m_q: float  # vehicle mass, kg
     m_p: float  # load mass, kg
@@ -57,14 +79,37 @@ def derivative(
     grounded: bool,
     sqrt: Callable = math.sqrt,
 ) -> tuple[list[float], float, float]:
-    """State derivative (19 floats) and the constraint forces ``(T, N)`` (N).
+    """State derivative (19 floats) and the constraint forces ``(T, N)``.
 
-    ``w = (u, tau1, tau2, tau3, dx, dy, dz)``: thrust (N), body torques (N m), disturbance force on
-    the vehicle (N, NED). ``taut``: the cable length constraint is active; ``landed``: the vehicle
-    is held by the ground; ``grounded``: the load rests on the ground (vertical velocity zero).
     The constraint forces are returned with their signs unchecked; a negative ``T`` or ``N`` tells
     the caller that the constraint would have to push, i.e. that it is about to release.
-    ``sqrt`` is the square root used (symbolic when :class:`CompiledTautStep` builds its code).
+
+    Parameters
+    ----------
+    s : sequence of float, length 19
+        The state, in the order of the module docstring (m, m/s, quaternion, rad/s).
+    w : sequence of float, length 7
+        ``(u, tau1, tau2, tau3, dx, dy, dz)``: thrust (N), body torques (N·m, FRD), disturbance
+        force on the vehicle (N, NED).
+    c : Constants
+        The physical constants.
+    taut : bool
+        The cable length constraint is active.
+    landed : bool
+        The vehicle is held by the ground.
+    grounded : bool
+        The load rests on the ground (vertical velocity zero).
+    sqrt : callable
+        The square root used (symbolic when :class:`CompiledTautStep` builds its code).
+
+    Returns
+    -------
+    ds : list of float, length 19
+        The state's time derivative (m/s, m/s^2, quaternion rate 1/s, rad/s^2).
+    T : float
+        Cable tension, N (0 when not taut).
+    N : float
+        Ground's normal force on the load, N (0 when not grounded).
     """
     xq, yq, zq, vqx, vqy, vqz, qw, qx, qy, qz, wx, wy, wz, xp, yp, zp, vpx, vpy, vpz = s
     u, t1, t2, t3, dx, dy, dz = w
@@ -159,9 +204,29 @@ def rk4_step(
     k1: Sequence[float],
     sqrt: Callable = math.sqrt,
 ) -> list[float]:
-    """One classical Runge–Kutta step of length ``h`` (s) with the constraint set held fixed.
+    """One classical Runge–Kutta step of length ``h`` with the constraint set held fixed.
 
-    ``k1`` is the derivative at ``s`` (the caller has it from choosing the constraint set).
+    Parameters
+    ----------
+    s : sequence of float, length 19
+        The state at the start of the step (order of the module docstring).
+    h : float
+        Step length, s.
+    w : sequence of float, length 7
+        The input held over the step, as :func:`derivative`'s ``w`` (N, N·m, N).
+    c : Constants
+        The physical constants.
+    taut, landed, grounded : bool
+        The constraint set, as :func:`derivative`'s.
+    k1 : sequence of float, length 19
+        The derivative at ``s`` (the caller has it from choosing the constraint set).
+    sqrt : callable
+        The square root used.
+
+    Returns
+    -------
+    list of float, length 19
+        The state after ``h``.
     """
     h2 = 0.5 * h
     mode = (c, taut, landed, grounded, sqrt)
@@ -176,7 +241,15 @@ def rk4_step(
 
 
 def normalize_quaternion(s: list[float], sqrt: Callable = math.sqrt) -> None:
-    """Renormalize the attitude quaternion s[6:10] in place."""
+    """Renormalize the attitude quaternion s[6:10] in place.
+
+    Parameters
+    ----------
+    s : list of float, length 19
+        The state (order of the module docstring); modified in place.
+    sqrt : callable
+        The square root used.
+    """
     qw, qx, qy, qz = s[6:10]
     qn = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     s[6:10] = [qw * qn, qx * qn, qy * qn, qz * qn]
@@ -185,12 +258,29 @@ def normalize_quaternion(s: list[float], sqrt: Callable = math.sqrt) -> None:
 def project_onto_cable(s: list[float], c: Constants, *, vehicle_fixed: bool = False,
                        jerk_only_if_separating: bool = False,
                        sqrt: Callable = math.sqrt) -> bool:
-    """Put the bodies back on ``|r| = L`` along the cable, in inverse proportion to their masses,
-    and take out their relative velocity along it with equal and opposite impulses (in place).
+    """Put the bodies back on ``|r| = L`` along the cable and take out their relative velocity.
 
-    ``vehicle_fixed``: the vehicle is held by the ground (infinite mass). With
-    ``jerk_only_if_separating`` the impulse is applied only when the bodies move apart (the
-    tightening jerk of a slack cable). Returns whether the impulse was applied.
+    The positions move in inverse proportion to the masses; the relative velocity along the
+    cable is removed with equal and opposite impulses (in place).
+
+    Parameters
+    ----------
+    s : list of float, length 19
+        The state (order of the module docstring); modified in place.
+    c : Constants
+        The physical constants (``m_q``, ``m_p`` in kg, ``L`` in m are read).
+    vehicle_fixed : bool
+        The vehicle is held by the ground (infinite mass).
+    jerk_only_if_separating : bool
+        Apply the impulse only when the bodies move apart (the tightening jerk of a slack
+        cable); the positions are projected either way.
+    sqrt : callable
+        The square root used.
+
+    Returns
+    -------
+    bool
+        Whether the impulse was applied.
     """
     rx, ry, rz = s[13] - s[0], s[14] - s[1], s[15] - s[2]
     rn = sqrt(rx * rx + ry * ry + rz * rz)
@@ -212,10 +302,26 @@ def project_onto_cable(s: list[float], c: Constants, *, vehicle_fixed: bool = Fa
 
 
 def settle_taut(s: Sequence[float], c: Constants, sqrt: Callable = math.sqrt) -> list[float]:
-    """The end of a substep on a taut cable, both bodies airborne (see ``docs/physics.md``):
-    the quaternion renormalized and the bodies projected onto the cable constraint. This is the
-    common case of :meth:`sim_bridge.physics.SlungLoadPlant.step`'s event handling, as the
-    compiled step evaluates it."""
+    """The end of a substep on a taut cable, both bodies airborne (see ``docs/physics.md``).
+
+    The quaternion is renormalized and the bodies projected onto the cable constraint. This is
+    the common case of :meth:`sim_bridge.physics.SlungLoadPlant.step`'s event handling, as the
+    compiled step evaluates it.
+
+    Parameters
+    ----------
+    s : sequence of float, length 19
+        The state after the RK4 substep (not modified).
+    c : Constants
+        The physical constants.
+    sqrt : callable
+        The square root used (symbolic when the compiled step is built).
+
+    Returns
+    -------
+    list of float, length 19
+        The settled state.
+    """
     s = list(s)
     normalize_quaternion(s, sqrt)
     project_onto_cable(s, c, sqrt=sqrt)
@@ -264,8 +370,23 @@ def _build_taut_steps(k: int) -> Any:
 
 
 def compiled_taut_function(k: int = 1) -> Any | None:
-    """The compiled function of ``k`` chained taut-cable substeps (built once per process; the
-    airframe's constants are inputs), or None where symengine has no LLVM backend."""
+    """The compiled function of ``k`` chained taut-cable substeps.
+
+    Built once per process; the airframe's constants are inputs.
+
+    Parameters
+    ----------
+    k : int
+        Substeps per call (1 to :data:`MAX_CHAINED`).
+
+    Returns
+    -------
+    symengine.Lambdify or None
+        The function, or None where symengine has no LLVM backend. Its inputs: the state (19),
+        each substep's ``w`` (7 each), the substep (s) and the constants; its outputs: each
+        substep's state and the tension at its start (:data:`SUBSTEP_OUT` numbers each), then
+        :data:`CHECKS_OUT` checks of all ``k``.
+    """
     if k not in _compiled:
         from symengine.lib import symengine_wrapper
 
@@ -275,9 +396,21 @@ def compiled_taut_function(k: int = 1) -> Any | None:
 
 
 def chain_length(n: int) -> int:
-    """Substeps per compiled call for ``n`` substeps a step: the largest divisor of ``n`` up
-    to :data:`MAX_CHAINED` (a call costs about the same for one substep or several, while its
-    build time grows with them)."""
+    """Substeps per compiled call for ``n`` substeps a step.
+
+    A call costs about the same for one substep or several, while its build time grows with
+    them.
+
+    Parameters
+    ----------
+    n : int
+        Substeps per step (>= 1).
+
+    Returns
+    -------
+    int
+        The largest divisor of ``n`` up to :data:`MAX_CHAINED`.
+    """
     return max(d for d in range(1, min(n, MAX_CHAINED) + 1) if n % d == 0)
 
 

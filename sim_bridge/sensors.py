@@ -50,7 +50,13 @@ class EarthField:
     strength_gauss: float
 
     def ned(self) -> np.ndarray:
-        """The field vector (3,), gauss, north-east-down."""
+        """The field vector.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The field, gauss, north-east-down.
+        """
         d, i = math.radians(self.declination_deg), math.radians(self.inclination_deg)
         h = self.strength_gauss * math.cos(i)
         return np.array([h * math.cos(d), h * math.sin(d), self.strength_gauss * math.sin(i)])
@@ -168,13 +174,34 @@ class ImuSample:
 
 
 def isa_pressure_hpa(altitude_m: float) -> float:
-    """The pressure (hPa) of the International Standard Atmosphere's troposphere at
-    ``altitude_m`` (m AMSL)."""
+    """The pressure of the International Standard Atmosphere's troposphere at an altitude.
+
+    Parameters
+    ----------
+    altitude_m : float
+        Altitude, m AMSL.
+
+    Returns
+    -------
+    float
+        Pressure, hPa.
+    """
     return _P0_HPA * (1.0 - _ISA_K * altitude_m) ** _ISA_EXP
 
 
 def isa_altitude_m(pressure_hpa: float) -> float:
-    """The ISA altitude (m AMSL) of ``pressure_hpa`` (hPa): :func:`isa_pressure_hpa` inverted."""
+    """The ISA altitude of a pressure: :func:`isa_pressure_hpa` inverted.
+
+    Parameters
+    ----------
+    pressure_hpa : float
+        Pressure, hPa.
+
+    Returns
+    -------
+    float
+        Altitude, m AMSL.
+    """
     return (1.0 - (pressure_hpa / _P0_HPA) ** (1.0 / _ISA_EXP)) / _ISA_K
 
 

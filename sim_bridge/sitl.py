@@ -150,7 +150,14 @@ class SitlSimulator:
             vn, ve, vd, cog, rep.satellites, 0, 0)
 
     def sensor_messages(self) -> list[mavlink.MAVLink_message]:
-        """What is due after the current step: HIL_SENSOR always, the rest at their periods."""
+        """What is due after the current step.
+
+        Returns
+        -------
+        list of MAVLink_message
+            HIL_SENSOR always; HIL_GPS, HIL_STATE_QUATERNION and HEARTBEAT when their periods
+            have come.
+        """
         s = self._snapshot()
         alt = s.geodetic(s.position)[2]
         imu = self.sensors.imu(s.specific_force, s.rates, s.quat, alt)
@@ -177,8 +184,14 @@ class SitlSimulator:
         return out
 
     def load_frame(self) -> bytes:
-        """The load link's ODOMETRY of the load now, framed (unsigned): position and NED velocity
-        in PX4's local frame (the simulator's, less :attr:`origin`), ``time_usec`` PX4's clock."""
+        """The load link's ODOMETRY of the load now, framed (unsigned).
+
+        Returns
+        -------
+        bytes
+            One MAVLink 2 frame: position (m) and velocity (m/s), NED, in PX4's local frame
+            (the simulator's, less :attr:`origin`); ``time_usec`` PX4's clock (simulated time).
+        """
         s = self.plant.raw_state()
         s[13] -= self.origin[0]
         s[14] -= self.origin[1]
@@ -198,7 +211,14 @@ class SitlSimulator:
             ep.send(payload_heartbeat(self._snapshot()), PAYLOAD_COMPID)
 
     def apply_actuators(self, msg: mavlink.MAVLink_message) -> None:
-        """Take PX4's HIL_ACTUATOR_CONTROLS: motors when armed, off when not."""
+        """Take PX4's HIL_ACTUATOR_CONTROLS: motors when armed, off when not.
+
+        Parameters
+        ----------
+        msg : MAVLink_message
+            HIL_ACTUATOR_CONTROLS: ``controls[0..3]`` normalized motor commands in [0, 1]
+            (clamped, NaN to 0), ``mode`` with the armed flag, ``flags`` bit 0 lockstep.
+        """
         armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         W, _ = clamp_motor_commands(list(msg.controls[:4]))
         self.motors = W if armed else np.zeros(4)
@@ -248,7 +268,18 @@ class SitlSimulator:
         return [m for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
 
     def serve(self, duration: float | None = None) -> int:
-        """Accept PX4, then simulate until it disconnects, ``duration`` passes or ``stop``."""
+        """Accept PX4, then simulate until it disconnects, ``duration`` passes or ``stop``.
+
+        Parameters
+        ----------
+        duration : float, optional
+            Simulated time to stop at, s; None: no limit.
+
+        Returns
+        -------
+        int
+            Exit status, 0 (a dropped connection ends the run too).
+        """
         self._server.settimeout(0.2)
         conn = None
         try:

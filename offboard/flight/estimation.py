@@ -35,10 +35,19 @@ SINGULAR_COS = 1e-3
 class Estimate(NamedTuple):
     """One state estimate.
 
-    values: thesis state x16 as 16 floats (:attr:`x` as an array). cable_ratio: measured
-    vehicle–load distance / L. slack: the cable is not taut (ratio below
-    :data:`SLACK_RATIO`). singular: cos β ≈ 0, the cable-angle rates are not defined
-    (reported as 0). cable_angle: angle of the cable from the downward vertical, rad.
+    Attributes
+    ----------
+    values : list of float, length 16
+        Thesis state x16 ``[p (m), α, β, φ, θ, ψ (rad), v (m/s), α̇, β̇, ω (rad/s)]``
+        (:attr:`x` as an array).
+    cable_ratio : float
+        Measured vehicle–load distance / L (dimensionless).
+    slack : bool
+        The cable is not taut (ratio below :data:`SLACK_RATIO`).
+    singular : bool
+        cos β ≈ 0: the cable-angle rates are not defined (reported as 0).
+    cable_angle : float
+        Angle of the cable from the downward vertical, rad.
     """
 
     values: list[float]
@@ -54,7 +63,18 @@ class Estimate(NamedTuple):
 
 
 def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3), body FRD → NED, of a unit quaternion (w, x, y, z)."""
+    """Rotation matrix, body FRD → NED, of a unit quaternion.
+
+    Parameters
+    ----------
+    quat : ndarray or sequence of float, shape (4,)
+        Unit quaternion (w, x, y, z).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        R with ``v_ned = R v_body``.
+    """
     w, x, y, z = (float(c) for c in quat)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -64,8 +84,20 @@ def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
 
 
 def rotate(quat: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
-    """R(quat) v: a body FRD vector (3,) in NED, for a unit quaternion (w, x, y, z); the
-    product with :func:`quat_to_rotation` on plain floats."""
+    """R(quat) v: a body FRD vector in NED; the product with :func:`quat_to_rotation` on floats.
+
+    Parameters
+    ----------
+    quat : sequence of float, shape (4,)
+        Unit quaternion (w, x, y, z), FRD → NED.
+    v : sequence of float, shape (3,)
+        The vector in FRD body axes (any unit).
+
+    Returns
+    -------
+    tuple of 3 float
+        The vector in NED, same unit.
+    """
     w, x, y, z = quat
     a, b, c = v
     return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
@@ -74,7 +106,18 @@ def rotate(quat: Sequence[float], v: Sequence[float]) -> tuple[float, float, flo
 
 
 def euler_zyx(quat: Sequence[float]) -> tuple[float, float, float]:
-    """ZYX Euler angles (φ, θ, ψ), rad, of a quaternion (w, x, y, z) (R = Rz(ψ) Ry(θ) Rx(φ))."""
+    """ZYX Euler angles of a quaternion (R = Rz(ψ) Ry(θ) Rx(φ)).
+
+    Parameters
+    ----------
+    quat : sequence of float, shape (4,)
+        Quaternion (w, x, y, z), FRD → NED; need not be unit.
+
+    Returns
+    -------
+    tuple of 3 float
+        (φ, θ, ψ), rad.
+    """
     w, x, y, z = quat
     n = w * w + x * x + y * y + z * z
     phi = math.atan2(2 * (w * x + y * z), n - 2 * (x * x + y * y))
@@ -86,9 +129,30 @@ def euler_zyx(quat: Sequence[float]) -> tuple[float, float, float]:
 def cable_angles(p_vehicle: Sequence[float], v_vehicle: Sequence[float],
                  p_load: Sequence[float], v_load: Sequence[float],
                  L: float) -> tuple[float, float, float, float, float, bool]:
-    """(α, β, α̇, β̇, distance ratio, singular) of the cable from NED positions (m) and
-    velocities (m/s), (3,) each, of vehicle and load and the cable length L (m); see the
-    module docstring."""
+    """The thesis' cable angles and their rates from the two bodies' positions and velocities.
+
+    See the module docstring for the formulas; with the bodies closer than 1e-9 m, all zeros.
+
+    Parameters
+    ----------
+    p_vehicle, v_vehicle : sequence of float, shape (3,)
+        Vehicle position (m) and velocity (m/s), NED.
+    p_load, v_load : sequence of float, shape (3,)
+        Load position (m) and velocity (m/s), NED.
+    L : float
+        Cable length, m.
+
+    Returns
+    -------
+    alpha, beta : float
+        Cable angles, rad.
+    alpha_dot, beta_dot : float
+        Their rates, rad/s (0 where singular).
+    ratio : float
+        Vehicle–load distance / L.
+    singular : bool
+        |cos β| below :data:`SINGULAR_COS`.
+    """
     return _cable(p_vehicle, v_vehicle, p_load, v_load, L)[:6]
 
 
@@ -123,9 +187,25 @@ def estimate(quat: Sequence[float], rates: Sequence[float], p_vehicle: Sequence[
              L: float) -> Estimate:
     """The thesis state x16 from one set of measurements.
 
-    quat: vehicle attitude (w, x, y, z), FRD → NED. rates: FRD body rates (3,), rad/s.
-    p_vehicle, v_vehicle, p_load, v_load: NED positions (m) and velocities (m/s), (3,) each.
-    L: cable length, m. Sequences of floats or arrays alike.
+    Sequences of floats or arrays alike.
+
+    Parameters
+    ----------
+    quat : sequence of float, shape (4,)
+        Vehicle attitude (w, x, y, z), FRD → NED.
+    rates : sequence of float, shape (3,)
+        FRD body rates, rad/s.
+    p_vehicle, v_vehicle : sequence of float, shape (3,)
+        Vehicle position (m) and velocity (m/s), NED.
+    p_load, v_load : sequence of float, shape (3,)
+        Load position (m) and velocity (m/s), NED.
+    L : float
+        Cable length, m.
+
+    Returns
+    -------
+    Estimate
+        The state and the cable's condition.
     """
     return estimate_from_euler(euler_zyx(quat), rates, p_vehicle, v_vehicle, p_load, v_load, L)
 
@@ -133,8 +213,27 @@ def estimate(quat: Sequence[float], rates: Sequence[float], p_vehicle: Sequence[
 def estimate_from_euler(euler: Sequence[float], rates: Sequence[float],
                         p_vehicle: Sequence[float], v_vehicle: Sequence[float],
                         p_load: Sequence[float], v_load: Sequence[float], L: float) -> Estimate:
-    """:func:`estimate` with the attitude as ZYX Euler angles (φ, θ, ψ), rad, already taken
-    from the quaternion by :func:`euler_zyx` (e.g. when the vehicle's sample came in)."""
+    """:func:`estimate` with the attitude as ZYX Euler angles.
+
+    Parameters
+    ----------
+    euler : sequence of float, shape (3,)
+        (φ, θ, ψ), rad, already taken from the quaternion by :func:`euler_zyx` (e.g. when the
+        vehicle's sample came in).
+    rates : sequence of float, shape (3,)
+        FRD body rates, rad/s.
+    p_vehicle, v_vehicle : sequence of float, shape (3,)
+        Vehicle position (m) and velocity (m/s), NED.
+    p_load, v_load : sequence of float, shape (3,)
+        Load position (m) and velocity (m/s), NED.
+    L : float
+        Cable length, m.
+
+    Returns
+    -------
+    Estimate
+        The state and the cable's condition.
+    """
     alpha, beta, alpha_d, beta_d, ratio, singular, q3 = _cable(
         p_vehicle, v_vehicle, p_load, v_load, L)
     phi, theta, psi = euler

@@ -56,19 +56,50 @@ class Guidance(Protocol):
     output: OutputStage
 
     def start(self, est: Estimate) -> None:
-        """Fix the reference from the state when the pre-stream begins."""
+        """Fix the reference from the state when the pre-stream begins.
+
+        Parameters
+        ----------
+        est : Estimate
+            The state estimate then (the load's position and the heading are used).
+        """
 
     def step(self, tau: float, est: Estimate) -> Any:
-        """One control step at reference time ``tau`` (s since OFFBOARD; 0 while
-        pre-streaming): the command for ``output`` (nothing more, it goes out at once)."""
+        """One control step: the command for ``output`` (nothing more, it goes out at once).
+
+        Parameters
+        ----------
+        tau : float
+            Reference time, s since OFFBOARD entry (0 while pre-streaming).
+        est : Estimate
+            The latest state estimate.
+
+        Returns
+        -------
+        object
+            The command, in the form ``output`` sends.
+        """
 
     def record(self) -> dict:
-        """What to log of the latest step, worked out after its command was sent: ``err``
-        (m) and ``ref`` (4,) at least."""
+        """What to log of the latest step, worked out after its command was sent.
+
+        Returns
+        -------
+        dict
+            ``err`` (m, load distance from its reference) and ``ref`` (4,) (p1, p2, p3 in m,
+            ψ in rad) at least.
+        """
 
     def prepare(self, tau: float) -> None:
-        """Work for the step expected at reference time ``tau`` that needs no measurement
-        (the reference itself), done while the autopilot computes the next sample."""
+        """Work for the next step that needs no measurement (the reference itself).
+
+        Done while the autopilot computes the next sample.
+
+        Parameters
+        ----------
+        tau : float
+            Reference time of the step expected next, s since OFFBOARD entry.
+        """
 
 
 # --------------------------------------------------------------------------- reference plans
@@ -228,7 +259,13 @@ class MotorGuidance:
         self.duration = 0.0
 
     def start(self, est: Estimate) -> None:
-        """See :meth:`Guidance.start`."""
+        """See :meth:`Guidance.start`; also builds the controller for the plan.
+
+        Parameters
+        ----------
+        est : Estimate
+            The state estimate when the pre-stream begins.
+        """
         self.plan = self._plan(np.array(est.values[LOAD_POS]), est.values[YAW])
         self.duration = float(self.plan.traj.duration)
         self.traj = Reference(self.plan.traj)
@@ -236,8 +273,13 @@ class MotorGuidance:
         self.traj.step = 1.0 / self.ctrl.rate_hz
 
     def prepare(self, tau: float) -> None:
-        """Evaluate the reference at ``tau`` ahead of its step (in the controller's own form
-        when it can take it ahead)."""
+        """Evaluate the reference ahead of its step (in the controller's own form when it can).
+
+        Parameters
+        ----------
+        tau : float
+            Reference time of the step expected next, s since OFFBOARD entry.
+        """
         prepare = getattr(self.ctrl, "prepare", None)
         if prepare is not None:
             prepare(tau)
@@ -245,7 +287,20 @@ class MotorGuidance:
             self.traj(tau)
 
     def step(self, tau: float, est: Estimate) -> list[float]:
-        """See :meth:`Guidance.step`; the command is W̃ (4 floats in [0, 1])."""
+        """See :meth:`Guidance.step`; the controller is reset at ``tau <= 0``.
+
+        Parameters
+        ----------
+        tau : float
+            Reference time, s since OFFBOARD entry (0 while pre-streaming).
+        est : Estimate
+            The latest state estimate.
+
+        Returns
+        -------
+        list of float, length 4
+            Motor commands W̃ in [0, 1], PX4 quad-X order.
+        """
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
         out = self.ctrl(tau, est.values)
@@ -254,7 +309,14 @@ class MotorGuidance:
         return W
 
     def record(self) -> dict:
-        """See :meth:`Guidance.record`; also ``u``, ``W``, ``sat``, ``degraded``, ``status``."""
+        """See :meth:`Guidance.record`.
+
+        Returns
+        -------
+        dict
+            ``ref`` (4,) (m, rad), ``err`` (m), ``u`` (4,) (ū in N, τ in N·m), ``W`` (4,)
+            motor commands, ``sat`` (the mixer saturated), ``degraded``, ``status``.
+        """
         tau, est, out, W, sat = self._last
         ref = self.traj(tau)[:, _VALUE].tolist()
         return {"ref": ref, "err": _distance(est.values, ref), "u": out.u, "W": W, "sat": sat,
@@ -281,15 +343,42 @@ class CascadedGuidance:
         self.duration = 0.0
 
     def start(self, est: Estimate) -> None:
-        """See :meth:`Guidance.start`."""
+        """See :meth:`Guidance.start`.
+
+        Parameters
+        ----------
+        est : Estimate
+            The state estimate when the pre-stream begins.
+        """
         self.plan = self._plan(np.array(est.values[LOAD_POS]), est.values[YAW])
         self.duration = float(self.plan.traj.duration)
 
     def prepare(self, tau: float) -> None:
-        """Nothing to prepare: the autopilot's controller does the work."""
+        """Nothing to prepare: the autopilot's controller does the work.
+
+        Parameters
+        ----------
+        tau : float
+            Reference time of the step expected next, s (unused).
+        """
 
     def step(self, tau: float, est: Estimate) -> np.ndarray:
-        """See :meth:`Guidance.step`; the command is the vehicle setpoint (10,)."""
+        """See :meth:`Guidance.step`.
+
+        Parameters
+        ----------
+        tau : float
+            Reference time, s since OFFBOARD entry (0 while pre-streaming).
+        est : Estimate
+            The latest state estimate.
+
+        Returns
+        -------
+        ndarray, shape (10,)
+            The vehicle setpoint: position a cable length above the load's reference (m, NED),
+            velocity (m/s), acceleration (m/s^2), yaw (rad), at the
+            :mod:`offboard.flight.companion` ``SETPOINT_*`` slots.
+        """
         r = self.plan.traj(tau)
         sp = np.empty(SETPOINT_SIZE)
         sp[SETPOINT_POS] = r[_REF_POS, _VALUE] - [0.0, 0.0, self.L]
@@ -300,7 +389,14 @@ class CascadedGuidance:
         return sp
 
     def record(self) -> dict:
-        """See :meth:`Guidance.record`; also ``setpoint``."""
+        """See :meth:`Guidance.record`.
+
+        Returns
+        -------
+        dict
+            ``ref`` (4,) (m, rad), ``err`` (m), ``setpoint`` (10,), ``sat`` (always False),
+            ``degraded``, ``status``.
+        """
         ref, est, sp = self._last
         return {"ref": ref, "err": _distance(est.values, ref), "setpoint": sp, "sat": False,
                 "degraded": bool(est.singular), "status": ""}

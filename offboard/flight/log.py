@@ -49,14 +49,44 @@ _OPTIONS = orjson.OPT_SERIALIZE_NUMPY  # arrays and NumPy scalars as numbers (Na
 
 
 def encode(kind: str, t: float, fields: dict[str, Any]) -> bytes:
-    """One record as a line of strict JSON (no newline); TypeError for a field that is not
-    a number, bool, string, None, list, tuple, dict or NumPy array/scalar."""
+    """One record as a line of strict JSON (no newline).
+
+    Parameters
+    ----------
+    kind : str
+        The record's kind (``header``, ``tel``, ``cmd``, ``step``, ``event``, ``summary``).
+    t : float
+        Simulated/autopilot time, s.
+    fields : dict of str to object
+        The record's other fields: numbers, bools, strings, None, lists, tuples, dicts or
+        NumPy arrays/scalars.
+
+    Returns
+    -------
+    bytes
+        The JSON object (non-finite numbers as ``null``).
+
+    Raises
+    ------
+    TypeError
+        A field of another type.
+    """
     return orjson.dumps({"kind": kind, "t": t, **fields}, option=_OPTIONS)
 
 
 class FlightLog:
-    """An open log file; records go to the OS at least every :data:`FLUSH_S` (see the module
-    docstring for what that guarantees)."""
+    """An open log file; records go to the OS at least every :data:`FLUSH_S`.
+
+    See the module docstring for what that guarantees. The raw MAVLink frames go to
+    :attr:`tlog`, a :class:`~offboard.flight.tlog.Tlog` beside it with the suffix ``.tlog``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file (created, with its parent folders; overwritten).
+    flush_s : float
+        Longest a record waits in memory, s of wall-clock time.
+    """
 
     def __init__(self, path: str | Path, flush_s: float = FLUSH_S) -> None:
         self.path = Path(path)
@@ -69,8 +99,17 @@ class FlightLog:
         self.records = 0
 
     def write(self, kind: str, t: float, **fields: Any) -> None:
-        """Append a record of ``kind`` at time ``t`` (s) with ``fields`` (numbers, arrays, text;
-        see :func:`encode`)."""
+        """Append a record (ignored once closed).
+
+        Parameters
+        ----------
+        kind : str
+            The record's kind; ``header``, ``event`` and ``summary`` are flushed at once.
+        t : float
+            Simulated/autopilot time, s.
+        **fields
+            The record's fields (numbers, arrays, text; see :func:`encode`).
+        """
         if self._f.closed:
             return
         self._pending.append(encode(kind, t, fields))
@@ -105,7 +144,20 @@ class FlightLog:
 def read_log(path: str | Path) -> list[dict[str, Any]]:
     """All records of a log; a torn last line (the writer was killed mid-line) is skipped.
 
-    Raises ValueError if any other line is not a JSON object with a ``kind``.
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+
+    Returns
+    -------
+    list of dict
+        The records in file order, each with ``kind`` and ``t`` (s).
+
+    Raises
+    ------
+    ValueError
+        Any other line is not a JSON object with a ``kind``.
     """
     lines = Path(path).read_bytes().split(b"\n")
     out = []
@@ -125,7 +177,23 @@ def read_log(path: str | Path) -> list[dict[str, Any]]:
 
 
 def column(records: list[dict[str, Any]], kind: str, key: str) -> np.ndarray:
-    """``key`` of every record of ``kind`` as a float array (null → NaN); shape (N,) or (N, k)."""
+    """``key`` of every record of ``kind`` as a float array (null → NaN).
+
+    Parameters
+    ----------
+    records : list of dict
+        Log records (:func:`read_log`).
+    kind : str
+        The records to take.
+    key : str
+        The field to take from each (missing → NaN).
+
+    Returns
+    -------
+    ndarray, shape (N,) or (N, k)
+        One row per record of ``kind`` (k for list-valued fields), in the field's own unit;
+        shape (0,) when there is none.
+    """
     vals = [r.get(key) for r in records if r["kind"] == kind]
     if not vals:
         return np.zeros(0)

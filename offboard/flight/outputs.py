@@ -40,7 +40,18 @@ class OutputStage(Protocol):
     """How a command reaches the vehicle."""
 
     def send(self, command: np.ndarray) -> None:
-        """Send one command (its form is the stage's), or raise :class:`FlightError`."""
+        """Send one command.
+
+        Parameters
+        ----------
+        command : ndarray
+            The command, in the stage's form (e.g. motor commands W̃ (4,), a setpoint (10,)).
+
+        Raises
+        ------
+        FlightError
+            The command cannot be sent (e.g. it is not finite).
+        """
 
 
 class ActuatorOutput:

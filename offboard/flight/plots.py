@@ -34,8 +34,19 @@ def _tel(records: list[dict], msg: str) -> list[dict]:
 
 
 def odometry_positions(tlog: Path) -> dict[int, np.ndarray]:
-    """Positions (N, 3), m NED, of the ODOMETRY frames in a ``.tlog``, per source component
-    (the autopilot's for the vehicle, the payload tracker's for the load)."""
+    """Positions of the ODOMETRY frames in a ``.tlog``, per source component.
+
+    Parameters
+    ----------
+    tlog : Path
+        The ``.tlog`` file.
+
+    Returns
+    -------
+    dict of int to ndarray, shape (N, 3)
+        Positions, m NED, by source component id (the autopilot's for the vehicle, the payload
+        tracker's for the load).
+    """
     out: dict[int, list[tuple[float, float, float]]] = {}
     for _, msg in read_tlog(tlog):
         if msg.get_type() == "ODOMETRY":
@@ -44,7 +55,22 @@ def odometry_positions(tlog: Path) -> dict[int, np.ndarray]:
 
 
 def plot_path(records: list[dict], tlog: Path, path: Path) -> Path:
-    """3-D path of vehicle and load, with the load reference, NED shown as (N, E, up)."""
+    """3-D path of vehicle and load, with the load reference, NED shown as (N, E, up).
+
+    Parameters
+    ----------
+    records : list of dict
+        The flight log's records (:func:`offboard.flight.log.read_log`).
+    tlog : Path
+        The flight's ``.tlog`` (vehicle and load positions).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     pos = odometry_positions(tlog)
     none = np.zeros((0, 3))
     pv, pl = pos.get(AUTOPILOT_COMPID, none), pos.get(PAYLOAD_COMPID, none)
@@ -63,7 +89,20 @@ def plot_path(records: list[dict], tlog: Path, path: Path) -> Path:
 
 
 def plot_errors(records: list[dict], path: Path) -> Path:
-    """Load tracking error per axis and its norm (cm), and the cable angle (deg), over time."""
+    """Load tracking error per axis and its norm (cm), and the cable angle (deg), over time.
+
+    Parameters
+    ----------
+    records : list of dict
+        The flight log's records (:func:`offboard.flight.log.read_log`).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     t = column(records, "step", "t")
     x = column(records, "step", "x")
     ref = column(records, "step", "ref")
@@ -84,7 +123,20 @@ def plot_errors(records: list[dict], path: Path) -> Path:
 
 
 def plot_motors(records: list[dict], path: Path) -> Path:
-    """Motor commands W̃1..4 (or, flown by the autopilot's controller, the vehicle setpoint)."""
+    """Motor commands W̃1..4 (or, flown by the autopilot's controller, the vehicle setpoint).
+
+    Parameters
+    ----------
+    records : list of dict
+        The flight log's records (:func:`offboard.flight.log.read_log`).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     steps = [r for r in records if r["kind"] == "step"]
     t = np.array([r["t"] for r in steps], dtype=float)
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -109,7 +161,20 @@ def plot_motors(records: list[dict], path: Path) -> Path:
 
 
 def plot_modes(records: list[dict], path: Path) -> Path:
-    """Flight mode and armed state over time (from the autopilot's heartbeats)."""
+    """Flight mode and armed state over time (from the autopilot's heartbeats).
+
+    Parameters
+    ----------
+    records : list of dict
+        The flight log's records (:func:`offboard.flight.log.read_log`).
+    path : Path
+        The PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     hb = [r for r in _tel(records, "HEARTBEAT") if r["t"] is not None]
     names = sorted({r["mode"] for r in hb})
     fig, (ax, aa) = plt.subplots(2, 1, figsize=(8, 3.5), sharex=True,
@@ -128,8 +193,22 @@ def plot_modes(records: list[dict], path: Path) -> Path:
 
 
 def plot_flight(records: list[dict], tlog: Path, out: Path) -> list[Path]:
-    """All plots of a flight (its log records and its ``.tlog``) into folder ``out``; their
-    paths."""
+    """All plots of a flight into a folder.
+
+    Parameters
+    ----------
+    records : list of dict
+        The flight log's records (:func:`offboard.flight.log.read_log`).
+    tlog : Path
+        The flight's ``.tlog``.
+    out : Path
+        The folder (must exist): ``path3d.png``, ``errors.png``, ``motors.png``, ``modes.png``.
+
+    Returns
+    -------
+    list of Path
+        The four PNGs written.
+    """
     out = Path(out)
     return [plot_path(records, tlog, out / "path3d.png"),
             plot_errors(records, out / "errors.png"),

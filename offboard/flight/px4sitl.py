@@ -254,7 +254,18 @@ def group_gone(proc: subprocess.Popen) -> bool:
 
 
 def last_line(log: Path) -> str:
-    """The last non-empty line of ``log`` ('' when there is none)."""
+    """The last non-empty line of a text file.
+
+    Parameters
+    ----------
+    log : Path
+        The file (e.g. a process' console log).
+
+    Returns
+    -------
+    str
+        The line, stripped; '' when there is none or the file cannot be read.
+    """
     try:
         lines = log.read_text(errors="replace").strip().splitlines()
     except OSError:

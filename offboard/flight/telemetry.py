@@ -51,6 +51,57 @@ class Telemetry:
     ----------
     log : FlightLog
         Where the low-rate messages are written as ``tel`` records.
+
+    Attributes
+    ----------
+    t : float
+        Time of the latest load sample, s (autopilot clock; NaN before one).
+    now : float
+        Newest autopilot time of any sample, s.
+    ticks : int
+        How many times :attr:`now` advanced.
+    wake_on_vehicle : bool
+        :meth:`update` is True for a vehicle sample that advances :attr:`now`.
+    load_samples : int
+        Load ODOMETRY samples taken.
+    p_load, v_load : tuple of 3 float
+        Load position (m) and velocity (m/s), NED.
+    t_vehicle : float
+        Time of the latest vehicle sample, s (autopilot clock).
+    vehicle_samples : int
+        Vehicle ODOMETRY samples taken.
+    p_vehicle, v_vehicle : tuple of 3 float
+        Vehicle position (m) and velocity (m/s), NED (a body-frame velocity is rotated).
+    quat : tuple of 4 float
+        Vehicle attitude (w, x, y, z), FRD → NED.
+    rates : tuple of 3 float
+        FRD body rates, rad/s.
+    euler : tuple of 3 float
+        ZYX Euler angles (φ, θ, ψ) of :attr:`quat`, rad.
+    sysid : int
+        The autopilot's system (0: not found yet); also ours once connected.
+    heartbeat_t : float
+        :attr:`now` at the latest autopilot heartbeat, s.
+    heartbeats : int
+        Autopilot heartbeats taken.
+    custom_mode : int
+        PX4 custom mode of the latest heartbeat (:meth:`set_custom_mode`).
+    mode : tuple of 2 int
+        PX4 (main, sub) mode of :attr:`custom_mode`.
+    mode_name : str
+        Readable flight mode.
+    armed : bool
+        The latest heartbeat says armed.
+    landed_state : int
+        MAV_LANDED_STATE of the latest EXTENDED_SYS_STATE.
+    home : ndarray, shape (3,), or None
+        Home position, m, NED (None before a HOME_POSITION).
+    home_amsl : float
+        Home altitude above mean sea level, m.
+    acks : dict of (int, int) to int
+        (command, source component) → MAV_RESULT of its latest COMMAND_ACK.
+    statustext : list of str
+        Texts of the autopilot, in order.
     """
 
     log: FlightLog = field(repr=False, compare=False)
@@ -100,7 +151,13 @@ class Telemetry:
         self.mode_name = MODE_NAMES.get(self.mode, f"mode{self.mode}")
 
     def has_state(self) -> bool:
-        """A load sample and a vehicle sample have both arrived."""
+        """Whether a load sample and a vehicle sample have both arrived.
+
+        Returns
+        -------
+        bool
+            True once both have.
+        """
         return self.load_samples > 0 and self.vehicle_samples > 0
 
     def ages(self) -> tuple[float, float, float]:

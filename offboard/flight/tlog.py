@@ -34,7 +34,13 @@ _STAMP = struct.Struct(">Q")
 
 
 class Tlog:
-    """An open ``.tlog`` file; :meth:`flush` writes what was collected."""
+    """An open ``.tlog`` file; :meth:`flush` writes what was collected.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (created or overwritten; its folder must exist).
+    """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -67,7 +73,15 @@ class Tlog:
         return _STAMP.pack(int(time.time() * 1e6))
 
     def frames(self, data: bytes, spans: list[tuple[int, int]]) -> None:
-        """Log the frames ``data[a:b]`` for each (a, b) in ``spans``, all stamped now."""
+        """Log several frames of one buffer, all stamped now (ignored once closed).
+
+        Parameters
+        ----------
+        data : bytes
+            The buffer holding the frames.
+        spans : list of (int, int)
+            Byte ranges ``(a, b)``: one frame is ``data[a:b]``.
+        """
         if self._f.closed:
             return
         stamp = self._stamp()
@@ -78,7 +92,13 @@ class Tlog:
         self.frames_logged += len(spans)
 
     def frame(self, buf: bytes) -> None:
-        """Log one frame, stamped now."""
+        """Log one frame, stamped now (ignored once closed).
+
+        Parameters
+        ----------
+        buf : bytes
+            The MAVLink frame as sent or received.
+        """
         if self._f.closed:
             return
         self._pending.append(self._stamp())
@@ -100,8 +120,21 @@ class Tlog:
 
 
 def read_tlog(path: str | Path) -> list[tuple[float, object]]:
-    """Every message of a ``.tlog`` as (its stamp, s since the epoch; pymavlink message), in
-    file order. A torn last frame (the writer was killed mid-write) is skipped."""
+    """Every message of a ``.tlog``, in file order.
+
+    A torn last frame (the writer was killed mid-write) is skipped, as is anything pymavlink
+    reads as bad data.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.tlog`` file.
+
+    Returns
+    -------
+    list of (float, MAVLink_message)
+        Each message's stamp (s since the Unix epoch) and the pymavlink message.
+    """
     conn = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
     out = []
     try:
