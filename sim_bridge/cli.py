@@ -90,7 +90,13 @@ def signing_key(text: str) -> tuple[bytes, bool]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``sls sim`` command line."""
+    """The ``sls sim`` command line.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; its ``error`` raises instead of printing usage and exiting.
+    """
     p = _Parser(prog="sls sim", description="Simulated slung-load vehicle with an emulated "
                 "PX4 autopilot on MAVLink 2 / UDP (ports as PX4 SITL).")
     p.add_argument("--instance", type=int, default=0,
@@ -246,7 +252,19 @@ def _run_sitl(ns: argparse.Namespace, airframe) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``sls sim``; bad arguments give one line on stderr and status 2."""
+    """Entry point of ``sls sim``; bad arguments give one line on stderr and status 2.
+
+    Parameters
+    ----------
+    argv : sequence of str or None
+        Command-line arguments after ``sim``; None takes ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit status: 0, 1 when the simulation diverged, 2 on bad arguments or input
+        (airframe, signing key, log directory, ports).
+    """
     try:
         ns = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
         _check(ns)

@@ -25,7 +25,23 @@ def _entry(e: object) -> str:
 
 
 def format_step(step: DEAStep, m: int) -> str:
-    """The report of one DEA step, as text."""
+    """The report of one DEA step, as text.
+
+    Entries of the decoupling matrix longer than 60 characters are shown by their length.
+
+    Parameters
+    ----------
+    step : DEAStep
+        The step to report.
+    m : int
+        Number of inputs (and outputs): the decoupling matrix is (m, m).
+
+    Returns
+    -------
+    str
+        Several lines: the step's head, decoupling matrix A(x), its value at x0, rank, relative
+        degree and pivot (where the relative degree is not defined).
+    """
     head = ("Step 0 (original system)" if step.step == 0
             else f"Step {step.step}: added controller state {step.added_state}")
     rows = [[_entry(step.decoupling[i, j]) for j in range(m)] for i in range(m)]
@@ -42,7 +58,19 @@ def format_step(step: DEAStep, m: int) -> str:
 
 
 def format_result(result: DEAResult) -> str:
-    """Closing summary of a DEA run."""
+    """Closing summary of a DEA run.
+
+    Parameters
+    ----------
+    result : DEAResult
+        The finished run.
+
+    Returns
+    -------
+    str
+        One line: steps, relative degree, its total against the extended state dimension, and
+        whether the system is full state or input-output linearizable.
+    """
     r = result.relative_degree
     total = sum(r)
     n = len(result.x)
@@ -54,7 +82,19 @@ def format_result(result: DEAResult) -> str:
 
 
 def main(argv: list[str]) -> int:
-    """Entry point of ``sls derive``."""
+    """Entry point of ``sls derive``.
+
+    Parameters
+    ----------
+    argv : list of str
+        Command-line arguments after ``derive``.
+
+    Returns
+    -------
+    int
+        Exit status, 0 (bad arguments exit with status 2 through the parser; a failed DEA
+        raises :class:`~offboard.dea.algorithm.DEAError` after printing its steps).
+    """
     parser = ArgumentParser(prog="sls derive", description=__doc__.splitlines()[0])
     parser.add_argument("--system", default="sls", metavar="NAME",
                         help=f"example system ({', '.join(SYSTEMS)}; default sls, the "

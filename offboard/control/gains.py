@@ -25,7 +25,20 @@ _DESIGN_SOURCES = (__file__, inspect.getsourcefile(step_metrics))
 
 
 def chain_matrices(order: int) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of the integrator chain of ``order`` states (Brunovsky form)."""
+    """(A, B) of the integrator chain of ``order`` states (Brunovsky form).
+
+    Parameters
+    ----------
+    order : int
+        Number of states of the chain.
+
+    Returns
+    -------
+    A : numpy.ndarray
+        State matrix (order, order): ones on the first superdiagonal, 1/s.
+    B : numpy.ndarray
+        Input matrix (order, 1): a one in the last row.
+    """
     A = np.eye(order, k=1)
     B = np.zeros((order, 1))
     B[-1, 0] = 1.0
@@ -33,7 +46,18 @@ def chain_matrices(order: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def gains_from_poles(poles: np.ndarray) -> np.ndarray:
-    """Row K (order,) such that eig(A + B K) = poles for the integrator chain."""
+    """Row K (order,) such that eig(A + B K) = poles for the integrator chain.
+
+    Parameters
+    ----------
+    poles : numpy.ndarray
+        Closed-loop poles (order,), rad/s, complex ones in conjugate pairs.
+
+    Returns
+    -------
+    numpy.ndarray
+        Gains K (order,) of the chain (Brunovsky form), K[i] in s^-(order - i).
+    """
     coeffs = np.real(np.poly(poles))  # s^n + c1 s^(n-1) + ... + cn
     return -coeffs[1:][::-1]
 
@@ -85,7 +109,19 @@ def offset_response(K: np.ndarray, t: np.ndarray, integral: bool = True) -> np.n
 
 @dataclass(frozen=True)
 class ChannelDesign:
-    """A placed channel: gains K, closed-loop poles, and the achieved offset-response spec."""
+    """A placed channel: gains K, closed-loop poles, and the achieved offset-response spec.
+
+    Attributes
+    ----------
+    K : numpy.ndarray
+        Gains (order,) of the chain, e^(r) = K z; K[i] in s^-(order - i).
+    poles : numpy.ndarray
+        Closed-loop poles (order,), eig(A + B K), rad/s (complex).
+    settling : float
+        Achieved 10 % settling time of the offset response, s.
+    overshoot : float
+        Achieved overshoot of the offset response, a fraction of the offset.
+    """
 
     K: np.ndarray
     poles: np.ndarray
@@ -175,7 +211,26 @@ def _search(order: int, settling: float, overshoot: float, integral: bool,
 
 def lqr_channel(order: int, q: float | np.ndarray = 1.0, r: float = 1.0,
                 integral: bool = True) -> ChannelDesign:
-    """LQR gains for one chain: Q = q I (or diag(q)), R = r."""
+    """LQR gains for one chain: Q = q I (or diag(q)), R = r.
+
+    The achieved settling and overshoot are measured on the offset response over 60 s.
+
+    Parameters
+    ----------
+    order : int
+        States of the chain (7 for a position channel with its integral, 2 for yaw).
+    q : float or numpy.ndarray
+        State weight: a scalar (Q = q I) or the diagonal (order,) of Q.
+    r : float
+        Input weight R (> 0).
+    integral : bool
+        Whether the chain's first state is the integral of the error.
+
+    Returns
+    -------
+    ChannelDesign
+        Gains K (order,), closed-loop poles (order,) and the achieved settling and overshoot.
+    """
     from scipy import linalg
     A, B = chain_matrices(order)
     Q = np.diag(np.broadcast_to(np.asarray(q, dtype=float), (order,)))

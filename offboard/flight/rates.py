@@ -226,7 +226,28 @@ class RateGuidance(MotorGuidance):
         self.stage = RateStage(self.airframe, loop)
 
     def step(self, tau: float, est: Estimate) -> list[float]:
-        """See :meth:`offboard.flight.guidance.Guidance.step`; the command is [t, ω_sp]."""
+        """See :meth:`offboard.flight.guidance.Guidance.step`; the command is [t, ω_sp].
+
+        The controller is reset at ``tau <= 0``; the integrator copy runs only at ``tau > 0``.
+
+        Parameters
+        ----------
+        tau : float
+            Reference time, s since OFFBOARD entry (0 while pre-streaming).
+        est : Estimate
+            The latest state estimate.
+
+        Returns
+        -------
+        list of float, length 4
+            [t, p, q, r]: normalized collective thrust in [0, 1], then the FRD body-rate
+            setpoint ω_sp, rad/s.
+
+        Raises
+        ------
+        FlightError
+            When :meth:`configure` has not given it the autopilot's rate loop.
+        """
         if self.stage is None:
             raise FlightError("the rate stage has no model of the autopilot's rate loop")
         if tau <= 0.0:
@@ -237,8 +258,15 @@ class RateGuidance(MotorGuidance):
         return cmd
 
     def record(self) -> dict:
-        """See :meth:`offboard.flight.guidance.Guidance.record`; also ``u``, ``rate_sp``
-        (t, ω_sp), ``sat``, ``degraded``, ``status``."""
+        """See :meth:`offboard.flight.guidance.Guidance.record`.
+
+        Returns
+        -------
+        dict
+            ``ref`` (4,) (p1, p2, p3 in m, ψ in rad), ``err`` (m, load distance from its
+            reference), ``u`` (4,) (ū in N, τ in N·m), ``rate_sp`` (4,) (t normalized, ω_sp
+            in rad/s), ``sat`` (the thrust was clipped), ``degraded``, ``status``.
+        """
         tau, est, out, cmd, sat = self._last
         ref = self.traj(tau)[:, 0].tolist()
         err = math.dist(est.values[:3], ref[:3])
