@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("offboard.reproduce", "reproduce a thesis Chapter 3 case in-process"),
     "fly": ("offboard.cli.fly", "fly a trajectory over MAVLink (embedded simulator by default)"),
     "train": ("offboard.cli.train", "learn a correction of the nominal law with PPO (Ch. 4)"),
+    "evaluate": ("offboard.cli.evaluate", "measure a learned correction (thesis Figs 4.8-4.14)"),
+    "sweep": ("offboard.cli.sweep", "sweep PPO's hyperparameters with Ray Tune (Table 4.1)"),
     "sim": ("sim_bridge.cli", "run the simulated vehicle with its emulated PX4 autopilot"),
     "calibrate": ("mixer.calibrate_cli", "fit rotor constants from thrust-stand CSV files"),
 }
@@ -33,7 +35,23 @@ def _available() -> dict[str, tuple[str, str]]:
 
 
 def run_subcommand(module: str, argv: list[str], prog: str) -> int:
-    """Run ``module.main(argv)``; bad input becomes one line on stderr and exit status 2."""
+    """Run ``module.main(argv)``; bad input becomes one line on stderr and exit status 2.
+
+    Parameters
+    ----------
+    module : str
+        Dotted name of the subcommand's module, which has ``main(argv) -> int``.
+    argv : list of str
+        Arguments after the subcommand's name.
+    prog : str
+        Program name to prefix error lines with (e.g. ``"sls fly"``).
+
+    Returns
+    -------
+    int
+        The subcommand's exit status (None counts as 0), 2 on ValueError or OSError, 130 on
+        an interrupt.
+    """
     try:
         mod = importlib.import_module(module)
         return int(mod.main(argv) or 0)
@@ -46,7 +64,18 @@ def run_subcommand(module: str, argv: list[str], prog: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Dispatch ``sls SUBCOMMAND ...`` to its module."""
+    """Dispatch ``sls SUBCOMMAND ...`` to its module.
+
+    Parameters
+    ----------
+    argv : list of str or None
+        Command-line arguments after ``sls``; None takes ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The subcommand's exit status; 0 after ``--help``, 2 when no command is given.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     available = _available()
     parser = ArgumentParser(

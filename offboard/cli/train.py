@@ -68,6 +68,9 @@ def main(argv: list[str]) -> int:
                         help="nominal/true factors, e.g. m_q=0.8 or m_q=0.7:0.9,J=1.2")
     parser.add_argument("--reward", choices=("linearization", "tracking"),
                         default="linearization")
+    parser.add_argument("--action", choices=("structured", "inputs"), default="structured",
+                        help="the correction of the law, or the inputs themselves (thesis 4.32, "
+                             "with --reward tracking)")
     parser.add_argument("--preset", choices=PRESET_NAMES, default="default")
     parser.add_argument("--envs", type=int, default=None,
                         help="environments stepped together (default the preset's)")
@@ -84,7 +87,8 @@ def main(argv: list[str]) -> int:
     from offboard.learning.train import TrainConfig, train
 
     config = TrainConfig(uncertainty=parse_uncertainty_text(args.uncertainty),
-                         reward=args.reward, preset=args.preset, envs=args.envs,
+                         reward=args.reward, action=args.action, preset=args.preset,
+                         envs=args.envs,
                          steps=args.steps, seed=args.seed)
     out = args.resume or args.out
     try:

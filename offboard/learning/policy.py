@@ -3,7 +3,8 @@
 The file (``.npz``, no pickled objects) holds the mean of the actor, a multilayer perceptron
 ``w0, b0, w1, b1, ...`` (``w`` of shape (out, in)) with ``tanh`` between the layers and none
 after the last, and ``meta``, a JSON text: ``format`` (:data:`FORMAT`), ``version``
-(:data:`VERSION`), ``env`` (:data:`~offboard.learning.ENV_ID`), ``action`` (``structured``),
+(:data:`VERSION`), ``env`` (:data:`~offboard.learning.ENV_ID`), ``action`` (``structured``, or
+``unstructured`` or ``inputs`` for the environment's other actions: :data:`ACTION_SIZES`),
 ``obs_scale`` (24 divisors), ``obs_bound``, ``output_scale`` (4), and how it was trained
 (``uncertainty``, ``reward``, ``preset``, ``steps``, ``seed``, ``command``). Flying it needs
 numpy only.
@@ -30,6 +31,8 @@ OBS_SCALE = (3.0, 3.0, 3.0, 0.5, 0.5, 0.5, 0.5, 0.5, 2.0, 2.0, 2.0, 2.0, 2.0,
 OBS_BOUND = 100.0
 OUTPUT_SCALE = (10.0, 10.0, 10.0, 1.0)
 N_OBS, N_ACT = 24, 20
+#: Outputs of the actor per action of the environment (the controller flies ``structured``).
+ACTION_SIZES = {"structured": N_ACT, "unstructured": 4, "inputs": 4}
 
 
 class PolicyError(ValueError):
@@ -39,10 +42,14 @@ class PolicyError(ValueError):
 class Policy:
     """The deterministic correction of a trained actor: observation (24,) -> action (20,).
 
+    (For ``meta["action"]`` ``unstructured`` or ``inputs``, the environment's other actions, the
+    output has 4 entries: :data:`ACTION_SIZES`.)
+
     Parameters
     ----------
     layers : sequence of (ndarray, ndarray)
-        (w (out, in), b (out,)) per layer, the first of input 24, the last of output 20.
+        (w (out, in), b (out,)) per layer, the first of input 24, the last of output 20 (the
+        action's size).
     meta : dict
         The metadata (see the module); ``obs_scale``, ``obs_bound`` and ``output_scale`` default
         to the environment's.
@@ -50,7 +57,8 @@ class Policy:
     Raises
     ------
     PolicyError
-        For shapes that do not chain from 24 to 20, or non-finite weights.
+        For shapes that do not chain from 24 to the action's size, an unknown action, or
+        non-finite weights.
     """
 
     def __init__(self, layers: Sequence[tuple[np.ndarray, np.ndarray]],
@@ -73,9 +81,12 @@ class Policy:
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
                 raise PolicyError(f"policy layer {i} has non-finite weights")
             n_in = w.shape[0]
-        if not self.layers or n_in != N_ACT:
+        action = meta["action"]
+        if action not in ACTION_SIZES:
+            raise PolicyError(f"policy action {action!r} is not one of {', '.join(ACTION_SIZES)}")
+        if not self.layers or n_in != ACTION_SIZES[action]:
             raise PolicyError(f"policy gives {n_in if self.layers else 0} outputs, the "
-                              f"structured correction has {N_ACT}")
+                              f"{action} correction has {ACTION_SIZES[action]}")
         self.inv_scale = 1.0 / np.asarray(meta["obs_scale"], dtype=float)
         self.obs_bound = float(meta["obs_bound"])
         self.output_scale = np.asarray(meta["output_scale"], dtype=float)
@@ -142,13 +153,16 @@ class Policy:
         return path
 
 
-def load_policy(path: str | Path) -> Policy:
+def load_policy(path: str | Path, action: str = "structured") -> Policy:
     """Read a policy file, checking that it fits the environment and this controller.
 
     Parameters
     ----------
     path : str or Path
         A ``.npz`` file written by :meth:`Policy.save`.
+    action : str
+        The action it must have been trained with (a key of :data:`ACTION_SIZES`; the
+        controller flies ``structured``, whose observation and output scales are checked too).
 
     Returns
     -------
@@ -181,10 +195,12 @@ def load_policy(path: str | Path) -> Policy:
     if meta.get("version") != VERSION:
         raise PolicyError(f"policy file {path}: format version {meta.get('version')!r}, this "
                           f"controller reads version {VERSION}")
-    if meta.get("action") != "structured":
-        raise PolicyError(f"policy file {path}: action {meta.get('action')!r}, the controller "
-                          "corrects the law with the structured action")
-    for key, want in (("obs_scale", OBS_SCALE), ("output_scale", OUTPUT_SCALE)):
+    if meta.get("action") != action:
+        want = ("the controller corrects the law with the structured action"
+                if action == "structured" else f"expected {action!r}")
+        raise PolicyError(f"policy file {path}: action {meta.get('action')!r}, {want}")
+    checks = (("obs_scale", OBS_SCALE), ("output_scale", OUTPUT_SCALE))
+    for key, want in checks if action == "structured" else ():
         have = meta.get(key)
         if not (isinstance(have, list) and len(have) == len(want)
                 and all(isinstance(v, (int, float)) and math.isclose(v, w)
@@ -210,5 +226,5 @@ def shipped_policy_path() -> Path:
     return Path(__file__).with_name("policies") / "m_q-0.8.npz"
 
 
-__all__ = ["FORMAT", "N_ACT", "N_OBS", "OBS_BOUND", "OBS_SCALE", "OUTPUT_SCALE", "Policy",
-           "PolicyError", "VERSION", "load_policy", "shipped_policy_path"]
+__all__ = ["ACTION_SIZES", "FORMAT", "N_ACT", "N_OBS", "OBS_BOUND", "OBS_SCALE", "OUTPUT_SCALE",
+           "Policy", "PolicyError", "VERSION", "load_policy", "shipped_policy_path"]

@@ -7,7 +7,8 @@ with the actor's mean output zeroed, so that training starts from the nominal la
 :func:`train` runs it with a progress line, CSV (and, where the ``tensorboard`` package is
 installed, TensorBoard) logs, checkpoints, resumption and a clean stop on Ctrl-C;
 :func:`export_policy` writes the actor as a :class:`~offboard.learning.policy.Policy` file and
-:func:`validate` and :func:`track_figure8` measure a policy against the nominal law.
+:func:`validate` and :func:`track_figure8` measure a policy against the nominal law
+(:mod:`offboard.learning.evaluate` has the per-episode figures and the paths).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from offboard.learning import make_vec_env
+from offboard.learning.evaluate import fly_figure8, run_episodes
 from offboard.learning.policy import Policy
 
 
@@ -57,9 +59,13 @@ class Preset:
     actor_lr, critic_lr : float
         Adam learning rates of the actor (mean and log std) and the critic.
     net : tuple of int
-        Hidden layers of actor and critic (tanh).
+        Hidden layers of the actor (tanh), and of the critic unless ``critic_net`` is given.
     log_std_init : float
         Initial log standard deviation of the exploration noise, in action units.
+    critic_net : tuple of int, optional
+        Hidden layers of the critic (tanh); default ``net``.
+    normalize_advantage : bool
+        Normalize the advantages of each minibatch (the thesis' "current"; False: "none").
     """
 
     envs: int
@@ -74,6 +80,8 @@ class Preset:
     critic_lr: float
     net: tuple[int, ...] = (100, 100, 100)
     log_std_init: float = -3.0
+    critic_net: tuple[int, ...] | None = None
+    normalize_advantage: bool = True
 
 
 #: ``thesis``: thesis (4.31), one environment with its horizon of 500 steps; ``default``: many
@@ -249,6 +257,11 @@ class TrainConfig:
         ``linearization`` or ``tracking``.
     preset : str
         A key of :data:`PRESETS`.
+    action : str
+        The environment's action: ``structured`` (the correction, what the controller flies) or
+        ``inputs`` (the conventional problem 4.32, with ``reward="tracking"``).
+    hyper : dict
+        {field of :class:`Preset`: value} replacing the preset's (a sweep's trial).
     envs : int
         Environments (default the preset's).
     steps : int
@@ -263,6 +276,8 @@ class TrainConfig:
     envs: int | None = None
     steps: int = 2_000_000
     seed: int = 0
+    action: str = "structured"
+    hyper: dict[str, Any] = field(default_factory=dict)
 
     def preset_values(self) -> Preset:
         """Return the preset, with ``envs`` where given.
@@ -275,11 +290,15 @@ class TrainConfig:
         Raises
         ------
         ValueError
-            For an unknown preset or a bad count.
+            For an unknown preset or hyperparameter, or a bad count.
         """
         if self.preset not in PRESETS:
             raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
-        p = PRESETS[self.preset]
+        unknown = set(self.hyper) - set(asdict(PRESETS[self.preset]))
+        if unknown:
+            raise ValueError(f"unknown hyperparameter(s) {', '.join(sorted(unknown))} (known: "
+                             f"{', '.join(asdict(PRESETS[self.preset]))})")
+        p = Preset(**{**asdict(PRESETS[self.preset]), **self.hyper})
         envs = p.envs if self.envs is None else self.envs
         if not (isinstance(envs, int) and envs >= 1):
             raise ValueError(f"envs must be a positive integer, got {envs!r}")
@@ -311,11 +330,15 @@ def make_env(config: TrainConfig, num_envs: int | None = None, seed: int | None 
     """
     n = num_envs or config.preset_values().envs
     return SB3VecEnv(make_vec_env(n, uncertainty=config.uncertainty, reward=config.reward,
+                                  action=config.action,
                                   seed=config.seed if seed is None else seed, **kwargs))
 
 
 def make_model(config: TrainConfig, env: VecEnv, logdir: Path | None = None) -> PPO:
     """Build PPO for a configuration, its actor's mean output zero (the nominal law).
+
+    SB3's ``rollout/ep_rew_mean`` and ``ep_len_mean`` are over the last 200 episodes (the
+    moving average of the thesis' Figs 4.8, 4.9).
 
     Parameters
     ----------
@@ -337,7 +360,8 @@ def make_model(config: TrainConfig, env: VecEnv, logdir: Path | None = None) -> 
         SplitLrPolicy, env, learning_rate=p.actor_lr, n_steps=p.n_steps,
         batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda,
         clip_range=p.clip_range, ent_coef=p.ent_coef, seed=config.seed, device="cpu",
-        policy_kwargs={"net_arch": {"pi": list(p.net), "vf": list(p.net)},
+        normalize_advantage=p.normalize_advantage, stats_window_size=200,
+        policy_kwargs={"net_arch": {"pi": list(p.net), "vf": list(p.critic_net or p.net)},
                        "activation_fn": torch.nn.Tanh, "log_std_init": p.log_std_init,
                        "critic_lr_scale": p.critic_lr / p.actor_lr})
     if logdir is not None:
@@ -362,7 +386,7 @@ def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) ->
     Parameters
     ----------
     model : PPO
-        With an MLP actor (tanh) and the structured action.
+        With an MLP actor (tanh).
     config : TrainConfig, optional
         Written into the metadata.
     **meta
@@ -382,7 +406,10 @@ def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) ->
     info: dict[str, Any] = {"env": ENV_ID, "steps": int(model.num_timesteps)}
     if config is not None:
         info.update(uncertainty=config.uncertainty, reward=config.reward, preset=config.preset,
-                    seed=config.seed)
+                    seed=config.seed, action=config.action)
+        if config.action == "inputs":
+            from offboard.learning.env import OBS_SCALE_INPUTS
+            info["obs_scale"] = OBS_SCALE_INPUTS.tolist()
     info.update(meta)
     return Policy(layers, info)
 
@@ -411,31 +438,9 @@ def validate(policy: Callable[[np.ndarray], np.ndarray] | None, uncertainty: Any
         ``ell_mean``, ``ell_median`` (over every step run), ``full_length`` (fraction of
         episodes that ran their length), ``return_mean``, ``position_error_mean`` (m).
     """
-    env = make_vec_env(episodes, uncertainty=uncertainty, reward="linearization", seed=seed,
-                       **kwargs)
-    obs, _ = env.reset(seed=seed)
-    alive = np.ones(episodes, bool)
-    ells, errs, ret = [], [], np.zeros(episodes)
-    full = np.zeros(episodes, bool)
-    zero = np.zeros((episodes, 20))
-    while alive.any():
-        if policy is None:
-            a = zero
-        elif isinstance(policy, str) and policy == "ideal":
-            a = env.ideal_action()
-        else:
-            a = np.clip(policy(obs), -1.0, 1.0)
-        obs, r, term, trunc, info = env.step(a)
-        ells.append(info["ell"][alive])
-        errs.append(info["position_error"][alive])
-        ret += np.where(alive, r, 0.0)
-        full |= alive & trunc
-        alive &= ~(term | trunc)
-    ell = np.concatenate(ells)
-    ell = ell[np.isfinite(ell)]
-    return {"ell_mean": float(ell.mean()), "ell_median": float(np.median(ell)),
-            "full_length": float(full.mean()), "return_mean": float(ret.mean()),
-            "position_error_mean": float(np.nanmean(np.concatenate(errs)))}
+    summary = run_episodes(policy, uncertainty, episodes, seed, **kwargs).summary()
+    return {k: summary[k] for k in ("ell_mean", "ell_median", "full_length", "return_mean",
+                                    "position_error_mean")}
 
 
 def track_figure8(policy: Callable[[np.ndarray], np.ndarray] | None, uncertainty: Any,
@@ -459,21 +464,8 @@ def track_figure8(policy: Callable[[np.ndarray], np.ndarray] | None, uncertainty
         ``ran`` (s, until the end or a bound), ``max_error`` and ``tail_error`` (m, largest
         load position error over all and over the last ``tail`` s), ``ell_median``.
     """
-    steps = round(seconds * 250.0)
-    env = make_vec_env(1, uncertainty=uncertainty, seed=0, init_noise=0.0, max_steps=steps)
-    obs, _ = env.reset()
-    err, ell = [], []
-    for _ in range(steps):
-        a = np.zeros((1, 20)) if policy is None else np.clip(policy(obs), -1.0, 1.0)
-        obs, _, term, trunc, info = env.step(a)
-        err.append(float(info["position_error"][0]))
-        ell.append(float(info["ell"][0]))
-        if term[0] or trunc[0]:
-            break
-    e = np.asarray(err)
-    return {"ran": len(e) / 250.0, "max_error": float(e.max()),
-            "tail_error": float(e[-round(tail * 250.0):].max()),
-            "ell_median": float(np.median(ell))}
+    summary = fly_figure8(policy, uncertainty, seconds).summary(tail)
+    return {k: summary[k] for k in ("ran", "max_error", "tail_error", "ell_median")}
 
 
 class ProgressCallback(BaseCallback):
@@ -516,6 +508,7 @@ class ProgressCallback(BaseCallback):
         ell = env.ell_sum / env.ell_count if env.ell_count else math.nan
         self.logger.record("rollout/ell_mean", ell)
         self.logger.record("rollout/full_length", env.full_episodes / max(env.episodes, 1))
+        self.logger.record("rollout/episodes", env.episodes)
         now = time.monotonic()
         if now - self._last >= self.every:
             self._last = now
@@ -569,8 +562,9 @@ def command_line(config: TrainConfig, out: Path) -> str:
     """
     unc = ",".join(f"{k}={v}" for k, v in config.uncertainty.items())
     envs = f" --envs {config.envs}" if config.envs is not None else ""
-    return (f"sls train --uncertainty {unc} --reward {config.reward} --preset {config.preset}"
-            f"{envs} --steps {config.steps} --seed {config.seed} --out {out}")
+    action = f" --action {config.action}" if config.action != "structured" else ""
+    return (f"sls train --uncertainty {unc} --reward {config.reward}{action} --preset "
+            f"{config.preset}{envs} --steps {config.steps} --seed {config.seed} --out {out}")
 
 
 def train(config: TrainConfig, out: Path, resume: bool = False, stream: Any = None,
