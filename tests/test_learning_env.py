@@ -225,14 +225,16 @@ def test_extension_as_flown_changes_the_relative_degree():
     assert np.max(np.abs(coefficient)) > 1.0
 
 
-def test_plant_follows_the_independent_newton_euler_plant():
+@pytest.mark.parametrize("d_q", [None, [1.0, -1.5, -1.0]])
+def test_plant_follows_the_independent_newton_euler_plant(d_q):
     """The same inputs from the same state give the same trajectory as
     ``sim_bridge.physics.SlungLoadPlant`` (its own coordinates and code; no drag, no ground),
-    both RK4 at 1 kHz, over one second: to 1e-9."""
+    both RK4 at 1 kHz, over one second: to 1e-9; also under the thesis' disturbance force on
+    the vehicle (Fig. 4.13)."""
     from sim_bridge.physics import SlungLoadPlant
 
     body = Body()
-    env = make_vec_env(1, reward="tracking", action="inputs", seed=0)
+    env = make_vec_env(1, reward="tracking", action="inputs", seed=0, disturbance=d_q)
     env.reset()
     x0 = lp.reference_states(env.trajectory.sample(np.array([1.0])), body.g)
     x0[0, 3:8] += [0.05, -0.03, 0.02, 0.04, 0.1]
@@ -247,7 +249,8 @@ def test_plant_follows_the_independent_newton_euler_plant():
         a = np.array([0.02 * np.sin(3 * t), 0.01 * np.sin(5 * t), -0.01 * np.cos(4 * t),
                       0.005 * np.sin(2 * t)])
         env.step(a[None])
-        sim.step(1 / 250, wrench=[hover * (1 + a[0]), *(10.0 * np.array(body.J) * a[1:])])
+        sim.step(1 / 250, wrench=[hover * (1 + a[0]), *(10.0 * np.array(body.J) * a[1:])],
+                 d_q=d_q)
         worst = max(worst, float(np.max(np.abs(env.thesis_states[0, :16]
                                                 - sim.thesis_state()))))
     assert np.max(np.abs(env.thesis_states[0, :3] - x0[0, :3])) > 0.5  # it moved
@@ -395,11 +398,179 @@ def test_episode_figures():
     assert all(v < 790.0 for k, v in returns.items() if k != "exact")
 
 
+# --- the loss estimated from the output --------------------------------------------------------
+
+def test_fit_weights_are_exact_on_polynomials():
+    """The 6th derivative of a degree-6 polynomial and the 2nd of a parabola from samples; the
+    periods' weights in the estimate sum to 1."""
+    from offboard.learning.output_derivatives import fit_weights, period_kernel
+
+    h, n = 1e-3, 65
+    t = np.arange(n) * h - 0.01
+    w = fit_weights(n, h, 6, 6)
+    # to rounding: the weights add up to 0 only to about 1e-16 of their 4e12 (1/s^6)
+    assert w @ (3.0 * t ** 6 + 2.0 * t ** 5 - t + 4.0) == pytest.approx(3.0 * 720.0, rel=1e-4)
+    assert fit_weights(5, h, 2, 2) @ (0.7 * t[:5] ** 2 + t[:5]) == pytest.approx(1.4, rel=1e-9)
+    assert period_kernel(w, 16, 4, h).sum() == pytest.approx(1.0, abs=1e-9)
+
+
+def _estimate_figures(rate: float, window: int, steps: int, n: int = 8,
+                      uncertainty=None, extension: str = "true", action_noise: float = 0.0,
+                      seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Median and 90th percentile along figure-8 episodes of: the estimate of y^(r) against
+    the exact one of its window (``y``: |y_hat - y|/|y|, 4 channels); the estimated loss against
+    the exact loss of its window (``window``), of the step at the window's centre (``centre``)
+    and of this step (``step``), relative; and the estimated loss itself (``ell``). The exact
+    y^(6) of a period is the mean of b_p + A_p vbar at its start and its end."""
+    from offboard.learning.problem import INPUTS as COLS
+
+    env = make_vec_env(n, uncertainty=uncertainty or {"m_q": 0.8}, seed=seed,
+                       loss="estimated", loss_window=window, physics_rate_hz=rate,
+                       extension=extension)
+    env.reset()
+    fn, est = compiled_problem(), env.output_derivatives
+    exact = extension == "true"
+    rng = np.random.default_rng(seed)
+    hist: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    out = {k: [] for k in ("y", "window", "centre", "step", "ell")}
+
+    def y_r(rows, vbar):
+        dec = fn.decoupling(rows, np.empty((n, fn.decoupling.n_out)))
+        return dec, dec[:, :4] + np.einsum("nij,nj->ni", dec[:, 4:].reshape(-1, 4, 4), vbar)
+
+    for _ in range(steps):
+        a = action_noise * rng.normal(size=(n, 20))
+        rows = env.input_rows
+        rows[:, COLS["action"]] = a
+        if exact:
+            dec, _ = y_r(rows, np.zeros((n, 4)))
+            rows[:, COLS["b"].start:COLS["A"].stop] = dec
+        act = fn.act_structured(rows, np.empty((n, fn.act_structured.n_out)))
+        vbar, ell = act[:, :4], act[:, 4]
+        _, _, term, trunc, info = env.step(a)
+        assert not (term | trunc).any()
+        if exact:
+            start, end = y_r(rows, vbar)[1], y_r(env.input_rows, vbar)[1]
+            hist = [*hist[1 - window:], ((start + end) / 2, start[:, 3], ell)]
+        if not info["_ell"].all():
+            continue
+        out["ell"].append(info["ell"])
+        if not exact:
+            continue
+        y_hat, v_r = est.estimate()
+        y = sum(k * h[0] for k, h in zip(est.kernel, hist, strict=True))
+        y[:, 3] = hist[-1][1]
+        ell_window = np.sum((v_r - y) ** 2, axis=1)
+        out["y"].append(np.linalg.norm(y_hat - y, axis=1) / np.linalg.norm(y, axis=1))
+        for name, ref in (("window", ell_window), ("centre", hist[window // 2][2]),
+                          ("step", ell)):
+            out[name].append(np.abs(info["ell"] - ref) / ref)
+    return {k: (float(np.median(v)), float(np.percentile(v, 90))) for k, v in out.items() if v}
+
+
+def test_estimated_loss_against_the_exact_one():
+    """The loss from the output alone (1 kHz samples, a window of 16 control periods, nominal
+    m_q = 0.8 x true) against the exact (4.28), 90th percentiles (docs: 1.1e-3 and 1.5 % on 16
+    episodes of 300 steps): y^(r) of its window, relative, and the window's loss; the loss of
+    this step it follows only loosely (median 0.35: the window's centre is 8 steps back)."""
+    fig = _estimate_figures(1000.0, 16, 150, n=4)
+    assert fig["y"][1] < 2.2e-3 and fig["window"][1] < 0.03
+    assert fig["step"][0] < 0.7
+
+
+def _estimated_losses(steps: int, n: int = 16, ideal: bool = False, **kw) -> np.ndarray:
+    """The estimated losses of the environments still in their first episode, where defined."""
+    env = make_vec_env(n, seed=0, loss="estimated", **kw)
+    env.reset()
+    alive, out = np.ones(n, bool), []
+    for _ in range(steps):
+        a = env.ideal_action() if ideal else np.zeros(env.action_space.shape)
+        _, _, term, trunc, info = env.step(a)
+        alive &= ~(term | trunc)
+        out.append(info["ell"][alive & info["_ell"]])
+    return np.concatenate(out)
+
+
+def test_estimated_loss_is_defined_on_the_plant_as_flown():
+    """With loss='estimated' the linearization reward runs on the extension as flown; the loss
+    is undefined (masked, reward 0) until the window has filled; from the reference's state the
+    exact model's estimated loss is small, nominal m_q = 0.8 x true's is not."""
+    env = make_vec_env(2, seed=0, loss="estimated", loss_window=16, extension="nominal",
+                       init_noise=0.0)
+    env.reset()
+    for k in range(40):
+        _, r, _, _, info = env.step(np.zeros((2, 20)))
+        assert info["_ell"].all() == (k >= 15)
+        assert np.all(r == 0) if k < 15 else np.all(r > 0)
+    kw = {"n": 2, "loss_window": 16, "extension": "nominal", "init_noise": 0.0}
+    exact = _estimated_losses(200, **kw)
+    flown = _estimated_losses(200, uncertainty={"m_q": 0.8}, **kw)
+    assert np.median(flown) > 10 * np.median(exact)
+
+
+@pytest.mark.slow
+def test_estimated_loss_figures():
+    """The figures of docs/learning.md (printed with -s): the estimated loss against the exact
+    one for windows and sample rates (16 episodes of 300 steps, nominal m_q = 0.8 x true,
+    zero actions, and random ones); the estimated loss itself over 800-step episodes on the
+    thesis' plant and on the plant as flown."""
+    print("\nrate  W  action | y^(r) vs its window's exact: median p90 | loss vs the window's "
+          "exact | vs the window centre's step | vs this step's")
+    for rate, window, noise in [(r, w, 0.0) for r in (1000.0, 2000.0, 4000.0)
+                                for w in (4, 8, 16, 32)] + [(1000.0, 16, 0.02)]:
+        f = _estimate_figures(rate, window, 300, n=16, action_noise=noise)
+        print(f"{rate:5.0f} {window:2d} {noise:5.2f} | " + " | ".join(
+            f"{f[k][0]:8.2g} {f[k][1]:8.2g}" for k in ("y", "window", "centre", "step")))
+    figures = {}
+    for name, kw in (("exact", {}), ("m_q 0.8", {"uncertainty": {"m_q": 0.8}}),
+                     ("m_q 0.8 ideal", {"uncertainty": {"m_q": 0.8}, "ideal": True}),
+                     ("flown exact", {"extension": "nominal"}),
+                     ("flown m_q 0.95", {"extension": "nominal", "uncertainty": {"m_q": 0.95}}),
+                     ("flown m_q 0.8", {"extension": "nominal", "uncertainty": {"m_q": 0.8}})):
+        ell = _estimated_losses(800, loss_window=16, **kw)
+        figures[name] = np.median(ell)
+        print(f"{name:15} estimated loss (W = 16, 1 kHz) median {np.median(ell):.3g}, 90th "
+              f"percentile {np.percentile(ell, 90):.3g}, largest {ell.max():.3g} "
+              f"({ell.size} steps)")
+    for window in (8, 32):
+        ell = _estimated_losses(800, loss_window=window, extension="nominal",
+                                uncertainty={"m_q": 0.95})
+        print(f"flown m_q 0.95, W = {window}: median {np.median(ell):.3g}")
+    assert figures["m_q 0.8"] > 10 * figures["exact"]
+    assert figures["flown m_q 0.8"] > 10 * figures["flown exact"]
+
+
+@pytest.mark.slow
+def test_disturbance_figures():
+    """The figures of docs/learning.md (printed with -s): the thesis' disturbance
+    d_q = [1, -1.5, -1] N (Fig. 4.13) on the nominal law with the exact model and with nominal
+    m_q = 0.8 x true, 40 s from the reference's state; the exact loss does not see it, the
+    estimated one does, growing as |d_q|^2."""
+    d_q = np.array([1.0, -1.5, -1.0])
+    for name, unc in (("exact", None), ("m_q 0.8", {"m_q": 0.8})):
+        env = make_vec_env(1, uncertainty=unc, seed=0, init_noise=0.0, max_steps=10000,
+                           disturbance=d_q)
+        env.reset()
+        ell, err, _ = _episode(env, 10000)
+        print(f"{name:8} with d_q: ran {len(err) / 250:.2f} s, largest error "
+              f"{1e3 * err.max():.1f} mm, in the last 5 s {1e3 * err[-1250:].max():.1f} mm, "
+              f"exact loss median {np.median(ell):.3g}")
+        assert len(err) == 10000 and 0.05 < err[-1250:].max() < 0.5
+    medians = []
+    for scale in (0.01, 0.1, 1.0):
+        ell = _estimated_losses(800, loss_window=16, disturbance=scale * d_q)
+        medians.append(np.median(ell))
+        print(f"exact model, {scale:4} d_q: estimated loss median {medians[-1]:.3g}, 90th "
+              f"percentile {np.percentile(ell, 90):.3g}")
+    assert 50 < medians[2] / medians[1] < 200
+
+
 # --- the Gymnasium environment ------------------------------------------------------------------
 
 @pytest.mark.parametrize("kw", [{}, {"uncertainty": {"m_q": (0.7, 0.9)}},
                                 {"action": "unstructured"},
-                                {"reward": "tracking", "action": "inputs"}])
+                                {"reward": "tracking", "action": "inputs"},
+                                {"loss": "estimated", "disturbance": [1.0, -1.5, -1.0]}])
 def test_gymnasium_checker_passes(kw):
     from gymnasium.utils.env_checker import check_env
 
@@ -457,10 +628,29 @@ def test_reset_draws_the_nominal_vehicles():
     ({"uncertainty": {"m_q": -1}}, "must be > 0"),
     ({"uncertainty": {"m_q": (0.9, 0.7)}}, "low 0.9 > high 0.7"),
     ({"physics_rate_hz": 500.0}, "physics_rate_hz must be >= 1000"),
+    ({"loss": "approximate"}, "loss must be one of"),
+    ({"loss": "estimated", "loss_window": 1}, "loss_window must be"),
+    ({"loss": "estimated", "loss_window": "16"}, "loss_window must be"),
+    ({"loss": "estimated", "reward": "tracking", "action": "inputs"}, "needs a law"),
+    ({"disturbance": [1.0, 2.0]}, "disturbance must be 3 finite numbers"),
+    ({"disturbance": ([1.0, 0.0, 0.0], [0.0, 0.0, 0.0])}, "disturbance: low"),
 ])
 def test_bad_options_are_one_clear_error(kw, match):
     with pytest.raises(ValueError, match=match):
         make_vec_env(2, **kw)
+
+
+def test_disturbance_fixed_or_drawn_per_episode():
+    """A fixed force is every environment's; a range draws each component per episode, inside
+    it (the thesis' Fig. 4.13 force as the bounds' corner)."""
+    env = make_vec_env(100, seed=2, disturbance=([0.0, -1.5, -1.0], [1.0, 0.0, 0.0]))
+    env.reset()
+    d = env.input_rows[:, INPUTS["disturbance"]]
+    assert np.all((d >= [0.0, -1.5, -1.0]) & (d <= [1.0, 0.0, 0.0])) and np.all(d.std(0) > 0.2)
+    fixed = make_vec_env(3, seed=2, disturbance=[1.0, -1.5, -1.0])
+    fixed.reset()
+    np.testing.assert_array_equal(fixed.input_rows[:, INPUTS["disturbance"]],
+                                  np.tile([1.0, -1.5, -1.0], (3, 1)))
 
 
 def test_uncertainty_spec():

@@ -33,8 +33,8 @@ def make_vec_env(num_envs: int, *, uncertainty: Any = None, reward: str = "linea
         Seed of the first reset.
     **kwargs
         The other options of :class:`~offboard.learning.env.SlungLoadVectorEnv` (``action``,
-        ``extension``, ``derivatives``, ``vehicle``, ``max_steps``, rates, scales, ``gains``,
-        ``limits``).
+        ``extension``, ``derivatives``, ``loss``, ``loss_window``, ``disturbance``,
+        ``vehicle``, ``max_steps``, rates, scales, ``gains``, ``limits``).
 
     Returns
     -------

@@ -26,14 +26,22 @@ from offboard.control.model import parameter_vector
 from offboard.control.tracking import DEAGains, spec_gains
 from offboard.control.trajectory import Figure8, figure8, thesis_tracking
 from offboard.learning import plant
+from offboard.learning.output_derivatives import OutputDerivatives
 from offboard.learning.problem import INPUTS, N_INPUTS, compiled_problem, ideal_correction
-from offboard.learning.uncertainty import Spec, Uncertainty, parse_uncertainty
+from offboard.learning.uncertainty import (
+    Disturbance,
+    Spec,
+    Uncertainty,
+    parse_disturbance,
+    parse_uncertainty,
+)
 
 REWARDS = ("linearization", "tracking")
 ACTIONS = ("structured", "unstructured", "inputs")
 TRAJECTORIES = ("figure8", "hover")
 EXTENSIONS = ("true", "nominal")
 DERIVATIVES = ("nominal", "true")
+LOSSES = ("exact", "estimated")
 
 #: Divisors of the observation [xbar, v_r] (24): p (m), alpha, beta, phi, theta, psi (rad),
 #: v (m/s), gamma_alpha, gamma_beta (rad/s), omega (rad/s), xi_1..xi_4 (m/s^2..m/s^5), v_r.
@@ -123,6 +131,16 @@ class SlungLoadVectorEnv(VectorEnv):
     derivatives : {"nominal", "true"}
         The output derivatives of z-tilde in v_r (4.23c): the nominal model's Lie derivatives
         (what the controller computes), or the true vehicle's (as if measured).
+    loss : {"exact", "estimated"}
+        The loss (4.28) with b_p, A_p of the true vehicle (the thesis' exact analysis), or
+        |v_r - y^(r)_hat|^2 with y^(r) estimated from the output alone
+        (:mod:`offboard.learning.output_derivatives`; defined with either extension).
+    loss_window : int
+        Control periods of the estimate's window (``loss="estimated"``); the loss is undefined
+        (NaN, reward 0) until an episode has run that long.
+    disturbance : sequence of 3 floats, or a pair (low, high) of them, optional
+        The constant force d_q on the vehicle (N, NED), fixed or drawn per episode; default
+        none. The exact loss does not see it (b_p, A_p are the undisturbed vehicle's).
     trajectory : {"figure8", "hover"} or Figure8
         The reference: the thesis' figure-8 (3.19), or holding its centre.
     vehicle : airframe.Body or airframe.Airframe, optional
@@ -162,7 +180,8 @@ class SlungLoadVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, *, uncertainty: Spec | Uncertainty | None = None,
                  reward: str = "linearization", action: str = "structured",
                  extension: str = "true", derivatives: str = "nominal",
-                 trajectory: str | Figure8 = "figure8",
+                 loss: str = "exact", loss_window: int = 16,
+                 disturbance: Any = None, trajectory: str | Figure8 = "figure8",
                  vehicle: Body | Airframe | None = None, seed: int | None = None,
                  max_steps: int = 800, control_rate_hz: float = 250.0,
                  physics_rate_hz: float = 1000.0, init_noise: float = 1.0,
@@ -176,12 +195,16 @@ class SlungLoadVectorEnv(VectorEnv):
         self.action_kind = _choice("action", action, ACTIONS)
         self.extension = _choice("extension", extension, EXTENSIONS)
         self.derivatives = _choice("derivatives", derivatives, DERIVATIVES)
-        if self.action_kind == "inputs" and self.reward_kind == "linearization":
-            raise ValueError("the linearization reward needs a law: action='inputs' goes with "
-                             "reward='tracking' (thesis 4.32)")
-        if self.extension == "nominal" and self.reward_kind == "linearization":
+        self.loss_kind = _choice("loss", loss, LOSSES)
+        if self.action_kind == "inputs" and (self.reward_kind == "linearization"
+                                             or self.loss_kind == "estimated"):
+            raise ValueError("the linearization loss needs a law: action='inputs' goes with "
+                             "reward='tracking' and loss='exact' (thesis 4.32)")
+        if (self.extension == "nominal" and self.reward_kind == "linearization"
+                and self.loss_kind == "exact"):
             raise ValueError("with extension='nominal' the plant's y^(r) = b + A vbar does not "
-                             "hold (an m_q or L error puts tau in p^(5)): reward='tracking' only")
+                             "hold (an m_q or L error puts tau in p^(5)): loss='estimated' or "
+                             "reward='tracking' only")
         if not (isinstance(max_steps, int) and max_steps >= 1):
             raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
         if not (math.isfinite(control_rate_hz) and control_rate_hz > 0):
@@ -199,6 +222,7 @@ class SlungLoadVectorEnv(VectorEnv):
             raise ValueError(f"output_scale must be 4 numbers > 0, got {output_scale!r}")
         self.num_envs = num_envs
         self.uncertainty = parse_uncertainty(uncertainty)
+        self.disturbance: Disturbance = parse_disturbance(disturbance)
         self.trajectory = _trajectory(trajectory)
         self.true_params = parameter_vector(vehicle)
         self.max_steps = max_steps
@@ -217,7 +241,14 @@ class SlungLoadVectorEnv(VectorEnv):
                          self._fn.substep_extended)
         self._act = (self._fn.act_structured if self.action_kind == "structured" else
                      self._fn.act_unstructured)
-        self._with_loss = law_based and self.extension == "true"  # b_p, A_p each step
+        self._with_loss = (law_based and self.extension == "true"
+                           and self.loss_kind == "exact")  # b_p, A_p each step
+        self._has_loss = law_based and (self.extension == "true" or self.loss_kind == "estimated")
+        #: The estimate of y^(r) from the output (``loss="estimated"``), else None.
+        self.output_derivatives = (
+            OutputDerivatives(num_envs, loss_window, self.substeps, self.period / self.substeps)
+            if self.loss_kind == "estimated" else None)
+        self._ell_valid = np.ones(num_envs, bool)
         n_act = {"structured": 20, "unstructured": 4, "inputs": 4}[self.action_kind]
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (n_act,), np.float32)
         self.single_observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (24,), np.float32)
@@ -353,13 +384,16 @@ class SlungLoadVectorEnv(VectorEnv):
         obs : ndarray, shape (N, 24), float32
             The observations after the step.
         rewards : ndarray, shape (N,)
-            In (0, 1]; 0 for an environment that started a new episode.
+            In (0, 1]; 0 for an environment that started a new episode, or whose estimated
+            loss is not yet defined.
         terminated, truncated : ndarray of bool, shape (N,)
             The episode left the bounds; it reached ``max_steps``.
         info : dict
             ``position_error`` (|p - p_d| after the step, m) and, where the loss is defined (a
-            law-based action with the true extension), ``ell`` (the loss (4.28) of the action at
-            the state it was applied in), (N,), with their ``_``-masks.
+            law-based action with the true extension, or ``loss="estimated"``), ``ell`` (the
+            loss (4.28) of the action at the state it was applied in, or its estimate from the
+            output; ``_ell`` False where the estimate's window is not yet filled), (N,), with
+            their ``_``-masks.
         """
         if not self._started:
             raise RuntimeError("call reset() before step()")
@@ -369,6 +403,8 @@ class SlungLoadVectorEnv(VectorEnv):
                              f"{self.single_action_space.shape[0]}), got {np.shape(actions)}")
         self._apply(a)
         self._integrate()
+        if self.output_derivatives is not None:
+            self._ell, self._ell_valid = self.output_derivatives.loss()
         self._in[:, INPUTS["t"]] += self.period
         self._in[:, INPUTS["dt"]] = self.period
         self._steps += 1
@@ -384,6 +420,7 @@ class SlungLoadVectorEnv(VectorEnv):
         terminated[restarted] = False
         truncated[restarted] = False
         self._ell[restarted] = 0.0
+        self._ell_valid[restarted] = self.output_derivatives is None
         self._done = terminated | truncated
         return self._observation(), rewards, terminated, truncated, self._info()
 
@@ -408,6 +445,8 @@ class SlungLoadVectorEnv(VectorEnv):
         if self.action_kind == "inputs" or self.extension == "nominal":
             raise ValueError("there is an exact correction of the nominal law only with "
                              "action='structured' or 'unstructured' and extension='true'")
+        if not self._with_loss:  # not evaluated per step
+            self._fn.decoupling(self._in, self._dec)
         b_p, A_p = self._decoupling()
         beta_n, alpha_n, v_r = self._nominal_law()
         d_beta, d_alpha = ideal_correction(b_p, A_p, beta_n, alpha_n)
@@ -428,6 +467,9 @@ class SlungLoadVectorEnv(VectorEnv):
         self._steps[mask] = 0
         self._done[mask] = False
         self._tension[mask] = np.inf
+        if self.output_derivatives is not None:
+            self.output_derivatives.restart(mask, np.asarray(s, dtype=float).reshape(-1, 23))
+            self._ell_valid[mask] = False
 
     def _reset_rows(self, mask: np.ndarray) -> None:
         """Draw initial conditions and nominal vehicles for the environments of ``mask``."""
@@ -439,6 +481,7 @@ class SlungLoadVectorEnv(VectorEnv):
         x = plant.reference_states(self.trajectory.sample(t0), self.true_params[6])
         x[:, :16] += self.init_noise * INIT_SPREAD * rng.uniform(-1.0, 1.0, (n, 16))
         self._in[mask, INPUTS["nominal"]] = self.uncertainty.draw(rng, n) * self.true_params
+        self._in[mask, INPUTS["disturbance"]] = self.disturbance.draw(rng, n)
         self._place(mask, plant.plant_state(x), t0)
 
     def _nominal_law(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -465,7 +508,10 @@ class SlungLoadVectorEnv(VectorEnv):
         self._act(self._in, self._vbar)
         out = self._act.outputs
         self._in[:, INPUTS["input"]] = self._vbar[:, out["vbar"]]
-        self._ell[:] = self._vbar[:, out["ell"].start]
+        if self.output_derivatives is None:
+            self._ell[:] = self._vbar[:, out["ell"].start]
+        else:
+            self.output_derivatives.applied(self._in[:, INPUTS["v_r"]])
 
     def _integrate(self) -> None:
         """The plant over one period: RK4 substeps with the input held; the lowest tension."""
@@ -475,6 +521,8 @@ class SlungLoadVectorEnv(VectorEnv):
             self._substep(self._in, self._sub)
             np.minimum(low, self._sub[:, tension], out=low)
             self._in[:, state] = self._sub[:, state]
+            if self.output_derivatives is not None:
+                self.output_derivatives.sample(self._sub)
         self._tension = low
 
     def _observe(self) -> None:
@@ -539,8 +587,8 @@ class SlungLoadVectorEnv(VectorEnv):
     def _info(self) -> dict[str, Any]:
         every = np.ones(self.num_envs, bool)
         info = {"position_error": self._position_error(), "_position_error": every}
-        if self._with_loss:
-            info.update(ell=self._ell.copy(), _ell=every.copy())
+        if self._has_loss:
+            info.update(ell=self._ell.copy(), _ell=self._ell_valid.copy())
         return info
 
 
@@ -576,7 +624,8 @@ class SlungLoadEnv(gym.Env):
         obs : ndarray, shape (24,), float32
             The observation.
         info : dict
-            ``position_error`` and (see :meth:`SlungLoadVectorEnv.step`) ``ell``, floats.
+            ``position_error`` and (see :meth:`SlungLoadVectorEnv.step`) ``ell`` where defined,
+            floats.
         """
         super().reset(seed=seed)
         obs, info = self.vector.reset(seed=seed)
@@ -599,7 +648,8 @@ class SlungLoadEnv(gym.Env):
         terminated, truncated : bool
             The episode left the bounds; it reached ``max_steps``.
         info : dict
-            ``position_error`` and (see :meth:`SlungLoadVectorEnv.step`) ``ell``, floats.
+            ``position_error`` and (see :meth:`SlungLoadVectorEnv.step`) ``ell`` where defined,
+            floats.
         """
         obs, r, term, trunc, info = self.vector.step(np.asarray(action)[None])
         return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), _single(info)
@@ -616,7 +666,9 @@ class SlungLoadEnv(gym.Env):
 
 
 def _single(info: dict[str, Any]) -> dict[str, Any]:
-    return {k: float(v[0]) for k, v in info.items() if not k.startswith("_")}
+    """The first environment's entries of a vector info, those its masks leave out dropped."""
+    return {k: float(v[0]) for k, v in info.items()
+            if not k.startswith("_") and info.get("_" + k, [True])[0]}
 
 
 __all__ = ["ACTIONS", "DERIVATIVES", "ELL_SCALE", "EXTENSIONS", "INIT_SPREAD", "Limits",

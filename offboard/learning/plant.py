@@ -12,15 +12,18 @@ evaluation (what makes thousands of environments per call cheap)::
     19-22 xi      the dynamic extension's states (thesis 3.8, i = 4)
 
 Physics as the thesis' model (2.17): a rigid-body vehicle with thrust ``-ubar R e3`` and
-torque tau, a point load on a massless taut cable of length L, gravity g e3. With the cable
-tension T, ``m_p v' = m_p g e3 - T q`` and ``m_q a_q = -ubar R e3 + m_q g e3 + T q``; the
-constraint |p - p_bar| = L gives ``T = m_p (ubar q.Re3 + m_q L |q_dot|^2) / (m_q + m_p)`` and
-``q'' = (v' - a_q) / L``. The extended plant (input vbar = [xi_4', tau]) has the integrator
-chain xi_1' = xi_2, xi_2' = xi_3, xi_3' = xi_4, xi_4' = vbar_1, and the thrust of the DEA's
-extension (3.5) with the plant's parameters: xi_1 is the load's vertical acceleration,
-``ubar = ((m_q + m_p)(g - xi_1) / q_3 - m_q L |q_dot|^2) / (q . R e3)``. The direct plant (input
-u = [ubar, tau]) leaves xi unused. The plant as flown maps xi_1 to ubar with the controller's
-(nominal) parameters instead.
+torque tau, a point load on a massless taut cable of length L, gravity g e3, and a constant
+disturbance force d_q on the vehicle (N, NED, as in (2.3b)). With the cable tension T,
+``m_p v' = m_p g e3 - T q`` and ``m_q a_q = -ubar R e3 + m_q g e3 + T q + d_q``; the
+constraint |p - p_bar| = L gives
+``T = m_p (ubar q.Re3 - d_q.q + m_q L |q_dot|^2) / (m_q + m_p)`` and ``q'' = (v' - a_q) / L``.
+The extended plant (input vbar = [xi_4', tau]) has the integrator chain xi_1' = xi_2,
+xi_2' = xi_3, xi_3' = xi_4, xi_4' = vbar_1, and the thrust of the DEA's extension (3.5) with
+the plant's parameters: xi_1 is the load's vertical acceleration,
+``ubar = ((m_q + m_p)(g - xi_1) / q_3 - m_q L |q_dot|^2) / (q . R e3)`` (without d_q: the
+extension does not know the disturbance, so with one xi_1 is not the load's acceleration). The
+direct plant (input u = [ubar, tau]) leaves xi unused. The plant as flown maps xi_1 to ubar with
+the controller's (nominal) parameters instead.
 
 One RK4 substep, with q, q_dot and the quaternion projected back onto their constraints
 (|q| = 1, q . q_dot = 0, |quat| = 1) after it, is one compiled function
@@ -103,7 +106,8 @@ def _thrust(s: list[Any], p: list[Any]) -> Any:
 
 
 def field_expressions(s: list[Any], w: list[Any], p: list[Any], extended: bool,
-                      extension: list[Any] | None = None) -> list[Any]:
+                      extension: list[Any] | None = None,
+                      d: list[Any] | None = None) -> list[Any]:
     """Build the plant's time derivative.
 
     Parameters
@@ -118,6 +122,8 @@ def field_expressions(s: list[Any], w: list[Any], p: list[Any], extended: bool,
         The plant with the dynamic extension (else the direct one).
     extension : list, length 7, optional
         The parameters of the extension's thrust (default ``p``: the true extension).
+    d : list, length 3, optional
+        The disturbance force d_q on the vehicle, N (NED); default none.
 
     Returns
     -------
@@ -125,6 +131,7 @@ def field_expressions(s: list[Any], w: list[Any], p: list[Any], extended: bool,
         ds/dt.
     """
     m_q, m_p, L, J1, J2, J3, g = p
+    d = [se.Integer(0)] * 3 if d is None else d
     q, qd, quat, om, xi = s[Q], s[QD], s[QUAT], s[OMEGA], s[XI]
     R = rotation(quat)
     b = [R[0][2], R[1][2], R[2][2]]  # thrust axis R e3
@@ -132,9 +139,10 @@ def field_expressions(s: list[Any], w: list[Any], p: list[Any], extended: bool,
     K = qd[0] ** 2 + qd[1] ** 2 + qd[2] ** 2
     M = m_q + m_p
     ubar = _thrust(s, p if extension is None else extension) if extended else w[0]
-    T = m_p * (ubar * qb + m_q * L * K) / M
+    dq = d[0] * q[0] + d[1] * q[1] + d[2] * q[2]
+    T = m_p * (ubar * qb - dq + m_q * L * K) / M
     acc_p = [-T / m_p * q[i] + (g if i == 2 else 0) for i in range(3)]
-    acc_q = [(-ubar * b[i] + T * q[i]) / m_q + (g if i == 2 else 0) for i in range(3)]
+    acc_q = [(-ubar * b[i] + T * q[i] + d[i]) / m_q + (g if i == 2 else 0) for i in range(3)]
     qdd = [(acc_p[i] - acc_q[i]) / L for i in range(3)]
     qw, qx, qy, qz = quat
     o1, o2, o3 = om
@@ -148,12 +156,12 @@ def field_expressions(s: list[Any], w: list[Any], p: list[Any], extended: bool,
 
 
 def tension_expression(s: list[Any], w: list[Any], p: list[Any], extended: bool,
-                       extension: list[Any] | None = None) -> Any:
+                       extension: list[Any] | None = None, d: list[Any] | None = None) -> Any:
     """Build the cable tension T (N) of the state; T < 0 means the cable would go slack.
 
     Parameters
     ----------
-    s, w, p, extended, extension
+    s, w, p, extended, extension, d
         As for :func:`field_expressions`.
 
     Returns
@@ -163,13 +171,14 @@ def tension_expression(s: list[Any], w: list[Any], p: list[Any], extended: bool,
     """
     m_q, m_p, L, _, _, _, g = p
     q, qd = s[Q], s[QD]
+    dq = se.Integer(0) if d is None else d[0] * q[0] + d[1] * q[1] + d[2] * q[2]
     if extended and extension is None:
-        return m_p * (g - s[XI][0]) / q[2]
+        return m_p * (g - s[XI][0]) / q[2] - m_p * dq / (m_q + m_p)
     ubar = _thrust(s, extension) if extended else w[0]
     R = rotation(s[QUAT])
     qb = q[0] * R[0][2] + q[1] * R[1][2] + q[2] * R[2][2]
     K = qd[0] ** 2 + qd[1] ** 2 + qd[2] ** 2
-    return m_p * (ubar * qb + m_q * L * K) / (m_q + m_p)
+    return m_p * (ubar * qb - dq + m_q * L * K) / (m_q + m_p)
 
 
 def _project(s: list[Any]) -> list[Any]:
@@ -184,7 +193,8 @@ def _project(s: list[Any]) -> list[Any]:
 
 
 def substep_expressions(s: list[Any], w: list[Any], p: list[Any], h: Any,
-                        extended: bool, extension: list[Any] | None = None) -> list[Any]:
+                        extended: bool, extension: list[Any] | None = None,
+                        d: list[Any] | None = None) -> list[Any]:
     """Build one RK4 substep of the plant with the input held, and the tension at its start.
 
     Parameters
@@ -201,6 +211,8 @@ def substep_expressions(s: list[Any], w: list[Any], p: list[Any], h: Any,
         The plant with the dynamic extension or the direct one.
     extension : list of symengine.Symbol, length 7, optional
         As for :func:`field_expressions`.
+    d : list of symengine.Symbol, length 3, optional
+        The disturbance force on the vehicle (N, NED), held.
 
     Returns
     -------
@@ -208,7 +220,7 @@ def substep_expressions(s: list[Any], w: list[Any], p: list[Any], h: Any,
         [state after the substep (23), T at its start (N)].
     """
     def f(state: list[Any]) -> list[Any]:
-        return field_expressions(state, w, p, extended, extension)
+        return field_expressions(state, w, p, extended, extension, d)
 
     k1 = f(s)
     k2 = f([a + h / 2 * k for a, k in zip(s, k1, strict=True)])
@@ -216,7 +228,7 @@ def substep_expressions(s: list[Any], w: list[Any], p: list[Any], h: Any,
     k4 = f([a + h * k for a, k in zip(s, k3, strict=True)])
     new = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
            for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)]
-    return [*_project(new), tension_expression(s, w, p, extended, extension)]
+    return [*_project(new), tension_expression(s, w, p, extended, extension, d)]
 
 
 def thesis_replacements(s: list[Any]) -> dict[Any, Any]:

@@ -5,8 +5,9 @@ From the DEA law of the slung-load system generated once with its parameters as 
 and cached on disk. Each is evaluated for many environments in one call, one row each, and all
 read the same input row (:data:`INPUTS`: the plant state, the time on the trajectory, the
 trajectory, the error integrals, their step, the gains, the nominal and the true parameters,
-the plant's input and its substep, the last observation's law quantities, the action and its
-scale); what a function does not use it ignores:
+the plant's input and its substep, the disturbance force on the vehicle, the last
+observation's law quantities, the action and its scale); what a function does not use it
+ignores:
 
 - ``kinematics``: the thesis state (2.17) with the compensator states, the output errors and
   the distances to the law's singular points;
@@ -19,7 +20,8 @@ scale); what a function does not use it ignores:
   its loss (4.28) with b and A of the true vehicle;
 - ``substep_extended``, ``substep_flown`` and ``substep_direct``: one RK4 substep of the plant
   of the true vehicle (:mod:`offboard.learning.plant`) with the true extension, with the
-  nominal one (as flown), or with the inputs u, and the cable tension at its start.
+  nominal one (as flown), or with the inputs u, under the disturbance force d_q on the
+  vehicle, and the cable tension at its start.
 
 The law's expressions are in the thesis' coordinates; here they are rewritten in the plant's
 (sin and cos of the angles from the cable direction and the rotation matrix), so that these
@@ -65,12 +67,14 @@ def _slices(sizes: list[tuple[str, int]]) -> dict[str, slice]:
 
 #: Columns of the input row every function reads: plant state, time on the trajectory (s),
 #: trajectory, error integrals (m s), their step dt (s), gains, nominal and true parameters
-#: (m_q, m_p, L, J1, J2, J3, g), the plant's input (vbar or u) and its RK4 substep h (s);
-#: v_r, beta_n, alpha_n (row by row), b_p, A_p at the current state; the action (20; the
-#: first 4 for an unstructured one) and its output scale (4).
+#: (m_q, m_p, L, J1, J2, J3, g), the plant's input (vbar or u), its RK4 substep h (s) and the
+#: disturbance force d_q on the vehicle (N, NED); v_r, beta_n, alpha_n (row by row), b_p, A_p
+#: at the current state; the action (20; the first 4 for an unstructured one) and its output
+#: scale (4).
 INPUTS = _slices([("state", plant.STATE_SIZE), ("t", 1), ("trajectory", len(TRAJECTORY_NAMES)),
                   ("integral", 3), ("dt", 1), ("gains", sum(GAIN_LAYOUT)), ("nominal", 7),
-                  ("true", 7), ("input", 4), ("h", 1), ("v_r", 4), ("beta", 4), ("alpha", 16),
+                  ("true", 7), ("input", 4), ("h", 1), ("disturbance", 3), ("v_r", 4),
+                  ("beta", 4), ("alpha", 16),
                   ("b", 4), ("A", 16), ("action", 20), ("action_scale", 4)])
 N_INPUTS = INPUTS["action_scale"].stop
 
@@ -81,8 +85,8 @@ class Symbols:
 
     Attributes
     ----------
-    state, t, trajectory, integral, dt, gains, nominal, true, input, h, v_r, beta, alpha, b, A,
-    action, action_scale : symengine.Symbol or list of them
+    state, t, trajectory, integral, dt, gains, nominal, true, input, h, disturbance, v_r, beta,
+    alpha, b, A, action, action_scale : symengine.Symbol or list of them
         The quantities of :data:`INPUTS`, in its order (gains per output channel, alpha and A
         as 4 x 4 lists).
     """
@@ -97,6 +101,7 @@ class Symbols:
     true: list[Any]
     input: list[Any]
     h: Any
+    disturbance: list[Any]
     v_r: list[Any]
     beta: list[Any]
     alpha: list[list[Any]]
@@ -115,7 +120,8 @@ class Symbols:
         """
         return [*self.state, self.t, *self.trajectory, *self.integral, self.dt,
                 *(k for row in self.gains for k in row), *self.nominal, *self.true,
-                *self.input, self.h, *self.v_r, *self.beta, *(e for r in self.alpha for e in r),
+                *self.input, self.h, *self.disturbance, *self.v_r, *self.beta,
+                *(e for r in self.alpha for e in r),
                 *self.b, *(e for r in self.A for e in r), *self.action, *self.action_scale]
 
 
@@ -134,6 +140,7 @@ def symbols() -> Symbols:
                           for i, n in enumerate(GAIN_LAYOUT)],
                    nominal=plant.parameter_symbols(), true=plant.parameter_symbols("true_"),
                    input=[se.Symbol(f"w{i + 1}") for i in range(4)], h=se.Symbol("h"),
+                   disturbance=[se.Symbol(f"d_q{i + 1}") for i in range(3)],
                    v_r=_vector("v_r"), beta=_vector("beta"), alpha=_matrix("alpha"),
                    b=_vector("b"), A=_matrix("A"),
                    action=[se.Symbol(f"action{i}") for i in range(20)],
@@ -408,7 +415,7 @@ def act_expressions(structured: bool) -> tuple[list[Any], dict[str, slice]]:
 def _substep(extended: bool, flown: bool = False) -> tuple[list[Any], dict[str, slice]]:
     y = symbols()
     outputs = plant.substep_expressions(y.state, y.input, y.true, y.h, extended,
-                                        y.nominal if flown else None)
+                                        y.nominal if flown else None, y.disturbance)
     return outputs, _slices([("state", plant.STATE_SIZE), ("tension", 1)])
 
 

@@ -260,6 +260,9 @@ class TrainConfig:
     action : str
         The environment's action: ``structured`` (the correction, what the controller flies) or
         ``inputs`` (the conventional problem 4.32, with ``reward="tracking"``).
+    extension : str
+        The plant's dynamic extension: ``true`` (the thesis' extended plant) or ``nominal``
+        (as the controller flies it; with ``reward="tracking"``).
     hyper : dict
         {field of :class:`Preset`: value} replacing the preset's (a sweep's trial).
     envs : int
@@ -278,6 +281,7 @@ class TrainConfig:
     seed: int = 0
     action: str = "structured"
     hyper: dict[str, Any] = field(default_factory=dict)
+    extension: str = "true"
 
     def preset_values(self) -> Preset:
         """Return the preset, with ``envs`` where given.
@@ -330,7 +334,7 @@ def make_env(config: TrainConfig, num_envs: int | None = None, seed: int | None 
     """
     n = num_envs or config.preset_values().envs
     return SB3VecEnv(make_vec_env(n, uncertainty=config.uncertainty, reward=config.reward,
-                                  action=config.action,
+                                  action=config.action, extension=config.extension,
                                   seed=config.seed if seed is None else seed, **kwargs))
 
 
@@ -406,7 +410,7 @@ def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) ->
     info: dict[str, Any] = {"env": ENV_ID, "steps": int(model.num_timesteps)}
     if config is not None:
         info.update(uncertainty=config.uncertainty, reward=config.reward, preset=config.preset,
-                    seed=config.seed, action=config.action)
+                    seed=config.seed, action=config.action, extension=config.extension)
         if config.action == "inputs":
             from offboard.learning.env import OBS_SCALE_INPUTS
             info["obs_scale"] = OBS_SCALE_INPUTS.tolist()
@@ -563,6 +567,7 @@ def command_line(config: TrainConfig, out: Path) -> str:
     unc = ",".join(f"{k}={v}" for k, v in config.uncertainty.items())
     envs = f" --envs {config.envs}" if config.envs is not None else ""
     action = f" --action {config.action}" if config.action != "structured" else ""
+    action += f" --extension {config.extension}" if config.extension != "true" else ""
     return (f"sls train --uncertainty {unc} --reward {config.reward}{action} --preset "
             f"{config.preset}{envs} --steps {config.steps} --seed {config.seed} --out {out}")
 

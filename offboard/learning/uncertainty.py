@@ -1,9 +1,11 @@
-"""Model uncertainty as data: how the nominal vehicle (the controller's model) is wrong.
+"""Model uncertainty as data: how the nominal vehicle (the controller's model) is wrong, and
+the constant disturbance force on the vehicle it does not know of.
 
 ``{"m_q": 0.8}`` means nominal m_q = 0.8 x true m_q (the thesis' case, §4.3.2); a pair
 ``{"m_q": (0.7, 0.9)}`` draws the factor uniformly per episode (domain randomization). Names:
 m_q, m_p, L, J1, J2, J3, g, and J for all three inertias; a parameter not named has factor 1
-(the nominal is exact there).
+(the nominal is exact there). A disturbance ``[1, -1.5, -1]`` is that force d_q on the vehicle
+(N, NED, the thesis' Fig. 4.13); a pair of such vectors (low, high) draws it per episode.
 """
 
 from __future__ import annotations
@@ -121,4 +123,85 @@ def parse_uncertainty(spec: Spec | Uncertainty | None) -> Uncertainty:
     return Uncertainty(tuple(low[n] for n in PARAM_NAMES), tuple(high[n] for n in PARAM_NAMES))
 
 
-__all__ = ["Uncertainty", "parse_uncertainty"]
+@dataclass(frozen=True)
+class Disturbance:
+    """The constant disturbance force d_q on the vehicle (N, NED), fixed or drawn per episode.
+
+    Attributes
+    ----------
+    low, high : tuple of float, length 3
+        Bounds of each component, N (equal for a fixed force).
+    """
+
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    @property
+    def fixed(self) -> bool:
+        """No component is drawn."""
+        return self.low == self.high
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draw the forces of ``n`` episodes, each component uniformly in its range.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The generator (not used for a fixed force).
+        n : int
+            How many.
+
+        Returns
+        -------
+        ndarray, shape (n, 3)
+            d_q, N.
+        """
+        low, high = np.array(self.low), np.array(self.high)
+        if self.fixed:
+            return np.broadcast_to(low, (n, 3)).copy()
+        return low + (high - low) * rng.random((n, 3))
+
+
+def parse_disturbance(spec: object) -> Disturbance:
+    """Read a disturbance specification.
+
+    Parameters
+    ----------
+    spec : None, sequence of 3 floats, pair of them, or Disturbance
+        None: no force; ``[1, -1.5, -1]``: that force (N, NED; the thesis' Fig. 4.13);
+        ``([-1, -1, -1], [1, 1, 1])``: each component drawn uniformly per episode.
+
+    Returns
+    -------
+    Disturbance
+        The ranges.
+
+    Raises
+    ------
+    ValueError
+        For anything else, a component that is not finite, or low > high.
+
+    Examples
+    --------
+    >>> parse_disturbance([1, -1.5, -1]).high
+    (1.0, -1.5, -1.0)
+    """
+    if isinstance(spec, Disturbance):
+        return spec
+    if spec is None:
+        return Disturbance((0.0,) * 3, (0.0,) * 3)
+    try:
+        d = np.array(spec, dtype=float)
+    except (TypeError, ValueError):
+        d = np.empty(0)
+    if d.shape == (3,):
+        d = np.stack([d, d])
+    if d.shape != (2, 3) or not np.all(np.isfinite(d)):
+        raise ValueError(f"disturbance must be 3 finite numbers (N, NED) or a pair (low, high) "
+                         f"of them, got {spec!r}")
+    if np.any(d[0] > d[1]):
+        raise ValueError(f"disturbance: low {d[0].tolist()} > high {d[1].tolist()}")
+    return Disturbance(tuple(d[0].tolist()), tuple(d[1].tolist()))
+
+
+__all__ = ["Disturbance", "Uncertainty", "parse_disturbance", "parse_uncertainty"]
