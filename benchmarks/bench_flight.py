@@ -34,6 +34,7 @@ from typing import Any
 
 from airframe import Airframe, load_airframe
 from mavwire.spin import lockstep_spin
+from offboard.flight import link as flight_link
 from offboard.flight.client import MavlinkClient
 from offboard.flight.guidance import CascadedGuidance, MotorGuidance, controller_factory, make_plan
 from offboard.flight.link import UdpLink
@@ -79,7 +80,8 @@ def _cpu_seconds(pid: int) -> float:
 
 def _instrument(timer: Timer, link: UdpLink, client: MavlinkClient, guidance: Any) -> None:
     """Wrap the client's parts in ``timer``."""
-    link.wait = timer.wrap("wait", link.wait)
+    # the link waits inside receive() as well as in wait(): time the one wait both call
+    flight_link.wait_events = timer.wrap("wait", flight_link.wait_events)
     link.receive = timer.wrap("receive", link.receive)
     client._handle = timer.wrap("telemetry", client._handle)
     client.estimate = timer.wrap("estimate", client.estimate)
