@@ -35,6 +35,7 @@ from pathlib import Path
 from mavwire.px4 import ALTCTL, HOLD, LAND, MISSION, OFFBOARD, POSCTL, RTL, TAKEOFF
 from mixer.mixer import mixer_for
 from sim_bridge.autopilot import Autopilot
+from sim_bridge.autopilot.orbit import NAV_STATE_ORBIT, ORBIT
 from sim_bridge.autopilot.params import COUNTER_PARAMS, PARAM_INT32, counter_values
 from sim_bridge.link import mavlink
 from sim_bridge.telemetry import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
@@ -46,6 +47,7 @@ SLOW_HZ = 10.0  # status, land detector, global position, battery
 #: vehicle_status.nav_state of each emulated mode (PX4's NAVIGATION_STATE_*)
 NAV_STATE: dict[tuple[int, int], int] = {
     ALTCTL: 1, POSCTL: 2, MISSION: 3, HOLD: 4, RTL: 5, OFFBOARD: 14, TAKEOFF: 17, LAND: 18,
+    ORBIT: NAV_STATE_ORBIT,
 }
 NAV_STATE_TERMINATION = 13
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
@@ -161,7 +163,8 @@ class FlightUlog:
         The vehicle.
     log_dir : str or Path
         Where the ``YYYY-MM-DD/HH_MM_SS.ulg`` files go (PX4's ``log`` folder); created if
-        missing.
+        missing. The autopilot serves them over MAVLink's log protocol
+        (:mod:`sim_bridge.autopilot.logs`).
 
     Attributes
     ----------
@@ -180,6 +183,7 @@ class FlightUlog:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         if not os.access(self.log_dir, os.W_OK | os.X_OK):
             raise PermissionError(f"cannot write to {self.log_dir}")
+        autopilot.log_files.folder = self.log_dir  # served over MAVLink's log protocol
         self.paths: list[Path] = []
         self._w: ULogWriter | None = None
         self._topics: dict[str, Topic] = {}

@@ -122,6 +122,8 @@ class Snapshot:
     throttle: float = 0.0  # mean motor command, in [0, 1]
     # MISSION_CURRENT's seq, total, mission_state, mission_mode
     mission: tuple[int, int, int, int] = (0, 0, mavlink.MISSION_STATE_NO_MISSION, 2)
+    gps_fix: bool = True  # False: the GPS has failed (no fix)
+    gps_position: Sequence[float] | None = None  # NED where a stuck GPS stays, m; None: live
 
     @property
     def time_boot_ms(self) -> int:
@@ -335,11 +337,15 @@ _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def sys_status(s: Snapshot) -> mavlink.MAVLink_message:
-    """SYS_STATUS: all sensors present, enabled and healthy; the pre-arm check healthy when
-    armed or when arming would pass (MAVSDK's ``health.is_armable`` reads it); battery."""
+    """SYS_STATUS: all sensors present, enabled and healthy (the GPS not, when it has failed);
+    the pre-arm check healthy when armed or when arming would pass (MAVSDK's
+    ``health.is_armable`` reads it); battery."""
     ok = s.armed or s.prearm_check() is None
+    health = _SENSORS if ok else _SENSORS & ~_PREARM
+    if not s.gps_fix:
+        health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
     return mavlink.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, _SENSORS if ok else _SENSORS & ~_PREARM, 100,
+        _SENSORS, _SENSORS, health, 100,
         saturate(s.battery_voltage() * 1000, UINT16, UINT16_UNKNOWN, int), -1,
         saturate(s.battery_remaining * 100, INT8, -1), 0, 0, 0, 0, 0, 0)
 
@@ -372,9 +378,15 @@ def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
 
 def gps_raw_int(s: Snapshot) -> mavlink.MAVLink_message:
     """GPS_RAW_INT: a 3D fix at the vehicle's position (HDOP and VDOP 1), ground speed and course
-    over ground."""
-    lat, lon, alt = s.geodetic(s.position)
-    vn, ve = float(s.velocity[0]), float(s.velocity[1])
+    over ground; a failed GPS as PX4 sends it (no fix, position 0, satellites unknown), a stuck
+    one at its stuck position, not moving."""
+    if not s.gps_fix:
+        return mavlink.MAVLink_gps_raw_int_message(
+            s.time_usec, mavlink.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN,
+            UINT16_UNKNOWN, UINT16_UNKNOWN, 255)
+    stuck = s.gps_position is not None
+    lat, lon, alt = s.geodetic(s.gps_position if stuck else s.position)
+    vn, ve = (0.0, 0.0) if stuck else (float(s.velocity[0]), float(s.velocity[1]))
     speed = math.hypot(vn, ve)
     cog = UINT16_UNKNOWN
     if speed > 0.0:

@@ -408,3 +408,174 @@ def test_airframe_px4_table_sets_parameter_defaults(tmp_path) -> None:
                         ({"MC_YAWRATE_P": math.inf}, "px4.MC_YAWRATE_P")):
         with pytest.raises(AirframeError, match=part):
             airframe_from_dict({"px4": table})
+
+
+# ---------------------------------------------------------------- orbit, failures, calibration
+def _orbit_centre(v: Vehicle, north: float) -> tuple[float, float, tuple[float, float]]:
+    """The latitude and longitude ``north`` m north of the vehicle, and that point NED."""
+    from sim_bridge.telemetry import EARTH_RADIUS_M, HOME_LAT_DEG, HOME_LON_DEG
+    n, e = v.position[0] + north, v.position[1]
+    lat = HOME_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
+    lon = HOME_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))
+    return lat, lon, (n, e)
+
+
+@pytest.mark.parametrize("radius,yaw_behaviour", [(5.0, 0), (-5.0, 3), (5.0, 1)])
+def test_orbit_circles_the_centre_at_the_radius_and_speed(radius: float,
+                                                          yaw_behaviour: int) -> None:
+    """DO_ORBIT: PX4's Orbit mode (POSCTL sub 1); the vehicle reaches the circle, goes round it
+    at the commanded speed in the direction of the radius' sign, with the heading of param3."""
+    from sim_bridge.autopilot.orbit import ORBIT
+    v = Vehicle(altitude=3.0)
+    v.fly(0.5)
+    yaw0 = v.yaw
+    lat, lon, (cn, ce) = _orbit_centre(v, 5.0)
+    res, _ = v.command(mav.MAV_CMD_DO_ORBIT, radius, 2.0, yaw_behaviour, math.nan, lat, lon,
+                       math.nan)
+    assert res == mav.MAV_RESULT_ACCEPTED and v.ap.mode == ORBIT
+    assert v.ap.custom_mode() == (3 << 16) | (1 << 24) and v.ap.base_mode() & 0x7F == 0x11
+    v.fly(4.0)
+    angles, radii, yaw_err = [], [], []
+    for _ in range(40):
+        v.fly(0.1)
+        n, e, _ = v.position
+        ang = math.atan2(e - ce, n - cn)
+        angles.append(ang)
+        radii.append(math.hypot(n - cn, e - ce))
+        want = {0: ang + math.pi, 3: ang + math.copysign(math.pi / 2, radius),
+                1: yaw0}[yaw_behaviour]
+        yaw_err.append(abs(math.remainder(v.yaw - want, 2 * math.pi)))
+    turned = sum(math.remainder(b - a, 2 * math.pi) for a, b in zip(angles, angles[1:]))
+    speed = abs(turned) / 3.9 * 5.0
+    assert all(abs(r - 5.0) < 0.5 for r in radii), radii
+    assert math.copysign(1.0, turned) == math.copysign(1.0, radius)  # clockwise when > 0
+    assert 1.6 < speed < 2.4, speed
+    assert max(yaw_err) < math.radians(15), max(yaw_err)
+
+
+def test_orbit_on_the_ground_is_accepted_and_idles() -> None:
+    from sim_bridge.autopilot.orbit import ORBIT, sanitize
+    v = Vehicle(altitude=None)
+    res, _ = v.command(mav.MAV_CMD_DO_ORBIT, 5.0, 2.0, 0, math.nan, math.nan, math.nan, math.nan)
+    assert res == mav.MAV_RESULT_ACCEPTED and v.ap.mode == ORBIT
+    assert v.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == mav.MAV_RESULT_ACCEPTED
+    v.fly(1.0)
+    assert v.ap.landed and max(v.ap._motors) == 0.0
+    assert sanitize(0.2, 5.0, 1000.0) == (1.0, math.sqrt(2.0))  # PX4's limits
+    assert sanitize(50.0, -30.0, 20.0) == (20.0, -math.sqrt(40.0))
+
+
+def test_failure_injection_gated_by_sys_failure_en_and_simulated() -> None:
+    """INJECT_FAILURE: DENIED with SYS_FAILURE_EN 0; GPS off (no fix in GPS_RAW_INT), stuck,
+    ok; a motor off in flight: that motor's command 0 and the vehicle falls; UNSUPPORTED for
+    what is not simulated."""
+    from sim_bridge.telemetry import gps_raw_int, sys_status
+    C = mav
+    v = Vehicle(altitude=3.0)
+    v.set_param("SYS_FAILURE_EN", 0, C.MAV_PARAM_TYPE_INT32)
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 4, 1, 0)[0] == C.MAV_RESULT_DENIED
+    v.set_param("SYS_FAILURE_EN", 1, C.MAV_PARAM_TYPE_INT32)
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 4, 1, 0)[0] == C.MAV_RESULT_ACCEPTED
+    g = gps_raw_int(v.ap.snapshot())
+    assert g.fix_type == 0 and g.lat == 0 and g.satellites_visible == 255
+    assert not sys_status(v.ap.snapshot()).onboard_control_sensors_health & \
+        C.MAV_SYS_STATUS_SENSOR_GPS
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 4, 2, 0)[0] == C.MAV_RESULT_ACCEPTED
+    stuck = gps_raw_int(v.ap.snapshot())
+    v.ap.plant.reset_hover((10.0, 0.0, -3.0), 0.0)
+    assert gps_raw_int(v.ap.snapshot()).lat == stuck.lat and stuck.fix_type == 3
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 4, 0, 0)[0] == C.MAV_RESULT_ACCEPTED
+    assert gps_raw_int(v.ap.snapshot()).lat != stuck.lat
+    for unit, kind in ((5, 1), (0, 1), (4, 5), (100, 2), (104, 1)):
+        assert v.command(C.MAV_CMD_INJECT_FAILURE, unit, kind, 0)[0] == C.MAV_RESULT_UNSUPPORTED
+    z0 = v.position[2]
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 101, 1, 1)[0] == C.MAV_RESULT_ACCEPTED
+    v.fly(1.0)
+    assert v.ap._motors[0] == 0.0 and max(v.ap._motors) > 0.2
+    assert v.position[2] > z0 + 0.5  # a quadrotor does not hold its height on three motors
+
+
+def test_battery_failure_drains_warns_and_refuses_arming() -> None:
+    C = mav
+    v = Vehicle(altitude=None)
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 100, 1, 0)[0] == C.MAV_RESULT_ACCEPTED
+    v.fly(3.0)
+    assert 0.0 < v.ap.battery_fraction() < 0.5
+    v.fly(3.0)
+    assert v.ap.battery_fraction() == 0.0 and v.texts("Low battery") == 1
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_TEMPORARILY_REJECTED
+    assert v.texts("Arming denied: Resolve system health failures firs") == 1
+    assert v.command(C.MAV_CMD_INJECT_FAILURE, 100, 0, 0)[0] == C.MAV_RESULT_ACCEPTED
+    assert v.ap.battery_fraction() == 1.0
+
+
+def test_calibration_answers_and_texts_as_px4_sitl() -> None:
+    from sim_bridge.autopilot.calibration import DURATION_S, calibration_texts
+    C = mav
+    v = Vehicle(altitude=None)
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION, 1)[0] == C.MAV_RESULT_ACCEPTED
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_TEMPORARILY_REJECTED
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 1)[0] == C.MAV_RESULT_DENIED
+    v.fly(DURATION_S["gyro"] + 0.1)
+    said = [text for _, text in v.ap.statustext if text.startswith("[cal]")]
+    assert said == calibration_texts("gyro")
+    assert said[0] == "[cal] calibration started: 2 gyro" and said[-1].endswith("done: gyro")
+    assert v.texts("Arming denied: calibrating") == 1
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, 2)[0] == C.MAV_RESULT_ACCEPTED
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION)[0] == C.MAV_RESULT_TEMPORARILY_REJECTED
+    assert v.texts("[cal] calibration cancelled") == 1
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION)[0] == C.MAV_RESULT_ACCEPTED
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 1)[0] == C.MAV_RESULT_UNSUPPORTED
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, 0, 0, 1)[0] == \
+        C.MAV_RESULT_DENIED
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_ACCEPTED
+    assert v.command(C.MAV_CMD_PREFLIGHT_CALIBRATION, 1)[0] == C.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_preflight_auto_disarm_after_com_disarm_prflt() -> None:
+    """Armed and not taken off: disarmed 1 s + COM_DISARM_PRFLT (10 s) after arming, with
+    PX4's STATUSTEXT; never with a negative delay."""
+    C = mav
+    v = Vehicle(altitude=None)
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_ACCEPTED
+    v.fly(10.9)
+    assert v.ap.armed
+    v.fly(0.2)
+    assert not v.ap.armed and v.texts("Disarmed by auto preflight disarming") == 1
+    v.set_param("COM_DISARM_PRFLT", -1.0, C.MAV_PARAM_TYPE_REAL32)
+    assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_ACCEPTED
+    v.fly(12.0)
+    assert v.ap.armed
+
+
+def test_log_protocol_serves_the_flight_logs_byte_for_byte(tmp_path) -> None:
+    """LOG_REQUEST_LIST / LOG_REQUEST_DATA over the flight logs: ids newest first, sizes, the
+    bytes as on disk (and pyulog reads the reassembled file); nothing past the end."""
+    pyulog = pytest.importorskip("pyulog")
+    from sim_bridge.flight_ulog import FlightUlog
+    C = mav
+    v = Vehicle(altitude=None)
+    assert [m.num_logs for m in v.send(C.MAVLink_log_request_list_message(SYSID, 1, 0, 0xFFFF))
+            ] == [0]
+    log = FlightUlog(v.ap, tmp_path)
+    for _ in range(2):
+        assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0] == C.MAV_RESULT_ACCEPTED
+        for _ in range(250):
+            v.ap.tick()
+            log.update()
+        assert v.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 0)[0] == C.MAV_RESULT_ACCEPTED
+        log.update()
+    log.close()
+    entries = v.send(C.MAVLink_log_request_list_message(SYSID, 1, 0, 0xFFFF))
+    assert [(e.id, e.num_logs, e.last_log_num) for e in entries] == [(0, 2, 2), (1, 2, 2)]
+    newest = sorted(log.paths)[-1]
+    assert entries[0].size == newest.stat().st_size
+    data = v.send(C.MAVLink_log_request_data_message(SYSID, 1, 0, 0, 0xFFFFFFFF))
+    assert all(m.count == 90 for m in data[:-1]) and 0 < data[-1].count <= 90
+    got = b"".join(bytes(m.data[:m.count]) for m in data)
+    assert got == newest.read_bytes()
+    out = tmp_path / "down.ulg"
+    out.write_bytes(got)
+    assert "vehicle_local_position" in {d.name for d in pyulog.ULog(str(out)).data_list}
+    assert v.send(C.MAVLink_log_request_data_message(SYSID, 1, 0, entries[0].size, 90)) == []
+    assert v.send(C.MAVLink_log_request_data_message(SYSID, 1, 5, 0, 90)) == []

@@ -1,7 +1,7 @@
 """COMMAND_LONG and COMMAND_INT as PX4 1.14 executes and acknowledges them: targets as its
 ``evaluate_target_ok``, arming, mode changes, take-off, land, return, hold, DO_REPOSITION,
-mission start and current item, flight termination, message intervals and message requests;
-every command gets a COMMAND_ACK."""
+DO_ORBIT, mission start and current item, flight termination, failure injection, preflight
+calibration, message intervals and message requests; every command gets a COMMAND_ACK."""
 
 from __future__ import annotations
 
@@ -117,6 +117,12 @@ class CommandProtocol(StatusReport):
             return ACCEPTED
         if cmd == C.MAV_CMD_DO_REPOSITION:
             return self.reposition(p, frame)
+        if cmd == C.MAV_CMD_DO_ORBIT:
+            return self.orbit(p, frame)
+        if cmd == C.MAV_CMD_INJECT_FAILURE:
+            return self.inject_failure(p)
+        if cmd == C.MAV_CMD_PREFLIGHT_CALIBRATION:
+            return self.calibrate(p)
         if cmd == C.MAV_CMD_MISSION_START:
             return self.set_mode(*MISSION) if self.missions.mission else DENIED
         if cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:

@@ -1,6 +1,7 @@
 """Received MAVLink messages: the dispatch by message type, the offboard setpoints and motor
 commands, the parameter messages, TIMESYNC, the mission protocol's messages (handled by
-:mod:`sim_bridge.autopilot.navigation`), and which messages are lockstep ticks.
+:mod:`sim_bridge.autopilot.navigation`), the log protocol's (:mod:`sim_bridge.autopilot.logs`),
+and which messages are lockstep ticks.
 
 The motor-level command is this emulator's own convention, not PX4's: SET_ACTUATOR_CONTROL_TARGET
 group 0 with ``controls[0..3]`` = motor commands W̃1..W̃4 in [0, 1] (PX4 quad-X order). In MAVLink
@@ -168,6 +169,16 @@ class MessageHandlers(CommandProtocol):
         reply = mavlink.MAVLink_timesync_message(int(self.t * 1e9), msg.ts1)
         return [(reply, AUTOPILOT_COMPID)]
 
+    # ------------------------------------------------------------------ log files
+    def _on_log_request_list(self, msg, streams) -> list[Reply]:
+        return [(m, AUTOPILOT_COMPID) for m in self.log_files.request_list(msg)]
+
+    def _on_log_request_data(self, msg, streams) -> list[Reply]:
+        return [(m, AUTOPILOT_COMPID) for m in self.log_files.request_data(msg)]
+
+    def _on_log_request_end(self, msg, streams) -> list[Reply]:
+        return []
+
     _HANDLERS: dict[str, Callable[..., list[Reply]]] = {
         "COMMAND_LONG": CommandProtocol._on_command,
         "COMMAND_INT": CommandProtocol._on_command,
@@ -178,5 +189,8 @@ class MessageHandlers(CommandProtocol):
         "SET_ATTITUDE_TARGET": _on_attitude_target,
         "SET_ACTUATOR_CONTROL_TARGET": _on_actuator_target,
         "TIMESYNC": _on_timesync,
+        "LOG_REQUEST_LIST": _on_log_request_list,
+        "LOG_REQUEST_DATA": _on_log_request_data,
+        "LOG_REQUEST_END": _on_log_request_end,
         **dict.fromkeys(MISSION_MESSAGES, Navigation._on_mission),
     }

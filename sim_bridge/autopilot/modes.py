@@ -1,6 +1,9 @@
 """The mode and arming state machine: PX4's pre-arm checks, mode changes, the offboard entry and
 loss rules, the ``COM_OBL_RC_ACT`` failsafe, flight termination, take-off, return and land
-progress (land detection, disarm after ``COM_DISARM_LAND``), and the setpoint each mode flies.
+progress (land detection, disarm after ``COM_DISARM_LAND``), the preflight auto-disarm (armed
+and still on the ground ``PREFLIGHT_LAND_DETECT_S`` + ``COM_DISARM_PRFLT`` after arming:
+disarmed, "Disarmed by auto preflight disarming", as PX4's commander, whose land detector
+confirms the ground about a second after arming), and the setpoint each mode flies.
 """
 
 from __future__ import annotations
@@ -46,6 +49,9 @@ MANUAL_MODES = ((MAIN_MANUAL, 0), (MAIN_ACRO, 0), (MAIN_STABILIZED, 0))
 NOT_FLOWN = (*MANUAL_MODES, (MAIN_AUTO, 8), (MAIN_AUTO, 9), (MAIN_AUTO, 10))
 
 LAND_DETECT_S = 0.3
+#: s after arming before PX4's land detector confirms the ground (PX4 1.18 SITL disarms a vehicle
+#: left on the ground 11.3 s after arming with COM_DISARM_PRFLT 10: docs/conformance.md)
+PREFLIGHT_LAND_DETECT_S = 1.0
 TAKEOFF_REACHED_M = 0.15
 RTL_REACHED_M = 0.5
 BATTERY_ENDURANCE_S = 1200.0
@@ -156,13 +162,14 @@ class ModeMachine(AutopilotState):
             return REJECTED
         self.armed = True
         self.failsafe = self.terminated = False
+        self._armed_at, self._taken_off = self.t, False
         self.ctrl.reset()
         if self.mode in (HOLD, POSCTL):
             self._enter(HOLD)
         self.say("Armed")
         return ACCEPTED
 
-    def disarm(self, force: bool = False, reason: str = "") -> int:
+    def disarm(self, force: bool = False, reason: str = "", text: str | None = None) -> int:
         """Disarm (refused in the air unless forced) and clear the failsafe, as PX4 does on
         disarming.
 
@@ -172,6 +179,8 @@ class ModeMachine(AutopilotState):
             Disarm in the air too (param2 = 21196).
         reason : str
             Added to the "Disarmed" STATUSTEXT.
+        text : str or None
+            The STATUSTEXT instead (PX4's own words).
 
         Returns
         -------
@@ -187,7 +196,7 @@ class ModeMachine(AutopilotState):
         self.failsafe = False
         self._motors = np.zeros(4)
         self.ctrl.reset()
-        self.say("Disarmed" + (f" ({reason})" if reason else ""))
+        self.say(text or "Disarmed" + (f" ({reason})" if reason else ""))
         return ACCEPTED
 
     def set_mode(self, main: int, sub: int) -> int:
@@ -292,6 +301,13 @@ class ModeMachine(AutopilotState):
         if not self.armed:
             return
         t = self.t
+        if not self.landed:
+            self._taken_off = True
+        delay = self.params["COM_DISARM_PRFLT"].value
+        if (delay > 0 and not self._taken_off and self._armed_at is not None
+                and t - self._armed_at >= PREFLIGHT_LAND_DETECT_S + delay - 1e-9):
+            self.disarm(text="Disarmed by auto preflight disarming")
+            return
         if (self.mode == OFFBOARD and self._sp_last_t is not None
                 and t - self._sp_last_t >= self.params["COM_OF_LOSS_T"].value - 1e-9):
             self._offboard_lost()

@@ -28,7 +28,7 @@ from typing import Any
 from mavwire.px4 import HOLD, LAND, MISSION, RTL
 from sim_bridge.autopilot.legs import Leg, local_down, local_from_global
 from sim_bridge.autopilot.mission import Item, MissionStore
-from sim_bridge.autopilot.modes import ModeMachine
+from sim_bridge.autopilot.orbit import OrbitFlight
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, REJECTED, Reply
 from sim_bridge.link import mavlink
 from sim_bridge.px4_control import Setpoint
@@ -56,7 +56,7 @@ class _Run:
     done: bool = False
 
 
-class Navigation(ModeMachine):
+class Navigation(OrbitFlight):
     """The mission and DO_REPOSITION (module docstring)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:

@@ -4,12 +4,15 @@ MAVSDK reads ``RTL_RETURN_ALT`` (``action.get_return_to_launch_altitude``), ``MI
 and ``MPC_XY_CRUISE``; QGroundControl and MAVProxy read the failsafe, geofence, arming and
 airframe parameters below when they connect. The values are what a PX4 1.18 SITL quadrotor
 answers to PARAM_REQUEST_READ (``run.sh sih``; docs/conformance.md), except ``SYS_AUTOSTART``:
-4001, PX4's generic quadrotor X, the emulator's geometry, not a simulator's airframe.
+4001, PX4's generic quadrotor X, the emulator's geometry, not a simulator's airframe
+(``SYS_FAILURE_EN`` is SITL's 1; on a real vehicle PX4's default is 0).
 
 All are writable, within PX4's ranges. The emulator acts on ``MPC_XY_CRUISE`` (the horizontal
 speed of missions and DO_REPOSITION), ``NAV_ACC_RAD`` (a waypoint's acceptance radius when its
-item gives none) and ``NAV_MC_ALT_RAD`` (the vertical one); the others are kept and answered,
-not acted on (the emulator has no RC, data-link or battery failsafe, no geofence and no mount).
+item gives none), ``NAV_MC_ALT_RAD`` (the vertical one), ``MC_ORBIT_*`` (DO_ORBIT),
+``SYS_FAILURE_EN`` (failure injection) and ``COM_DISARM_PRFLT`` (the preflight auto-disarm);
+the others are kept and answered, not acted on (the emulator has no RC, data-link or
+low-battery failsafe, no geofence and no mount).
 """
 
 from __future__ import annotations
@@ -51,6 +54,9 @@ PX4_PARAMS: dict[str, tuple[float, int, float, float]] = {
     "COM_ARM_CHK_ESCS": (0, PARAM_INT32, 0, 1),
     "COM_PREARM_MODE": (0, PARAM_INT32, 0, 1),
     "COM_DISARM_PRFLT": (10.0, PARAM_REAL32, -1.0, 20.0),
+    "MC_ORBIT_RAD_MAX": (1000.0, PARAM_REAL32, 1.0, 10000.0),
+    "MC_ORBIT_YAW_MOD": (0, PARAM_INT32, 0, 4),
+    "SYS_FAILURE_EN": (1, PARAM_INT32, 0, 1),
     "COM_FAIL_ACT_T": (5.0, PARAM_REAL32, 0.0, 25.0),
     "COM_HOME_EN": (1, PARAM_INT32, 0, 1),
     "COM_LOW_BAT_ACT": (3, PARAM_INT32, 0, 3),

@@ -17,6 +17,7 @@ import numpy as np
 from airframe import Airframe
 from mavwire.px4 import HOLD
 from mixer.mixer import effectiveness_matrix
+from sim_bridge.autopilot.logs import LogFiles
 from sim_bridge.autopilot.params import make_params
 from sim_bridge.link import LinkCounters, mavlink
 from sim_bridge.physics import SlungLoadPlant
@@ -85,6 +86,11 @@ class AutopilotState:
         self.failsafe = False
         self.terminated = False  # flight termination latched until the next arming
         self._armed_time = 0.0
+        # when the last arming was (simulated s; None: armed at the start, in the air) and
+        # whether the vehicle has left the ground since (PX4's preflight auto-disarm)
+        self._armed_at: float | None = None
+        self._taken_off = False
+        self.log_files = LogFiles()  # the flight logs served over MAVLink's log protocol
         self._landed_since: float | None = None
         self._hold_sp = Setpoint()
         self._takeoff_z = 0.0
@@ -116,11 +122,13 @@ class AutopilotState:
         Parameters
         ----------
         text : str
-            The text; cut to STATUSTEXT's 50 characters.
+            The text; a longer one than STATUSTEXT's 50 characters goes in pieces of 50, as
+            PX4 sends it.
         severity : int
             MAV_SEVERITY.
         """
-        self.statustext.append((severity, text[:50]))
+        for k in range(0, max(1, len(text)), 50):
+            self.statustext.append((severity, text[k:k + 50]))
 
     def _yaw(self) -> float:
         """The vehicle's heading, rad (ZYX yaw of its attitude)."""

@@ -17,14 +17,15 @@ from mavwire.px4 import (
     TAKEOFF,
     pack_custom_mode,
 )
-from sim_bridge.autopilot.modes import BATTERY_ENDURANCE_S
-from sim_bridge.autopilot.navigation import Navigation
+from sim_bridge.autopilot.calibration import Calibration
+from sim_bridge.autopilot.failures import OFF
+from sim_bridge.autopilot.orbit import ORBIT
 from sim_bridge.link import mavlink
 from sim_bridge.physics import SlungLoadPlant
 from sim_bridge.telemetry import Snapshot
 
 
-class StatusReport(Navigation):
+class StatusReport(Calibration):
     """The vehicle's status as telemetry reports it (a mixin of ``Autopilot``)."""
 
     def custom_mode(self) -> int:
@@ -45,8 +46,8 @@ class StatusReport(Navigation):
         int
             CUSTOM_MODE_ENABLED, with AUTO, STABILIZE and GUIDED in the AUTO modes and OFFBOARD;
             MANUAL_INPUT and STABILIZE in Altitude, Manual (a multicopter's is stabilized) and
-            Stabilized, and GUIDED too in Position; MANUAL_INPUT alone in Acro; SAFETY_ARMED
-            when armed.
+            Stabilized, and GUIDED too in Position; MANUAL_INPUT alone in Acro; STABILIZE alone
+            in Orbit; SAFETY_ARMED when armed.
         """
         C = mavlink
         auto = (C.MAV_MODE_FLAG_AUTO_ENABLED | C.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -55,7 +56,9 @@ class StatusReport(Navigation):
         flags = {MAIN_AUTO: auto, MAIN_OFFBOARD: auto, MAIN_ALTCTL: manual,
                  MAIN_POSCTL: manual | C.MAV_MODE_FLAG_GUIDED_ENABLED, MAIN_MANUAL: manual,
                  MAIN_STABILIZED: manual, MAIN_ACRO: C.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED}
-        m = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | flags[self.mode[0]]
+        mode_flags = C.MAV_MODE_FLAG_STABILIZE_ENABLED if self.mode == ORBIT else \
+            flags[self.mode[0]]
+        m = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mode_flags
         if self.armed:
             m |= C.MAV_MODE_FLAG_SAFETY_ARMED
         return m
@@ -109,7 +112,7 @@ class StatusReport(Navigation):
         -------
         Snapshot
             Time, vehicle and load state, arming, HEARTBEAT fields, battery, home, pre-arm
-            check, throttle, mission progress.
+            check, throttle, mission progress, the GPS's state.
         """
         plant = self.plant
         s = plant.raw_state()
@@ -117,9 +120,9 @@ class StatusReport(Navigation):
         return Snapshot(
             plant.t, s[0:3], s[3:6], s[6:10], s[10:13], _SpecificForce(plant), s[13:16],
             s[16:19], self.armed, base, custom, status, landed,
-            max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S), self.home, self.opts.yaw,
-            self.prearm_failure, float(sum(self._motors)) / len(self._motors),
-            self.mission_status())
+            self.battery_fraction(), self.home, self.opts.yaw, self.prearm_failure,
+            float(sum(self._motors)) / len(self._motors), self.mission_status(),
+            self.gps_failure != OFF, self.gps_position())
 
 
 class _SpecificForce:

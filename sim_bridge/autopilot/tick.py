@@ -1,5 +1,6 @@
 """The control period: state machine, then the cascaded controller (or the offboard motor
-command), then the plant's physics with the wind and gust disturbance."""
+command) with the injected motor failures, then the plant's physics with the wind and gust
+disturbance."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from mavwire.px4 import OFFBOARD
 from mixer.mixer import inverse as mix_inverse
-from sim_bridge.autopilot.modes import ModeMachine
+from sim_bridge.autopilot.failures import Failures
 from sim_bridge.px4_control import VehicleState
 
 #: a disturbance this many times the vehicle's weight is named as the likely cause
@@ -22,7 +23,7 @@ class SimulationDivergedError(RuntimeError):
     cause."""
 
 
-class PhysicsTick(ModeMachine):
+class PhysicsTick(Failures):
     """One control period of the simulated vehicle (a mixin of ``Autopilot``)."""
 
     def _measure(self) -> VehicleState:
@@ -61,7 +62,7 @@ class PhysicsTick(ModeMachine):
         if not self.armed:
             self._motors = np.zeros(4)
         elif self.mode == OFFBOARD and self._offboard_motors is not None:
-            self._motors = self._offboard_motors
+            self._motors = self.failed_motors(self._offboard_motors)
         else:
             sp = self._setpoint()
             if sp is None:
@@ -69,7 +70,8 @@ class PhysicsTick(ModeMachine):
                 self._motors = np.zeros(4)
             else:
                 thr, torque = self.ctrl.update(dt, self._measure(), sp)
-                self._motors = mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W
+                self._motors = self.failed_motors(
+                    mix_inverse(self.ctrl.wrench(thr, torque), self.airframe.rotors).W)
         plant = self.plant
         s0 = plant.raw_state()
         plant.step(dt, motors=self._motors, d_q=self._disturbance(), on_substep=on_substep)

@@ -1,6 +1,6 @@
-"""The clients the conformance flows use, each bounded in time: MAVSDK-Python 3.x with its bundled
-``mavsdk_server`` (one server per flow, on a port of its own) and a pymavlink link that speaks
-first and keeps what the vehicle sent."""
+"""The clients the conformance flows use, each bounded in time: MAVSDK-Python's gRPC API (3.x, as
+``mavsdk<4`` or ``mavsdk-grpc``) with its bundled ``mavsdk_server`` (one server per flow, on a
+port of its own) and a pymavlink link that speaks first and keeps what the vehicle sent."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import os
 import socket
 import struct
 import time
-import warnings
 from collections import Counter
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -19,9 +18,6 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
-
-# mavsdk 3.x prints a notice on import that its name moves to mavsdk-grpc from version 4 on
-warnings.filterwarnings("ignore", message=".*renamed to 'mavsdk-grpc'", category=FutureWarning)
 
 from .targets import Vehicle  # noqa: E402
 
@@ -61,12 +57,12 @@ async def mavsdk_system(vehicle: Vehicle, connect_timeout: float = 30.0):
 
     Yields
     ------
-    mavsdk.System
-        The connected system.
+    System
+        The connected system (MAVSDK-Python's gRPC API, :mod:`.grpc_api`).
     """
-    from mavsdk import System
+    from .grpc_api import require
 
-    drone = System(port=free_tcp_port())
+    drone = require().System(port=free_tcp_port())
     try:
         await asyncio.wait_for(drone.connect(system_address=vehicle.mavsdk_url()), 30.0)
         await first(drone.core.connection_state(), lambda s: s.is_connected, connect_timeout)

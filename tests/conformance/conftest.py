@@ -31,15 +31,24 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.slow)
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "emulator_options(*opts): extra ``sls sim`` options of a "
+                            "flow's emulator ({tmp} is the flow's temporary folder)")
+
+
 @pytest.fixture(params=TARGETS)
 def vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Vehicle]:
-    """A freshly started vehicle of the target (landed, disarmed), stopped after the flow."""
+    """A freshly started vehicle of the target (landed, disarmed), stopped after the flow. A
+    flow's ``emulator_options`` marker adds ``sls sim`` options."""
     target = request.param
     if target not in _CHOSEN:
         pytest.skip(f"target {target} not in SLS_CONFORMANCE_TARGETS")
     if target == "px4" and (why := px4_missing()) is not None:
         pytest.skip(why)
-    v = start(target, tmp_path)
+    marker = request.node.get_closest_marker("emulator_options")
+    options = [] if marker is None or target != "emulator" else \
+        [o.format(tmp=tmp_path) for o in marker.args]
+    v = start(target, tmp_path, *options)
     try:
         yield v
     finally:

@@ -11,20 +11,20 @@ import math
 
 import pytest
 
-pytest.importorskip("mavsdk")
-from mavsdk.action import ActionError  # noqa: E402
-from mavsdk.geofence import FenceType, GeofenceData, Point, Polygon  # noqa: E402
-from mavsdk.mission import MissionItem, MissionPlan  # noqa: E402
-from mavsdk.offboard import (  # noqa: E402
-    Attitude,
-    PositionNedYaw,
-    VelocityBodyYawspeed,
-    VelocityNedYaw,
-)
-from mavsdk.param import ParamError  # noqa: E402
-from mavsdk.telemetry import FixType, FlightMode, LandedState  # noqa: E402
+from .clients import first, mavsdk_ready, mavsdk_system
+from .grpc_api import require
 
-from .clients import first, mavsdk_ready, mavsdk_system  # noqa: E402
+sdk = require()
+ActionError = sdk.action.ActionError
+FenceType, GeofenceData = sdk.geofence.FenceType, sdk.geofence.GeofenceData
+Point, Polygon = sdk.geofence.Point, sdk.geofence.Polygon
+MissionItem, MissionPlan = sdk.mission.MissionItem, sdk.mission.MissionPlan
+Attitude, PositionNedYaw = sdk.offboard.Attitude, sdk.offboard.PositionNedYaw
+VelocityBodyYawspeed, VelocityNedYaw = (sdk.offboard.VelocityBodyYawspeed,
+                                        sdk.offboard.VelocityNedYaw)
+ParamError = sdk.param.ParamError
+FixType, FlightMode = sdk.telemetry.FixType, sdk.telemetry.FlightMode
+LandedState = sdk.telemetry.LandedState
 
 EARTH_R = 6371000.0
 
