@@ -18,9 +18,10 @@ percentile, max of the completed flights); writes ``results.json`` and a histogr
 Usage::
 
     python benchmarks/bench_monte_carlo.py [--flights 24] [--controllers dea,geometric,cascaded]
-        [--jobs 2] [--seed 0] [--duration 20] [--out runs/monte-carlo]
+        [--jobs 2] [--seed 0] [--duration 20] [--policy FILE] [--out runs/monte-carlo]
 
-``--controllers`` may name any controller ``sls fly --controller`` accepts. About 15 s of wall
+``--controllers`` may name any controller ``sls fly --controller`` accepts; ``--policy`` is
+the policy file ``dea-learned`` flies (default the shipped one). About 15 s of wall
 time per flight and job on a 2-core machine.
 """
 
@@ -85,7 +86,8 @@ def airframe_toml(d: Draw) -> str:
             "[px4]\n" + "".join(f"{k} = {v!r}\n" for k, v in af.px4_params))
 
 
-def fly(d: Draw, controller: str, slot: int, duration: float, root: Path) -> dict:
+def fly(d: Draw, controller: str, slot: int, duration: float, root: Path,
+        policy: Path | None = None) -> dict:
     """Fly one draw with one controller on the ports of job ``slot``; its result."""
     out = root / f"{controller}-{d.seed:03d}"
     out.mkdir(parents=True, exist_ok=True)
@@ -104,7 +106,8 @@ def fly(d: Draw, controller: str, slot: int, duration: float, root: Path) -> dic
             [sys.executable, "-m", "offboard", "fly", "--connect",
              f"udpin://127.0.0.1:{client_port}", "--controller", controller, "--trajectory",
              "figure8", "--duration", str(duration), "--out", str(out / "flight"),
-             "--no-plots"], capture_output=True, text=True, timeout=600)
+             "--no-plots", *(["--policy", str(policy)] if policy and controller == "dea-learned"
+                             else [])], capture_output=True, text=True, timeout=600)
         wall = time.monotonic() - t0
     finally:
         sim.terminate()
@@ -167,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--success-cm", type=float, default=5.0)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--policy", type=Path, default=None,
+                    help="policy file of dea-learned (default the shipped one)")
     ns = ap.parse_args(argv)
     root = ns.out or Path(tempfile.mkdtemp(prefix="monte-carlo-"))
     root.mkdir(parents=True, exist_ok=True)
@@ -179,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     def fly_on_a_free_slot(d: Draw, controller: str) -> dict:
         slot = free_slots.get()
         try:
-            return fly(d, controller, slot, ns.duration, root)
+            return fly(d, controller, slot, ns.duration, root, ns.policy)
         finally:
             free_slots.put(slot)
 
@@ -189,15 +194,16 @@ def main(argv: list[str] | None = None) -> int:
             r = f.result()
             results.append(r)
             e = r["max_error_m"]
-            print(f"[{k}/{len(jobs)}] {r['controller']:9s} seed {r['draw']['seed']:3d}: "
+            print(f"[{k}/{len(jobs)}] {r['controller']:11s} seed {r['draw']['seed']:3d}: "
                   + (f"max error {e * 100:7.2f} cm" if r["exit"] == 0 and e is not None
                      else f"aborted ({r['reason']})"), flush=True)
     success_m = ns.success_cm / 100.0
     table = report(results, success_m)
-    print(f"\n{'controller':10s} {'success':>9s} {'aborted':>8s} {'median':>9s} {'p90':>9s} "
+    w = max(10, *(len(c) for c in table))
+    print(f"\n{'controller':{w}s} {'success':>9s} {'aborted':>8s} {'median':>9s} {'p90':>9s} "
           f"{'max':>9s}   (completed flights' max load error, cm)")
     for c, t in table.items():
-        print(f"{c:10s} {t['success']:4d}/{t['flights']:<4d} {t['aborted']:8d} "
+        print(f"{c:{w}s} {t['success']:4d}/{t['flights']:<4d} {t['aborted']:8d} "
               f"{t['median_m'] * 100:9.2f} {t['p90_m'] * 100:9.2f} {t['max_m'] * 100:9.2f}")
     (root / "results.json").write_text(json.dumps({"table": table, "flights": results},
                                                   indent=1), "utf-8")

@@ -9,6 +9,7 @@ checkpoint; Ctrl-C saves and prints the command that resumes.
 from __future__ import annotations
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -50,6 +51,65 @@ def parse_uncertainty_text(text: str) -> dict[str, float | tuple[float, float]]:
     return spec
 
 
+def parse_output_scale(text: str) -> list[float]:
+    """Read ``10,10,5000,1``: the output scale of the correction.
+
+    Parameters
+    ----------
+    text : str
+        Four comma-separated numbers > 0 (m/s^6 on p, rad/s^2 on psi).
+
+    Returns
+    -------
+    list of float
+        The four scales.
+
+    Raises
+    ------
+    ValueError
+        For text not of that form.
+    """
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise ValueError(f"--output-scale: expected 4 numbers > 0, got {text!r}")
+    return values
+
+
+def parse_initial_action(text: str) -> list[float]:
+    """Read ``2=-0.5,6=0.1``: entries of the 20-number action, the others zero.
+
+    Parameters
+    ----------
+    text : str
+        Comma-separated ``index=value``, index in 0..19 (a_beta 0..3, a_alpha 4..19 row by
+        row), value finite.
+
+    Returns
+    -------
+    list of float
+        The action (20).
+
+    Raises
+    ------
+    ValueError
+        For text not of that form.
+    """
+    action = [0.0] * 20
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        index, eq, value = item.partition("=")
+        try:
+            i, v = int(index), float(value)
+        except ValueError:
+            i, v = -1, math.nan
+        if not (eq and 0 <= i < 20 and math.isfinite(v)):
+            raise ValueError(f"--initial-action: expected index=value, index 0..19, got {item!r}")
+        action[i] = v
+    return action
+
+
 def main(argv: list[str]) -> int:
     """Run ``sls train``.
 
@@ -71,6 +131,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--action", choices=("structured", "inputs"), default="structured",
                         help="the correction of the law, or the inputs themselves (thesis 4.32, "
                              "with --reward tracking)")
+    parser.add_argument("--extension", choices=("true", "nominal"), default="true",
+                        help="the plant's dynamic extension: with the true parameters (the "
+                             "thesis' plant) or the nominal ones (as flown; --reward tracking)")
+    parser.add_argument("--output-scale", metavar="SX,SY,SZ,SPSI", default=None,
+                        help="y^(r) per unit of the correction a_beta (m/s^6 on p, rad/s^2 on "
+                             "psi; default 10,10,10,1)")
+    parser.add_argument("--initial-action", metavar="I=V,...", default=None,
+                        help="the correction PPO starts from: entries I (0..19) of the action "
+                             "and their values, the others zero (default all zero)")
     parser.add_argument("--preset", choices=PRESET_NAMES, default="default")
     parser.add_argument("--envs", type=int, default=None,
                         help="environments stepped together (default the preset's)")
@@ -87,9 +156,12 @@ def main(argv: list[str]) -> int:
     from offboard.learning.train import TrainConfig, train
 
     config = TrainConfig(uncertainty=parse_uncertainty_text(args.uncertainty),
-                         reward=args.reward, action=args.action, preset=args.preset,
-                         envs=args.envs,
-                         steps=args.steps, seed=args.seed)
+                         reward=args.reward, action=args.action, extension=args.extension,
+                         preset=args.preset, envs=args.envs, steps=args.steps, seed=args.seed,
+                         output_scale=(None if args.output_scale is None
+                                       else parse_output_scale(args.output_scale)),
+                         initial_action=(None if args.initial_action is None
+                                         else parse_initial_action(args.initial_action)))
     out = args.resume or args.out
     try:
         train(config, out, resume=args.resume is not None, stream=sys.stderr)

@@ -162,7 +162,8 @@ def load_policy(path: str | Path, action: str = "structured") -> Policy:
         A ``.npz`` file written by :meth:`Policy.save`.
     action : str
         The action it must have been trained with (a key of :data:`ACTION_SIZES`; the
-        controller flies ``structured``, whose observation and output scales are checked too).
+        controller flies ``structured``, whose observation scale is checked too, and its
+        output scale is 4 numbers > 0).
 
     Returns
     -------
@@ -199,13 +200,20 @@ def load_policy(path: str | Path, action: str = "structured") -> Policy:
         want = ("the controller corrects the law with the structured action"
                 if action == "structured" else f"expected {action!r}")
         raise PolicyError(f"policy file {path}: action {meta.get('action')!r}, {want}")
-    checks = (("obs_scale", OBS_SCALE), ("output_scale", OUTPUT_SCALE))
-    for key, want in checks if action == "structured" else ():
-        have = meta.get(key)
-        if not (isinstance(have, list) and len(have) == len(want)
+    if action == "structured":
+        # the observation must be this one; the output scale is the file's own (the
+        # controller applies it)
+        have = meta.get("obs_scale")
+        if not (isinstance(have, list) and len(have) == len(OBS_SCALE)
                 and all(isinstance(v, (int, float)) and math.isclose(v, w)
-                        for v, w in zip(have, want))):
-            raise PolicyError(f"policy file {path}: trained with another {key} ({have!r})")
+                        for v, w in zip(have, OBS_SCALE))):
+            raise PolicyError(f"policy file {path}: trained with another obs_scale ({have!r})")
+        have = meta.get("output_scale")
+        if not (isinstance(have, list) and len(have) == len(OUTPUT_SCALE)
+                and all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0
+                        for v in have)):
+            raise PolicyError(f"policy file {path}: output_scale must be 4 numbers > 0 "
+                              f"({have!r})")
     n = len(arrays) // 2
     if sorted(arrays) != sorted([f"w{i}" for i in range(n)] + [f"b{i}" for i in range(n)]):
         raise PolicyError(f"policy file {path}: unexpected arrays {sorted(arrays)}")

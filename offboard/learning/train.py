@@ -263,6 +263,12 @@ class TrainConfig:
     extension : str
         The plant's dynamic extension: ``true`` (the thesis' extended plant) or ``nominal``
         (as the controller flies it; with ``reward="tracking"``).
+    output_scale : list of float, optional
+        The environment's ``output_scale`` (4: y^(r) per unit of a_beta, m/s^6 on p, rad/s^2
+        on psi), kept in the policy file; default the environment's.
+    initial_action : list of float, optional
+        The actor's mean action (20) at the start, the correction PPO starts from; default
+        zero (the nominal law).
     hyper : dict
         {field of :class:`Preset`: value} replacing the preset's (a sweep's trial).
     envs : int
@@ -282,6 +288,8 @@ class TrainConfig:
     action: str = "structured"
     hyper: dict[str, Any] = field(default_factory=dict)
     extension: str = "true"
+    output_scale: list[float] | None = None
+    initial_action: list[float] | None = None
 
     def preset_values(self) -> Preset:
         """Return the preset, with ``envs`` where given.
@@ -333,6 +341,8 @@ def make_env(config: TrainConfig, num_envs: int | None = None, seed: int | None 
         The environments.
     """
     n = num_envs or config.preset_values().envs
+    if config.output_scale is not None:
+        kwargs.setdefault("output_scale", tuple(config.output_scale))
     return SB3VecEnv(make_vec_env(n, uncertainty=config.uncertainty, reward=config.reward,
                                   action=config.action, extension=config.extension,
                                   seed=config.seed if seed is None else seed, **kwargs))
@@ -368,6 +378,9 @@ def make_model(config: TrainConfig, env: VecEnv, logdir: Path | None = None) -> 
         policy_kwargs={"net_arch": {"pi": list(p.net), "vf": list(p.critic_net or p.net)},
                        "activation_fn": torch.nn.Tanh, "log_std_init": p.log_std_init,
                        "critic_lr_scale": p.critic_lr / p.actor_lr})
+    if config.initial_action is not None:
+        with torch.no_grad():
+            model.policy.action_net.bias.copy_(torch.as_tensor(config.initial_action))
     if logdir is not None:
         model.set_logger(configure(str(logdir), log_formats()))
     return model
@@ -414,6 +427,8 @@ def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) ->
         if config.action == "inputs":
             from offboard.learning.env import OBS_SCALE_INPUTS
             info["obs_scale"] = OBS_SCALE_INPUTS.tolist()
+        if config.output_scale is not None:
+            info["output_scale"] = [float(v) for v in config.output_scale]
     info.update(meta)
     return Policy(layers, info)
 
@@ -568,6 +583,11 @@ def command_line(config: TrainConfig, out: Path) -> str:
     envs = f" --envs {config.envs}" if config.envs is not None else ""
     action = f" --action {config.action}" if config.action != "structured" else ""
     action += f" --extension {config.extension}" if config.extension != "true" else ""
+    if config.output_scale is not None:
+        action += " --output-scale " + ",".join(f"{v:g}" for v in config.output_scale)
+    if config.initial_action is not None:
+        action += " --initial-action " + ",".join(
+            f"{i}={v:g}" for i, v in enumerate(config.initial_action) if v)
     return (f"sls train --uncertainty {unc} --reward {config.reward}{action} --preset "
             f"{config.preset}{envs} --steps {config.steps} --seed {config.seed} --out {out}")
 
