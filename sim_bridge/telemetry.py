@@ -100,7 +100,49 @@ def _no_prearm_failure() -> str | None:
 @dataclass(slots=True)
 class Snapshot:
     """The vehicle after a tick or physics substep, as reported on the wire. Vectors are any
-    float sequences (plain lists or tuples on the hot path; numpy arrays work too)."""
+    float sequences (plain lists or tuples on the hot path; numpy arrays work too).
+
+    Attributes
+    ----------
+    t : float
+        Simulated time since boot (s).
+    position, velocity : sequence of float, shape (3,)
+        Vehicle position (m) and velocity (m/s), local NED.
+    quat : sequence of float, shape (4,)
+        Unit attitude quaternion ``(w, x, y, z)``, body FRD to NED.
+    rates : sequence of float, shape (3,)
+        Body rates ``(p, q, r)`` (rad/s), body FRD.
+    specific_force : sequence of float, shape (3,)
+        Accelerometer reading, body FRD (m/s²); read only by HIGHRES_IMU.
+    load_position, load_velocity : sequence of float, shape (3,)
+        Load position (m) and velocity (m/s), local NED.
+    armed : bool
+        Whether the motors are armed.
+    base_mode : int
+        HEARTBEAT ``base_mode`` (``MAV_MODE_FLAG`` bits).
+    custom_mode : int
+        HEARTBEAT ``custom_mode``: PX4 main mode in bits 16-23, sub mode in bits 24-31.
+    system_status : int
+        ``MAV_STATE``.
+    landed_state : int
+        ``MAV_LANDED_STATE``.
+    battery_remaining : float
+        Remaining charge, fraction in [0, 1].
+    home : sequence of float, shape (3,)
+        Home position, local NED (m).
+    home_yaw : float
+        Heading at home (rad).
+    prearm_check : callable
+        ``() -> str | None``: why arming is refused now; None when it would pass.
+    throttle : float
+        Mean motor command, in [0, 1].
+    mission : tuple of (int, int, int, int)
+        MISSION_CURRENT's ``seq``, ``total``, ``mission_state``, ``mission_mode``.
+    gps_fix : bool
+        False when the GPS has failed (no fix).
+    gps_position : sequence of float, shape (3,), or None
+        Local NED position (m) where a stuck GPS stays; None while the GPS is live.
+    """
 
     t: float
     position: Sequence[float]
@@ -136,7 +178,14 @@ class Snapshot:
         return int(round(self.t * 1e6))
 
     def euler(self) -> tuple[float, float, float]:
-        """ZYX roll, pitch, yaw (rad)."""
+        """ZYX roll, pitch, yaw (rad).
+
+        Returns
+        -------
+        tuple of (float, float, float)
+            Roll, pitch and yaw of :attr:`quat` (rad); pitch in [-pi/2, pi/2], roll and yaw in
+            [-pi, pi].
+        """
         w, x, y, z = (float(c) for c in self.quat)
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
@@ -144,18 +193,42 @@ class Snapshot:
         return roll, pitch, yaw
 
     def body_velocity(self) -> tuple[float, float, float]:
-        """Velocity in the body FRD frame (m/s)."""
+        """Velocity in the body FRD frame (m/s).
+
+        Returns
+        -------
+        tuple of (float, float, float)
+            ``R(quat)^T velocity`` (m/s), body FRD.
+        """
         return _to_body(self.quat, self.velocity)
 
     def geodetic(self, ned: Sequence[float]) -> tuple[int, int, float]:
-        """Latitude, longitude (degE7) and altitude AMSL (m) of a local NED position."""
+        """Latitude, longitude (degE7) and altitude AMSL (m) of a local NED position.
+
+        Parameters
+        ----------
+        ned : sequence of float, shape (3,)
+            Local NED position (m) about the default home (:data:`HOME_LAT_DEG`,
+            :data:`HOME_LON_DEG`, :data:`HOME_ALT_M`), on a flat-earth map.
+
+        Returns
+        -------
+        tuple of (int, int, float)
+            Latitude and longitude (degE7, saturated to int32) and altitude AMSL (m).
+        """
         lat = HOME_LAT_DEG + math.degrees(ned[0] / EARTH_RADIUS_M)
         lon = HOME_LON_DEG + math.degrees(
             ned[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))
         return saturate(lat * 1e7, INT32), saturate(lon * 1e7, INT32), HOME_ALT_M - float(ned[2])
 
     def battery_voltage(self) -> float:
-        """Pack voltage (V) of a linear 4S discharge curve."""
+        """Pack voltage (V) of a linear 4S discharge curve.
+
+        Returns
+        -------
+        float
+            Pack voltage (V): 14.0 V empty to 16.8 V full, linear in :attr:`battery_remaining`.
+        """
         return _CELLS * (3.5 + (_CELL_FULL_V - 3.5) * self.battery_remaining)
 
 
@@ -181,7 +254,19 @@ def _mm(metres: float) -> int:
 
 
 def heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
-    """HEARTBEAT: PX4 autopilot, quadrotor, custom mode, armed bit, system status."""
+    """HEARTBEAT: PX4 autopilot, quadrotor, custom mode, armed bit, system status.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_heartbeat_message
+        Type QUADROTOR, autopilot PX4, ``s.base_mode``, ``s.custom_mode``, ``s.system_status``,
+        MAVLink version 3.
+    """
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode,
         s.system_status, 3)
@@ -193,25 +278,71 @@ def payload_heartbeat(s: Snapshot) -> mavlink.MAVLink_message:
     emulated autopilot's links the tracker sends none: there a HEARTBEAT of the vehicle's system
     id that is not the autopilot's turns pymavlink's (and so MAVProxy's) mode changes by name to
     the ArduPilot path, since pymavlink reads the system's last HEARTBEAT, whatever its
-    component."""
+    component.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_heartbeat_message
+        Type GENERIC, autopilot INVALID, base and custom mode 0, state ACTIVE; nothing of
+        ``s`` is read.
+    """
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
 
 
 def attitude(s: Snapshot) -> mavlink.MAVLink_message:
-    """ATTITUDE: ZYX Euler angles and body rates."""
+    """ATTITUDE: ZYX Euler angles and body rates.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_attitude_message
+        ``time_boot_ms`` (ms), roll, pitch, yaw (rad), roll, pitch and yaw speed (rad/s).
+    """
     r, p, y = s.euler()
     return mavlink.MAVLink_attitude_message(s.time_boot_ms, r, p, y, *map(_f, s.rates))
 
 
 def attitude_quaternion(s: Snapshot) -> mavlink.MAVLink_message:
-    """ATTITUDE_QUATERNION: body FRD → NED quaternion (w, x, y, z) and body rates."""
+    """ATTITUDE_QUATERNION: body FRD → NED quaternion (w, x, y, z) and body rates.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_attitude_quaternion_message
+        ``time_boot_ms`` (ms), ``q1..q4`` = ``s.quat``, body rates (rad/s), a zero
+        ``repr_offset_q``.
+    """
     return mavlink.MAVLink_attitude_quaternion_message(
         s.time_boot_ms, *map(_f, s.quat), *map(_f, s.rates), [0.0, 0.0, 0.0, 0.0])
 
 
 def local_position_ned(s: Snapshot) -> mavlink.MAVLink_message:
-    """LOCAL_POSITION_NED: vehicle position and NED velocity."""
+    """LOCAL_POSITION_NED: vehicle position and NED velocity.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_local_position_ned_message
+        ``time_boot_ms`` (ms), ``x, y, z`` (m) and ``vx, vy, vz`` (m/s), local NED.
+    """
     return mavlink.MAVLink_local_position_ned_message(
         s.time_boot_ms, *map(_f, s.position), *map(_f, s.velocity))
 
@@ -224,7 +355,20 @@ _NAIVE, _MOCAP = mavlink.MAV_ESTIMATOR_TYPE_NAIVE, mavlink.MAV_ESTIMATOR_TYPE_MO
 
 
 def odometry(s: Snapshot) -> tuple:
-    """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates."""
+    """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD, body rates.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    tuple
+        A :mod:`mavwire.codec` ODOMETRY record: ``time_usec`` (µs), position (m, LOCAL_NED),
+        ``q`` (w, x, y, z), velocity (m/s, BODY_FRD), body rates (rad/s), unknown
+        covariances, estimator NAIVE, quality 100.
+    """
     x, y, z = s.position
     vx, vy, vz = _to_body(s.quat, s.velocity)
     p, q, r = s.rates
@@ -236,7 +380,20 @@ def odometry(s: Snapshot) -> tuple:
 
 
 def payload_odometry(s: Snapshot) -> tuple:
-    """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN)."""
+    """The payload tracker's ODOMETRY: load position and NED velocity; no orientation (NaN).
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    tuple
+        A :mod:`mavwire.codec` ODOMETRY record: ``time_usec`` (µs), load position (m) and
+        velocity (m/s), both LOCAL_NED; ``q`` and rates NaN, unknown covariances, estimator
+        MOCAP, quality 100.
+    """
     x, y, z = s.load_position
     vx, vy, vz = s.load_velocity
     return _Odometry(
@@ -290,7 +447,25 @@ class OdometryFrames:
     def vehicle(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
         """The autopilot's ODOMETRY (as :func:`odometry`) of the state ``s`` (19 floats, as
         :meth:`SlungLoadPlant.raw_state` gives it) at ``t_us`` (µs), sequence number ``seq``;
-        never cut short (its last byte is the quality, 100)."""
+        never cut short (its last byte is the quality, 100).
+
+        Parameters
+        ----------
+        t_us : int
+            ``time_usec``: simulated time since boot (µs).
+        s : sequence of float, shape (19,)
+            Plant state: vehicle position (m) and velocity (m/s), NED; quaternion (w, x, y, z);
+            body rates (rad/s); load position (m) and velocity (m/s), NED; in that order, as the
+            :mod:`sim_bridge.rigid_body` slices index it.
+        seq : int
+            MAVLink sequence number, 0-255.
+
+        Returns
+        -------
+        bytes
+            One unsigned MAVLink 2 frame of 245 bytes (10 header, 233 payload, 2 checksum),
+            from the autopilot component.
+        """
         x, y, z = s[VEHICLE_POSITION]
         qw, qx, qy, qz = q = s[QUATERNION]
         vx, vy, vz = _to_body(q, s[VEHICLE_VELOCITY])
@@ -302,7 +477,23 @@ class OdometryFrames:
         return f + _CRC(checksum(f[1:], self._extra))
 
     def payload(self, t_us: int, s: Sequence[float], seq: int) -> bytes:
-        """The payload tracker's ODOMETRY (as :func:`payload_odometry`), as :meth:`vehicle`."""
+        """The payload tracker's ODOMETRY (as :func:`payload_odometry`), as :meth:`vehicle`.
+
+        Parameters
+        ----------
+        t_us : int
+            ``time_usec``: simulated time since boot (µs).
+        s : sequence of float, shape (19,)
+            Plant state, as in :meth:`vehicle`; only the load position (m) and velocity (m/s)
+            are read.
+        seq : int
+            MAVLink sequence number, 0-255.
+
+        Returns
+        -------
+        bytes
+            One unsigned MAVLink 2 frame of 245 bytes, from :data:`PAYLOAD_COMPID`.
+        """
         x, y, z = s[LOAD_POSITION]
         vx, vy, vz = s[LOAD_VELOCITY]
         nan = math.nan
@@ -314,7 +505,20 @@ class OdometryFrames:
 
 
 def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
-    """HIGHRES_IMU: accelerometer (specific force), gyro, magnetometer, barometer (ideal)."""
+    """HIGHRES_IMU: accelerometer (specific force), gyro, magnetometer, barometer (ideal).
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_highres_imu_message
+        ``time_usec`` (µs), acceleration (m/s²), gyro (rad/s), magnetic field (gauss), all
+        body FRD; absolute pressure (hPa, ISA), differential pressure 0, pressure
+        altitude (m AMSL), temperature 25 °C, all fields updated.
+    """
     mag = _to_body(s.quat, _MAG_NED_GAUSS)
     alt = HOME_ALT_M - float(s.position[2])
     pressure = 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt) ** 5.25588  # 0 above 44 km
@@ -339,7 +543,19 @@ _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 def sys_status(s: Snapshot) -> mavlink.MAVLink_message:
     """SYS_STATUS: all sensors present, enabled and healthy (the GPS not, when it has failed);
     the pre-arm check healthy when armed or when arming would pass (MAVSDK's
-    ``health.is_armable`` reads it); battery."""
+    ``health.is_armable`` reads it); battery.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_sys_status_message
+        Sensor bitmasks (``MAV_SYS_STATUS_SENSOR``), load 100 (d%), battery voltage (mV;
+        65535 unknown), current -1 (unknown), remaining (%), no error counts.
+    """
     ok = s.armed or s.prearm_check() is None
     health = _SENSORS if ok else _SENSORS & ~_PREARM
     if not s.gps_fix:
@@ -351,13 +567,37 @@ def sys_status(s: Snapshot) -> mavlink.MAVLink_message:
 
 
 def extended_sys_state(s: Snapshot) -> mavlink.MAVLink_message:
-    """EXTENDED_SYS_STATE: multicopter, landed state."""
+    """EXTENDED_SYS_STATE: multicopter, landed state.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_extended_sys_state_message
+        VTOL state UNDEFINED and ``s.landed_state`` (``MAV_LANDED_STATE``).
+    """
     return mavlink.MAVLink_extended_sys_state_message(
         mavlink.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
 
 
 def home_position(s: Snapshot) -> mavlink.MAVLink_message:
-    """HOME_POSITION: the geodetic home, its local position and heading."""
+    """HOME_POSITION: the geodetic home, its local position and heading.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_home_position_message
+        Latitude, longitude (degE7), altitude AMSL (mm), local ``x, y, z`` (m, NED),
+        heading as the quaternion ``q`` (w, x, y, z), a zero approach vector,
+        ``time_usec`` (µs).
+    """
     lat, lon, alt = s.geodetic(s.home)
     half = 0.5 * s.home_yaw
     return mavlink.MAVLink_home_position_message(
@@ -366,7 +606,19 @@ def home_position(s: Snapshot) -> mavlink.MAVLink_message:
 
 
 def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
-    """GLOBAL_POSITION_INT: geodetic position, altitude above home, NED velocity, heading."""
+    """GLOBAL_POSITION_INT: geodetic position, altitude above home, NED velocity, heading.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_global_position_int_message
+        ``time_boot_ms`` (ms), latitude, longitude (degE7), altitude AMSL and above home (mm),
+        NED velocity (cm/s), heading (cdeg, 0-35999; 65535 unknown).
+    """
     lat, lon, alt = s.geodetic(s.position)
     rel = float(s.home[2]) - float(s.position[2])
     hdg = saturate(math.degrees(s.euler()[2]) % 360.0 * 100, UINT16, UINT16_UNKNOWN)
@@ -379,7 +631,20 @@ def global_position_int(s: Snapshot) -> mavlink.MAVLink_message:
 def gps_raw_int(s: Snapshot) -> mavlink.MAVLink_message:
     """GPS_RAW_INT: a 3D fix at the vehicle's position (HDOP and VDOP 1), ground speed and course
     over ground; a failed GPS as PX4 sends it (no fix, position 0, satellites unknown), a stuck
-    one at its stuck position, not moving."""
+    one at its stuck position, not moving.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_gps_raw_int_message
+        ``time_usec`` (µs), fix type, latitude, longitude (degE7), altitude AMSL (mm), HDOP and
+        VDOP (×100), ground speed (cm/s), course over ground (cdeg; 65535 when not
+        moving), satellites visible (255 unknown).
+    """
     if not s.gps_fix:
         return mavlink.MAVLink_gps_raw_int_message(
             s.time_usec, mavlink.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN,
@@ -398,7 +663,19 @@ def gps_raw_int(s: Snapshot) -> mavlink.MAVLink_message:
 
 def vfr_hud(s: Snapshot) -> mavlink.MAVLink_message:
     """VFR_HUD as PX4 fills it for a multicopter: air speed = ground speed (no wind estimate),
-    heading (deg), throttle (%, the mean motor command), altitude AMSL, climb rate."""
+    heading (deg), throttle (%, the mean motor command), altitude AMSL, climb rate.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_vfr_hud_message
+        Air and ground speed (m/s), heading (deg, 0-359), throttle (%), altitude AMSL (m),
+        climb rate (m/s, up).
+    """
     speed = math.hypot(float(s.velocity[0]), float(s.velocity[1]))
     hdg = saturate(math.degrees(s.euler()[2]) % 360.0, INT16) % 360
     _, _, alt = s.geodetic(s.position)
@@ -408,7 +685,19 @@ def vfr_hud(s: Snapshot) -> mavlink.MAVLink_message:
 
 def altitude(s: Snapshot) -> mavlink.MAVLink_message:
     """ALTITUDE: AMSL (monotonic and AMSL alike: one estimate), local (up), above home, and
-    above the terrain (the flat ground at home's level) for terrain and bottom clearance."""
+    above the terrain (the flat ground at home's level) for terrain and bottom clearance.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_altitude_message
+        ``time_usec`` (µs); monotonic, AMSL, local (up), relative (above home), terrain and
+        bottom clearance altitudes (m).
+    """
     _, _, alt = s.geodetic(s.position)
     rel = float(s.home[2]) - float(s.position[2])
     return mavlink.MAVLink_altitude_message(s.time_usec, alt, alt, -float(s.position[2]), rel,
@@ -417,12 +706,35 @@ def altitude(s: Snapshot) -> mavlink.MAVLink_message:
 
 def mission_current(s: Snapshot) -> mavlink.MAVLink_message:
     """MISSION_CURRENT: the current item, the mission's size, its state and whether Mission mode
-    runs it."""
+    runs it.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_mission_current_message
+        ``seq``, ``total``, ``mission_state``, ``mission_mode`` of ``s.mission``.
+    """
     return mavlink.MAVLink_mission_current_message(*s.mission)
 
 
 def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
-    """BATTERY_STATUS: one 4S pack."""
+    """BATTERY_STATUS: one 4S pack.
+
+    Parameters
+    ----------
+    s : Snapshot
+        The vehicle to report.
+
+    Returns
+    -------
+    MAVLink_battery_status_message
+        Id 0, function ALL, type LIPO, temperature 2500 (cdegC), cell voltages (mV; the 6
+        unused 65535), current, consumed charge and energy -1 (unknown), remaining (%).
+    """
     cell = saturate(s.battery_voltage() / _CELLS * 1000, UINT16, UINT16_UNKNOWN, int)
     return mavlink.MAVLink_battery_status_message(
         0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
@@ -478,7 +790,21 @@ DEFAULT_RATES: dict[str, dict[str, float | None]] = {
 
 
 def stream_for(msg_id: int, compid: int) -> str | None:
-    """The stream a SET_MESSAGE_INTERVAL addressed to ``compid`` for ``msg_id`` changes."""
+    """The stream a SET_MESSAGE_INTERVAL addressed to ``compid`` for ``msg_id`` changes.
+
+    Parameters
+    ----------
+    msg_id : int
+        MAVLink message id (the command's ``param1``).
+    compid : int
+        Component the command is addressed to; 0 (broadcast) means the autopilot.
+
+    Returns
+    -------
+    str or None
+        The stream's name (a key of :data:`ENCODERS`); None when no stream of that component
+        sends that message.
+    """
     for name, (mid, comp, _) in ENCODERS.items():
         if mid == msg_id and (comp == compid or (compid in (0, AUTOPILOT_COMPID)
                                                  and comp == AUTOPILOT_COMPID)):
@@ -490,7 +816,17 @@ class StreamTable:
     """Per-link message intervals in simulated time, never shorter than one physics substep
     (``substep``; one tick when not given). :attr:`intervals` is read-only: change it with
     :meth:`set_interval`; :attr:`fine` is True while some stream is due more often than a tick
-    (then the tick's substeps are observed too)."""
+    (then the tick's substeps are observed too).
+
+    Parameters
+    ----------
+    kind : str
+        Link kind, a key of :data:`DEFAULT_RATES` (``"offboard"`` or ``"gcs"``).
+    tick : float
+        Simulation tick (s).
+    substep : float or None
+        Physics substep (s), the shortest interval; None: one tick.
+    """
 
     def __init__(self, kind: str, tick: float, substep: float | None = None) -> None:
         self.tick = tick
@@ -513,7 +849,28 @@ class StreamTable:
 
     def set_interval(self, name: str, interval_us: float, now: float) -> float:
         """MAV_CMD_SET_MESSAGE_INTERVAL (-1 off, 0 default); returns the interval set (s).
-        A ValueError for NaN or an infinity, leaving the stream as it was."""
+        A ValueError for NaN or an infinity, leaving the stream as it was.
+
+        Parameters
+        ----------
+        name : str
+            Stream name, a key of :data:`ENCODERS`.
+        interval_us : float
+            Requested interval (µs, the command's ``param2``): negative turns the stream off,
+            0 restores its default rate.
+        now : float
+            Simulated time (s); the stream is next due then.
+
+        Returns
+        -------
+        float
+            The interval set (s), at least one substep; 0.0 when off.
+
+        Raises
+        ------
+        ValueError
+            When ``interval_us`` is NaN or infinite.
+        """
         if not math.isfinite(interval_us):
             raise ValueError(f"message interval must be finite, got {interval_us}")
         if interval_us < 0:
@@ -527,12 +884,34 @@ class StreamTable:
         return self.intervals[name]
 
     def interval_us(self, name: str) -> int:
-        """The current interval (µs) of a stream; -1 when off."""
+        """The current interval (µs) of a stream; -1 when off.
+
+        Parameters
+        ----------
+        name : str
+            Stream name, a key of :data:`ENCODERS`.
+
+        Returns
+        -------
+        int
+            The interval (µs), as MESSAGE_INTERVAL reports it; -1 when off.
+        """
         iv = self.intervals[name]
         return -1 if iv <= 0 else int(round(iv * 1e6))
 
     def due(self, now: float) -> list[str]:
-        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next."""
+        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next.
+
+        Parameters
+        ----------
+        now : float
+            Simulated time (s).
+
+        Returns
+        -------
+        list of str
+            Names of the streams due, in :data:`ENCODERS` order.
+        """
         t = now + 1e-9
         nxt = self._next
         out = []

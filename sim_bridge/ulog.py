@@ -151,7 +151,17 @@ def _info_payload(key: str, value: str | int | float) -> bytes:
 
 class Topic:
     """One subscription of an open log (:meth:`ULogWriter.subscribe`): a topic instance that
-    samples are written to."""
+    samples are written to.
+
+    Parameters
+    ----------
+    writer : ULogWriter
+        The open log the samples go to.
+    fmt : Format
+        The topic's format (its fields and their order on the file).
+    msg_id : int
+        The subscription's message id (uint16) of its ADD_LOGGED_MSG, stamped on each sample.
+    """
 
     def __init__(self, writer: ULogWriter, fmt: Format, msg_id: int) -> None:
         self._writer = writer
@@ -218,7 +228,14 @@ class ULogWriter:
         return self._f.closed
 
     def append(self, data: bytes) -> None:
-        """Append bytes that are whole messages (or the header) to the file."""
+        """Append bytes that are whole messages (or the header) to the file.
+
+        Parameters
+        ----------
+        data : bytes
+            Whole ULog messages (or the file header), written as they are; counted in
+            :attr:`bytes_written`.
+        """
         self._f.write(data)
         self.bytes_written += len(data)
 

@@ -19,7 +19,13 @@ from offboard.cli.train import PRESET_NAMES, parse_uncertainty_text
 
 
 def have_ray() -> bool:
-    """Return whether Ray Tune is installed (the ``sweep`` extra)."""
+    """Return whether Ray Tune is installed (the ``sweep`` extra).
+
+    Returns
+    -------
+    bool
+        True when the ``ray`` package can be imported (it is not imported here).
+    """
     return importlib.util.find_spec("ray") is not None
 
 

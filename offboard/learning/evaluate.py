@@ -381,7 +381,16 @@ class Progress:
         self._draw()
 
     def advance(self, what: str = "", n: int = 1) -> None:
-        """Count ``n`` units done; ``what`` names the part now running."""
+        """Count ``n`` units done; ``what`` names the part now running.
+
+        Parameters
+        ----------
+        what : str
+            Name of the part now running, shown beside the bar (on another stream, a line is
+            printed only when it is given).
+        n : int
+            Units of work just done; the count stops at ``total``.
+        """
         self.done = min(self.done + n, self.total)
         self._draw(what)
 

@@ -54,7 +54,14 @@ def calibration_texts(kind: str) -> list[str]:
 
 
 class Calibration(Failures):
-    """The preflight calibration command (module docstring)."""
+    """The preflight calibration command (module docstring).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        Passed on to :class:`Failures`, in the end to :class:`AutopilotState` (``airframe``,
+        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -105,7 +112,18 @@ class Calibration(Failures):
         return ACCEPTED
 
     def prearm_failure(self, mode: tuple[int, int] | None = None) -> str | None:
-        """As :meth:`Failures.prearm_failure`; no arming while calibrating."""
+        """As :meth:`Failures.prearm_failure`; no arming while calibrating.
+
+        Parameters
+        ----------
+        mode : tuple of (int, int) or None
+            PX4 (main, sub) mode to check arming in; None: the current one.
+
+        Returns
+        -------
+        str or None
+            The STATUSTEXT PX4 would send, or None when arming would pass.
+        """
         if self._cal:
             return "Arming denied: calibrating"
         return super().prearm_failure(mode)

@@ -48,7 +48,14 @@ BATTERY_EMERGENCY = 0.05  # PX4's BAT_EMERGEN_THR
 
 
 class Failures(Navigation):
-    """Failure injection (module docstring)."""
+    """Failure injection (module docstring).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        Passed on to :class:`Navigation`, in the end to :class:`AutopilotState` (``airframe``,
+        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -123,7 +130,13 @@ class Failures(Navigation):
 
     def gps_position(self) -> tuple[float, float, float] | None:
         """Where GPS_RAW_INT puts the vehicle: None for its own position, or the position the
-        GPS is stuck at (NED, m)."""
+        GPS is stuck at (NED, m).
+
+        Returns
+        -------
+        tuple of (float, float, float) or None
+            The local NED position (m) where the GPS is stuck; None while it is not stuck.
+        """
         return self._gps_stuck_at
 
     def _battery_model(self) -> float:
@@ -131,7 +144,14 @@ class Failures(Navigation):
         return max(0.0, 1.0 - self._armed_time / BATTERY_ENDURANCE_S)
 
     def battery_fraction(self) -> float:
-        """The battery's charge, fraction in [0, 1] (the battery failure drains it)."""
+        """The battery's charge, fraction in [0, 1] (the battery failure drains it).
+
+        Returns
+        -------
+        float
+            Charge in [0, 1]: linear over the armed time (``BATTERY_ENDURANCE_S`` from full),
+            and, after a battery failure, falling to 0 in :data:`BATTERY_DRAIN_S`.
+        """
         charge = self._battery_model()
         if self._battery_off is None:
             return charge
@@ -140,7 +160,18 @@ class Failures(Navigation):
 
     def prearm_failure(self, mode: tuple[int, int] | None = None) -> str | None:
         """As :meth:`ModeMachine.prearm_failure`; a failed battery below ``BATTERY_LOW``
-        refuses arming."""
+        refuses arming.
+
+        Parameters
+        ----------
+        mode : tuple of (int, int) or None
+            PX4 (main, sub) mode to check arming in; None: the current one.
+
+        Returns
+        -------
+        str or None
+            The STATUSTEXT PX4 would send, or None when arming would pass.
+        """
         if self._battery_off is not None and self.battery_fraction() < BATTERY_LOW:
             return "Arming denied: Resolve system health failures first"
         return super().prearm_failure(mode)

@@ -112,7 +112,18 @@ class Leg:
         return self.length, 0.0, 0.0
 
     def done(self, t: float) -> bool:
-        """The setpoint has arrived at the target by ``t`` (simulated time, s)."""
+        """The setpoint has arrived at the target by ``t`` (simulated time, s).
+
+        Parameters
+        ----------
+        t : float
+            Simulated time, s.
+
+        Returns
+        -------
+        bool
+            True once ``t`` is at least :attr:`duration` s after :attr:`t0`.
+        """
         return t - self.t0 >= self.duration
 
     def setpoint(self, t: float) -> Setpoint:

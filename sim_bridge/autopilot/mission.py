@@ -61,7 +61,19 @@ class Item:
     @classmethod
     def from_message(cls, msg: mavlink.MAVLink_message) -> Item:
         """The item of a MISSION_ITEM_INT, or of a MISSION_ITEM (latitude and longitude in
-        degrees become degE7)."""
+        degrees become degE7).
+
+        Parameters
+        ----------
+        msg : MAVLink_message
+            MISSION_ITEM_INT (``x``, ``y`` in degE7) or MISSION_ITEM (``x``, ``y`` in degrees;
+            raw in MAV_FRAME_MISSION); ``z`` in m.
+
+        Returns
+        -------
+        Item
+            The item, its global frame in the ``_INT`` form.
+        """
         frame = msg.frame
         if msg.get_type() == "MISSION_ITEM":
             frame = _INT_FRAMES.get(frame, frame)
@@ -75,7 +87,27 @@ class Item:
 
     def message(self, target: tuple[int, int], seq: int, current: bool, mission_type: int,
                 as_int: bool = True) -> mavlink.MAVLink_message:
-        """The item as MISSION_ITEM_INT (``as_int``) or MISSION_ITEM, addressed to ``target``."""
+        """The item as MISSION_ITEM_INT (``as_int``) or MISSION_ITEM, addressed to ``target``.
+
+        Parameters
+        ----------
+        target : tuple of (int, int)
+            Target system and component.
+        seq : int
+            The item's sequence number.
+        current : bool
+            The item is the current mission item.
+        mission_type : int
+            MAV_MISSION_TYPE.
+        as_int : bool
+            True: MISSION_ITEM_INT (latitude, longitude in degE7); False: MISSION_ITEM (in
+            degrees, the frame in its non-``_INT`` form).
+
+        Returns
+        -------
+        MAVLink_message
+            MISSION_ITEM_INT or MISSION_ITEM; altitude ``z`` in m.
+        """
         if as_int:
             return C.MAVLink_mission_item_int_message(
                 *target, seq, self.frame, self.command, int(current), self.autocontinue,

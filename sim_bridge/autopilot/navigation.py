@@ -57,7 +57,14 @@ class _Run:
 
 
 class Navigation(OrbitFlight):
-    """The mission and DO_REPOSITION (module docstring)."""
+    """The mission and DO_REPOSITION (module docstring).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        Passed on to :class:`OrbitFlight`, in the end to :class:`AutopilotState` (``airframe``,
+        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -141,14 +148,37 @@ class Navigation(OrbitFlight):
             self._run = self._new_run(self.missions.current)
 
     def set_mode(self, main: int, sub: int) -> int:
-        """As :meth:`ModeMachine.set_mode`; armed, Mission needs a mission."""
+        """As :meth:`ModeMachine.set_mode`; armed, Mission needs a mission.
+
+        Parameters
+        ----------
+        main, sub : int
+            PX4 main and sub mode (``px4_custom_mode.h``).
+
+        Returns
+        -------
+        int
+            MAV_RESULT: TEMPORARILY_REJECTED for Mission, armed, without a mission; else as
+            :meth:`ModeMachine.set_mode`.
+        """
         if (main, sub) == MISSION and self.armed and not self.missions.mission:
             self.say("Mission rejected: no valid mission", C.MAV_SEVERITY_CRITICAL)
             return REJECTED
         return super().set_mode(main, sub)
 
     def prearm_failure(self, mode: tuple[int, int] | None = None) -> str | None:
-        """As :meth:`ModeMachine.prearm_failure`; arming in Mission needs a mission."""
+        """As :meth:`ModeMachine.prearm_failure`; arming in Mission needs a mission.
+
+        Parameters
+        ----------
+        mode : tuple of (int, int) or None
+            PX4 (main, sub) mode to check arming in; None: the current one.
+
+        Returns
+        -------
+        str or None
+            The STATUSTEXT PX4 would send, or None when arming would pass.
+        """
         if (self.mode if mode is None else mode) == MISSION and not self.missions.mission:
             return "Arming denied: no valid mission"
         return super().prearm_failure(mode)

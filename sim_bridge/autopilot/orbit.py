@@ -62,6 +62,9 @@ class OrbitState:
         ORBIT_YAW_BEHAVIOUR.
     initial_heading : float
         The heading when the orbit was commanded, rad.
+    approach : Leg or None
+        The leg to the circle's nearest point while the vehicle is not yet on the circle;
+        None once on it.
     """
 
     centre: tuple[float, float, float]
@@ -137,7 +140,14 @@ def circle_setpoint(orbit: OrbitState, pos: tuple[float, float, float],
 
 
 class OrbitFlight(ModeMachine):
-    """Orbit mode and DO_ORBIT (module docstring)."""
+    """Orbit mode and DO_ORBIT (module docstring).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        Passed on to :class:`ModeMachine`, in the end to :class:`AutopilotState` (``airframe``,
+        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)

@@ -64,7 +64,19 @@ def param_float_to_int(f: float) -> int:
 
 @dataclass
 class Param:
-    """One parameter: value, MAVLink type, whether PARAM_SET may change it, allowed range."""
+    """One parameter: value, MAVLink type, whether PARAM_SET may change it, allowed range.
+
+    Attributes
+    ----------
+    value : float
+        The value (an integer parameter's value as a float).
+    ptype : int
+        MAV_PARAM_TYPE (default REAL32).
+    writable : bool
+        PARAM_SET may change it.
+    lo, hi : float
+        Allowed range, in the parameter's units; a PARAM_SET outside it is refused.
+    """
 
     value: float
     ptype: int = PARAM_REAL32

@@ -26,7 +26,27 @@ from sim_bridge.px4_control import DEFAULT_GAINS, AttitudeSetpoint, CascadedCont
 
 @dataclass
 class StartOptions:
-    """Where and how the vehicle starts."""
+    """Where and how the vehicle starts.
+
+    Attributes
+    ----------
+    start : str
+        ``"landed"`` or ``"airborne"``.
+    load_altitude : float
+        Airborne start: the load's height above ground, m.
+    position : tuple of (float, float)
+        Vehicle (and home) north and east of the origin, m.
+    yaw : float
+        Heading, rad (0 north, positive east).
+    wind : tuple of (float, float, float)
+        Steady force on the vehicle, N, NED.
+    gust : float
+        Gust force standard deviation, N (first-order Gauss-Markov).
+    gust_time : float
+        Gust correlation time, s.
+    seed : int
+        Seed of the gust's random generator.
+    """
 
     start: str = "landed"  # "landed" or "airborne"
     load_altitude: float = 1.5  # airborne start: load height above ground, m
