@@ -184,7 +184,13 @@ class SB3VecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Keep the actions (N, 20) for :meth:`step_wait`."""
+        """Keep the actions for :meth:`step_wait`.
+
+        Parameters
+        ----------
+        actions : ndarray, shape (N, A)
+            One action per environment (A = 20 for the structured correction).
+        """
         self._actions = actions
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
@@ -228,20 +234,71 @@ class SB3VecEnv(VecEnv):
         self.env.close()
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        """The attribute of the vector environment, once per environment."""
+        """Return the attribute of the vector environment, once per environment.
+
+        Parameters
+        ----------
+        attr_name : str
+            Attribute of the Gymnasium vector environment.
+        indices : None, int or sequence of int
+            Environments asked (SB3's convention; None: all).
+
+        Returns
+        -------
+        list
+            The attribute, repeated once per environment asked.
+        """
         return [getattr(self.env, attr_name)] * len(self._get_indices(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute of the vector environment."""
+        """Set an attribute of the vector environment (all environments share it).
+
+        Parameters
+        ----------
+        attr_name : str
+            Attribute of the Gymnasium vector environment.
+        value : object
+            Its new value.
+        indices : None, int or sequence of int
+            Ignored: the environments are one array program.
+        """
         setattr(self.env, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
                    **method_kwargs: Any) -> list[Any]:
-        """Call a method of the vector environment, once."""
+        """Call a method of the vector environment, once for all environments.
+
+        Parameters
+        ----------
+        method_name : str
+            Method of the Gymnasium vector environment.
+        *method_args, **method_kwargs
+            Passed on to it.
+        indices : None, int or sequence of int
+            Ignored: the environments are one array program.
+
+        Returns
+        -------
+        list
+            One element: what the method returned.
+        """
         return [getattr(self.env, method_name)(*method_args, **method_kwargs)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        """No environment is wrapped."""
+        """Say that no environment is wrapped.
+
+        Parameters
+        ----------
+        wrapper_class : type
+            Gymnasium wrapper class asked about.
+        indices : None, int or sequence of int
+            Environments asked (None: all).
+
+        Returns
+        -------
+        list of bool
+            False for each environment asked.
+        """
         return [False] * len(self._get_indices(indices))
 
 
