@@ -34,10 +34,12 @@ import queue
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,6 +88,31 @@ def airframe_toml(d: Draw) -> str:
             "[px4]\n" + "".join(f"{k} = {v!r}\n" for k, v in af.px4_params))
 
 
+_RUNNING: set[subprocess.Popen] = set()  # every process started, until stopped
+_STOPPING = threading.Event()  # set on Ctrl-C: no flight starts after it
+
+
+def _start(args: list[str], **kwargs: Any) -> subprocess.Popen:
+    """Start a flight's process and keep it in ``_RUNNING`` (refused once stopping)."""
+    if _STOPPING.is_set():
+        raise RuntimeError("interrupted")
+    proc = subprocess.Popen(args, **kwargs)
+    _RUNNING.add(proc)
+    return proc
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Stop a flight's process (terminate, then kill after 10 s) and forget it."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    _RUNNING.discard(proc)
+
+
 def fly(d: Draw, controller: str, slot: int, duration: float, root: Path,
         policy: Path | None = None) -> dict:
     """Fly one draw with one controller on the ports of job ``slot``; its result."""
@@ -94,7 +121,8 @@ def fly(d: Draw, controller: str, slot: int, duration: float, root: Path,
     true_af = out / "true.toml"
     true_af.write_text(airframe_toml(d), "utf-8")
     client_port = PORT_BASE + slot
-    sim = subprocess.Popen(
+    flight = None
+    sim = _start(
         [sys.executable, "-m", "sim_bridge", "--offboard-port", str(client_port + 40),
          "--offboard-remote", str(client_port), "--lockstep", "--no-gcs",
          "--quiet", "--airframe", str(true_af), "--wind=" + ",".join(f"{w:.6f}" for w in d.wind)],
@@ -102,23 +130,26 @@ def fly(d: Draw, controller: str, slot: int, duration: float, root: Path,
     try:
         time.sleep(SIM_START_S)
         t0 = time.monotonic()
-        proc = subprocess.run(
+        flight = _start(
             [sys.executable, "-m", "offboard", "fly", "--connect",
              f"udpin://127.0.0.1:{client_port}", "--controller", controller, "--trajectory",
              "figure8", "--duration", str(duration), "--out", str(out / "flight"),
              "--no-plots", *(["--policy", str(policy)] if policy and controller == "dea-learned"
-                             else [])], capture_output=True, text=True, timeout=600)
+                             else [])], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            text=True)
+        _, stderr = flight.communicate(timeout=600)
         wall = time.monotonic() - t0
     finally:
-        sim.terminate()
-        sim.wait(10)
+        _stop(sim)
+        if flight is not None:
+            _stop(flight)
     summary_file = out / "flight" / "summary.json"
     summary = json.loads(summary_file.read_text("utf-8")) if summary_file.exists() else {}
     err = summary.get("max_error_m")
-    return {"controller": controller, "draw": asdict(d), "exit": proc.returncode,
+    return {"controller": controller, "draw": asdict(d), "exit": flight.returncode,
             "max_error_m": err if isinstance(err, (int, float)) else None,
             "rms_error_m": summary.get("rms_error_m"), "wall_s": wall,
-            "reason": proc.stderr.strip().splitlines()[-1] if proc.returncode else ""}
+            "reason": stderr.strip().splitlines()[-1] if flight.returncode else ""}
 
 
 def report(results: list[dict], success_m: float) -> dict:
@@ -188,8 +219,9 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             free_slots.put(slot)
 
-    with ThreadPoolExecutor(ns.jobs) as pool:
-        futures = [pool.submit(fly_on_a_free_slot, d, c) for d, c in jobs]
+    pool = ThreadPoolExecutor(ns.jobs)
+    futures = [pool.submit(fly_on_a_free_slot, d, c) for d, c in jobs]
+    try:
         for k, f in enumerate(futures, 1):
             r = f.result()
             results.append(r)
@@ -197,6 +229,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{k}/{len(jobs)}] {r['controller']:11s} seed {r['draw']['seed']:3d}: "
                   + (f"max error {e * 100:7.2f} cm" if r["exit"] == 0 and e is not None
                      else f"aborted ({r['reason']})"), flush=True)
+    except KeyboardInterrupt:  # stop the flights in the air: their ports are freed
+        _STOPPING.set()
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(_RUNNING):
+            _stop(proc)
+        print(f"interrupted after {len(results)} of {len(jobs)} flights", file=sys.stderr)
+        return 130
+    pool.shutdown()
     success_m = ns.success_cm / 100.0
     table = report(results, success_m)
     w = max(10, *(len(c) for c in table))
