@@ -5,8 +5,9 @@ The emulated PX4 autopilot speaks to MAVSDK as a PX4 SITL does: connect, wait un
 a global position and home, arm, take off, stream position setpoints, start offboard, fly a
 square, stop offboard and land. The flight is in real time.
 
-Needs ``mavsdk<4`` (MAVSDK-Python with its bundled ``mavsdk_server``; ``pip install -e
-'.[test]'`` installs it). Run:
+Needs MAVSDK-Python's gRPC API with its bundled ``mavsdk_server``: ``pip install mavsdk-grpc``
+(``pip install -e '.[test]'`` installs it; ``mavsdk<4``, the same API under its former name,
+works too; ``mavsdk`` 4.x is a different API). Run:
 
     python examples/mavsdk_offboard.py [--side 2] [--duration 12] [--instance 17]
 
@@ -30,13 +31,15 @@ from mavwire.px4 import OFFBOARD_REMOTE_PORT
 from offboard.cli.args import ArgumentParser
 from offboard.flight.simproc import stop_sim
 
-# mavsdk 3.x prints a notice on import that its name moves to mavsdk-grpc from version 4 on;
-# the project pins mavsdk<4, whose API this script uses.
-warnings.filterwarnings("ignore", message=".*renamed to 'mavsdk-grpc'", category=FutureWarning)
-
-from mavsdk import System  # noqa: E402
-from mavsdk.action import ActionError  # noqa: E402
-from mavsdk.offboard import OffboardError, PositionNedYaw  # noqa: E402
+try:  # MAVSDK-Python's gRPC API: package mavsdk-grpc from 4.0 on
+    from mavsdk_grpc import System
+    from mavsdk_grpc.action import ActionError
+    from mavsdk_grpc.offboard import OffboardError, PositionNedYaw
+except ImportError:  # below 4 it is mavsdk, which notices its coming rename on import
+    warnings.filterwarnings("ignore", message=".*renamed to 'mavsdk-grpc'", category=FutureWarning)
+    from mavsdk import System
+    from mavsdk.action import ActionError
+    from mavsdk.offboard import OffboardError, PositionNedYaw
 
 TAKEOFF_ALT_M = 3.0  # above home: the load (1 m below on its cable) leaves the ground
 REACHED_M = 0.3  # a corner counts as reached within this distance
@@ -97,7 +100,7 @@ async def fly_to(drone: System, north: float, east: float, down: float, timeout:
 
     Parameters
     ----------
-    drone : mavsdk.System
+    drone : mavsdk_grpc.System
         The connected vehicle, in offboard.
     north, east, down : float
         Target vehicle position, m, NED (local frame of the autopilot).

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conformance import grpc_api
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TIMEOUT_S = 120.0
@@ -102,7 +103,8 @@ def test_fly_figure8_pymavlink(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_mavsdk_offboard() -> None:
-    pytest.importorskip("mavsdk")
+    if grpc_api.find() is None:
+        pytest.skip("MAVSDK-Python's gRPC API is not installed (mavsdk-grpc or mavsdk<4)")
     r = run_example("mavsdk_offboard.py", "--duration", "8", "--instance", "72")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "offboard started" in r.stdout and "landed" in r.stdout

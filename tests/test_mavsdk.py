@@ -1,4 +1,5 @@
-"""A real MAVSDK-Python client (mavsdk 3.x with its bundled mavsdk_server) flies ``sls sim``.
+"""A real MAVSDK-Python client (its gRPC API, ``mavsdk_grpc`` or ``mavsdk`` below 4, with its
+bundled mavsdk_server) flies ``sls sim``.
 
 It connects as to PX4 SITL (``udpin://`` on the port the emulator sends to), reads position,
 attitude, armed state and flight mode, arms, starts offboard with ``set_actuator_control``
@@ -15,12 +16,11 @@ import subprocess
 import sys
 
 import pytest
+from conformance.grpc_api import require
 from conftest import stop_process
 
-mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import System  # noqa: E402
-from mavsdk.offboard import ActuatorControl, ActuatorControlGroup, OffboardError  # noqa: E402
-from mavsdk.telemetry import FlightMode  # noqa: E402
+api = require()  # mavsdk_grpc, else mavsdk below 4; without either this module is skipped
+System, FlightMode, offboard = api.System, api.telemetry.FlightMode, api.offboard
 
 
 def _free_port(kind: int) -> int:
@@ -51,8 +51,8 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
         out["mode_before"] = await _first(drone.telemetry.flight_mode())
         await drone.action.arm()
         out["armed"] = await _first(drone.telemetry.armed(), bool)
-        idle = ActuatorControl([ActuatorControlGroup([0.2, 0.2, 0.2, 0.2] + [0.0] * 4),
-                                ActuatorControlGroup([math.nan] * 8)])
+        idle = offboard.ActuatorControl([offboard.ActuatorControlGroup([0.2] * 4 + [0.0] * 4),
+                                         offboard.ActuatorControlGroup([math.nan] * 8)])
         await drone.offboard.set_actuator_control(idle)
         # PX4's rule: a setpoint newer than COM_OF_LOSS_T when OFFBOARD is asked for; a busy
         # machine's emulator may lag the wall clock, so ask again until it accepts
@@ -61,7 +61,7 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
             try:
                 await drone.offboard.start()
                 break
-            except OffboardError:
+            except offboard.OffboardError:
                 if attempt == 39:
                     raise
                 await asyncio.sleep(0.5)

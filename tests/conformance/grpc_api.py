@@ -1,7 +1,7 @@
 """MAVSDK-Python's gRPC API (the 3.x API, with its bundled ``mavsdk_server``), by whichever name it
-is installed: ``mavsdk_grpc`` (its name from 4.0 on; the native ``mavsdk`` 4.x can be installed
-beside it) or ``mavsdk`` below 4 (the test extra's). :func:`require` skips the calling test
-module, with one line, when neither is there."""
+is installed: ``mavsdk_grpc`` (its name from 4.0 on, the test extra's ``mavsdk-grpc``; the native
+``mavsdk`` 4.x is installed beside it) or ``mavsdk`` below 4. :func:`require` skips the calling
+test module, with one line, when neither is there."""
 
 from __future__ import annotations
 
@@ -49,6 +49,6 @@ def require() -> Api:
     """The gRPC API; the calling test module is skipped when it is not installed."""
     api = find()
     if api is None:
-        pytest.skip("MAVSDK-Python's gRPC API is not installed (mavsdk<4 or mavsdk-grpc)",
+        pytest.skip("MAVSDK-Python's gRPC API is not installed (mavsdk-grpc or mavsdk<4)",
                     allow_module_level=True)
     return api

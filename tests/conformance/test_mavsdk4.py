@@ -1,17 +1,16 @@
 """MAVSDK 4.x, the native binding (``mavsdk`` >= 4: the C++ library through ctypes, no
 ``mavsdk_server``), in the manner of its takeoff-and-land example, against the emulator and a
-real PX4. Skipped with one line where ``mavsdk`` is not 4.x: the test extra installs 3.x under
-that name (docs/conformance.md says why and how to run this flow)."""
+real PX4. The test extra installs it (``mavsdk>=4``, beside ``mavsdk-grpc`` for the gRPC API);
+skipped with one line where ``mavsdk`` is not 4.x or not installed."""
 
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 
 import pytest
 
-if importlib.util.find_spec("mavsdk.asyncio") is None:  # 3.x has no such module
-    pytest.skip("mavsdk 4.x (the native binding) is not installed", allow_module_level=True)
+# 3.x has no such module
+pytest.importorskip("mavsdk.asyncio", reason="mavsdk 4.x (the native binding) is not installed")
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
