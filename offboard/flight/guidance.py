@@ -251,6 +251,8 @@ class MotorGuidance:
         Where W̃ goes (:class:`offboard.flight.outputs.ActuatorOutput`).
     """
 
+    command_key = "W"  # the command's key in the record (:meth:`record`)
+
     def __init__(self, make: Callable[[tr.Trajectory], Controller], plan: Callable[..., Plan],
                  airframe: Airframe, output: OutputStage) -> None:
         self._make, self._plan, self.airframe, self.output = make, plan, airframe, output
@@ -304,9 +306,13 @@ class MotorGuidance:
         if tau <= 0.0:
             self.ctrl.reset(0.0, est.x)
         out = self.ctrl(tau, est.values)
-        W, sat = self.mixer.commands(out.u)
-        self._last = (tau, est, out, W, sat)
-        return W
+        cmd, sat = self._command(out.u, tau, est)
+        self._last = (tau, est, out, cmd, sat)
+        return cmd
+
+    def _command(self, u: np.ndarray, tau: float, est: Estimate) -> tuple[list[float], bool]:
+        """The command for the law's (ū, τ) and whether it saturated: the mixer's W̃."""
+        return self.mixer.commands(u)
 
     def record(self) -> dict:
         """See :meth:`Guidance.record`.
@@ -314,13 +320,14 @@ class MotorGuidance:
         Returns
         -------
         dict
-            ``ref`` (4,) (m, rad), ``err`` (m), ``u`` (4,) (ū in N, τ in N·m), ``W`` (4,)
-            motor commands, ``sat`` (the mixer saturated), ``degraded``, ``status``.
+            ``ref`` (4,) (m, rad), ``err`` (m), ``u`` (4,) (ū in N, τ in N·m), the command
+            under :attr:`command_key` (here ``W`` (4,), the motor commands), ``sat`` (the
+            command saturated), ``degraded``, ``status``.
         """
-        tau, est, out, W, sat = self._last
+        tau, est, out, cmd, sat = self._last
         ref = self.traj(tau)[:, _VALUE].tolist()
-        return {"ref": ref, "err": _distance(est.values, ref), "u": out.u, "W": W, "sat": sat,
-                "degraded": out.degraded or est.singular, "status": out.status}
+        return {"ref": ref, "err": _distance(est.values, ref), "u": out.u, self.command_key: cmd,
+                "sat": sat, "degraded": out.degraded or est.singular, "status": out.status}
 
 
 class CascadedGuidance:

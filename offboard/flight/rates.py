@@ -209,7 +209,11 @@ class RateGuidance(MotorGuidance):
     Notes
     -----
     :meth:`configure` must give it the autopilot's rate loop before the first step.
+    :meth:`~offboard.flight.guidance.MotorGuidance.record` logs the command as ``rate_sp``
+    (4,) (t normalized, ω_sp in rad/s); ``sat``: the thrust was clipped.
     """
+
+    command_key = "rate_sp"
 
     def __init__(self, make, plan, airframe: Airframe, output: RateOutput) -> None:
         super().__init__(make, plan, airframe, output)
@@ -250,26 +254,10 @@ class RateGuidance(MotorGuidance):
         """
         if self.stage is None:
             raise FlightError("the rate stage has no model of the autopilot's rate loop")
-        if tau <= 0.0:
-            self.ctrl.reset(0.0, est.x)
-        out = self.ctrl(tau, est.values)
-        cmd, sat = self.stage.command(out.u, est.values[13:16], tau, tau > 0.0)
-        self._last = (tau, est, out, cmd, sat)
-        return cmd
+        return super().step(tau, est)
 
-    def record(self) -> dict:
-        """See :meth:`offboard.flight.guidance.Guidance.record`.
-
-        Returns
-        -------
-        dict
-            ``ref`` (4,) (p1, p2, p3 in m, ψ in rad), ``err`` (m, load distance from its
-            reference), ``u`` (4,) (ū in N, τ in N·m), ``rate_sp`` (4,) (t normalized, ω_sp
-            in rad/s), ``sat`` (the thrust was clipped), ``degraded``, ``status``.
-        """
-        tau, est, out, cmd, sat = self._last
-        ref = self.traj(tau)[:, 0].tolist()
-        err = math.dist(est.values[:3], ref[:3])
-        return {"ref": ref, "err": err, "u": out.u, "rate_sp": cmd, "sat": sat,
-                "degraded": out.degraded or est.singular, "status": out.status}
+    def _command(self, u: np.ndarray, tau: float, est: Estimate) -> tuple[list[float], bool]:
+        """[t, ω_sp] for the law's (ū, τ) (:meth:`RateStage.command`) and whether the thrust
+        was clipped."""
+        return self.stage.command(u, est.values[13:16], tau, tau > 0.0)
 

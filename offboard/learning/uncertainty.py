@@ -22,14 +22,13 @@ Spec = Mapping[str, float | tuple[float, float]]
 
 
 @dataclass(frozen=True)
-class Uncertainty:
-    """Per-parameter ranges of the factor nominal / true.
+class _Ranges:
+    """Per-component ranges [low, high]; a draw takes each component uniformly in its range.
 
     Attributes
     ----------
-    low, high : tuple of float, length 7
-        Bounds of the factor of each parameter of
-        :data:`~offboard.control.model.PARAM_NAMES` (equal for a fixed factor).
+    low, high : tuple of float
+        Bounds of each component (equal for a fixed value).
     """
 
     low: tuple[float, ...]
@@ -37,28 +36,40 @@ class Uncertainty:
 
     @property
     def fixed(self) -> bool:
-        """No parameter is drawn (every factor is a number)."""
+        """No component is drawn (every one is a number)."""
         return self.low == self.high
 
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """Draw the factors of ``n`` episodes.
+        """Draw the values of ``n`` episodes, each component uniformly in its range.
 
         Parameters
         ----------
         rng : numpy.random.Generator
-            The generator.
+            The generator (not used when :attr:`fixed`).
         n : int
             How many.
 
         Returns
         -------
-        ndarray, shape (n, 7)
-            nominal / true, per parameter.
+        ndarray, shape (n, k)
+            One row per episode; k components (:attr:`low`'s length).
         """
         low, high = np.array(self.low), np.array(self.high)
         if self.fixed:
             return np.broadcast_to(low, (n, low.size)).copy()
         return low + (high - low) * rng.random((n, low.size))
+
+
+@dataclass(frozen=True)
+class Uncertainty(_Ranges):
+    """Per-parameter ranges of the factor nominal / true; :meth:`draw` gives (n, 7) factors.
+
+    Attributes
+    ----------
+    low, high : tuple of float, length 7
+        Bounds of the factor of each parameter of
+        :data:`~offboard.control.model.PARAM_NAMES` (equal for a fixed factor).
+    """
 
 
 def _factor(name: str, value: float) -> float:
@@ -124,42 +135,15 @@ def parse_uncertainty(spec: Spec | Uncertainty | None) -> Uncertainty:
 
 
 @dataclass(frozen=True)
-class Disturbance:
-    """The constant disturbance force d_q on the vehicle (N, NED), fixed or drawn per episode.
+class Disturbance(_Ranges):
+    """The constant disturbance force d_q on the vehicle (N, NED), fixed or drawn per episode;
+    :meth:`draw` gives (n, 3) forces, N.
 
     Attributes
     ----------
     low, high : tuple of float, length 3
         Bounds of each component, N (equal for a fixed force).
     """
-
-    low: tuple[float, ...]
-    high: tuple[float, ...]
-
-    @property
-    def fixed(self) -> bool:
-        """No component is drawn."""
-        return self.low == self.high
-
-    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """Draw the forces of ``n`` episodes, each component uniformly in its range.
-
-        Parameters
-        ----------
-        rng : numpy.random.Generator
-            The generator (not used for a fixed force).
-        n : int
-            How many.
-
-        Returns
-        -------
-        ndarray, shape (n, 3)
-            d_q, N.
-        """
-        low, high = np.array(self.low), np.array(self.high)
-        if self.fixed:
-            return np.broadcast_to(low, (n, 3)).copy()
-        return low + (high - low) * rng.random((n, 3))
 
 
 def parse_disturbance(spec: object) -> Disturbance:

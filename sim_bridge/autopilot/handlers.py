@@ -116,9 +116,7 @@ class MessageHandlers(CommandProtocol):
         if not any(math.isfinite(x) for v in (sp.position, sp.velocity, sp.acceleration)
                    for x in v):
             return []
-        self._setpoint_received()
-        self._offboard_sp = sp
-        self._offboard_motors = None
+        self._setpoint_received(sp)
         return []
 
     def _on_attitude_target(self, msg, streams) -> list[Reply]:
@@ -126,9 +124,7 @@ class MessageHandlers(CommandProtocol):
         sp = attitude_setpoint(msg)
         if sp is None:
             return []
-        self._setpoint_received()
-        self._offboard_sp = sp
-        self._offboard_motors = None
+        self._setpoint_received(sp)
         return []
 
     def _on_actuator_target(self, msg, streams) -> list[Reply]:
@@ -149,9 +145,7 @@ class MessageHandlers(CommandProtocol):
             if not all(math.isfinite(v) for v in controls):
                 self._non_finite_motors()
                 return []
-        self._setpoint_received()
-        self._offboard_motors = W
-        self._offboard_sp = None
+        self._setpoint_received(motors=W)
         return []
 
     def _non_finite_motors(self) -> None:

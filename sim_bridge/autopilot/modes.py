@@ -83,10 +83,13 @@ class ModeMachine(AutopilotState):
             return False
         return self.t - self._sp_last_t < self.params["COM_OF_LOSS_T"].value - 1e-9
 
-    def _setpoint_received(self) -> None:
-        """An offboard setpoint arrived now."""
+    def _setpoint_received(self, sp: Setpoint | AttitudeSetpoint | None = None,
+                           motors: list[float] | None = None) -> None:
+        """An offboard setpoint arrived now: ``sp``, or the motor commands ``motors``; it
+        replaces the one before, of either kind."""
         self._sp_last_t = self.t
         self._bad_motors_since = None
+        self._offboard_sp, self._offboard_motors = sp, motors
 
     @property
     def last_setpoint_time(self) -> float | None:
