@@ -28,7 +28,7 @@ clients read), ``mission`` (the mission protocol), ``navigation`` (missions flow
 ``legs`` (a leg to a point; global positions in the local frame), ``orbit`` (DO_ORBIT),
 ``failures`` (INJECT_FAILURE), ``calibration`` (PREFLIGHT_CALIBRATION), ``logs`` (the log
 protocol), ``identity`` (AUTOPILOT_VERSION, PROTOCOL_VERSION), ``tick`` (the control period and
-physics), ``vehicle`` (:class:`Autopilot`).
+physics), ``vehicle`` (:class:`Autopilot`, the jobs combined over ``state``).
 """
 
 from sim_bridge.autopilot.params import Param, int_to_param_float, param_float_to_int

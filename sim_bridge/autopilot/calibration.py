@@ -19,14 +19,16 @@ over simulated time:
 Magnetometer and accelerometer calibration (param2 1, param5 1), which PX4 starts and then waits
 for the vehicle to be turned on each side, and the others (airspeed, RC, temperature) are
 UNSUPPORTED: the emulated vehicle cannot be turned by hand.
+
+Uses the shared state only; extends ``ModeMachine.prearm_failure`` (arming refused while
+calibrating) and ``ModeMachine._state_machine`` (the texts sent over time) through ``super()``,
+so ``Autopilot`` lists it before ``Failures`` and ``ModeMachine``.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
-from sim_bridge.autopilot.failures import Failures
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, REJECTED, UNSUPPORTED
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 
 C = mavlink
@@ -53,19 +55,8 @@ def calibration_texts(kind: str) -> list[str]:
             + [f"[cal] calibration done: {kind}"])
 
 
-class Calibration(Failures):
-    """The preflight calibration command (module docstring).
-
-    Parameters
-    ----------
-    *args, **kwargs
-        Passed on to :class:`Failures`, in the end to :class:`AutopilotState` (``airframe``,
-        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._cal: list[tuple[float, str]] = []  # (simulated time, text) still to send
+class Calibration(AutopilotState):
+    """The preflight calibration command (module docstring)."""
 
     @property
     def calibrating(self) -> bool:

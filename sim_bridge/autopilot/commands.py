@@ -1,7 +1,12 @@
 """COMMAND_LONG and COMMAND_INT as PX4 1.14 executes and acknowledges them: targets as its
 ``evaluate_target_ok``, arming, mode changes, take-off, land, return, hold, DO_REPOSITION,
 DO_ORBIT, mission start and current item, flight termination, failure injection, preflight
-calibration, message intervals and message requests; every command gets a COMMAND_ACK."""
+calibration, message intervals and message requests; every command gets a COMMAND_ACK.
+
+Uses ``ModeMachine.arm``, ``disarm``, ``set_mode``, ``takeoff``, ``_enter`` and
+``_terminate``, ``Navigation.reposition`` and ``set_current_item``, ``OrbitFlight.orbit``,
+``Failures.inject_failure``, ``Calibration.calibrate`` and ``StatusReport.snapshot``.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ from sim_bridge.autopilot.identity import (
     autopilot_version,
 )
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, FAILED, UNSUPPORTED, Reply
-from sim_bridge.autopilot.status import StatusReport
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, PAYLOAD_COMPID, StreamTable, stream_for
 
@@ -31,7 +36,7 @@ _REQUEST_COMMANDS = {
 }
 
 
-class CommandProtocol(StatusReport):
+class CommandProtocol(AutopilotState):
     """The command protocol of the emulated autopilot (a mixin of ``Autopilot``)."""
 
     def _on_command(self, msg: mavlink.MAVLink_message, streams: StreamTable) -> list[Reply]:

@@ -20,17 +20,20 @@ is the plant's state), so it simulates, and ACCEPTS:
 
 and OK ends the failure. Every other unit and type, PX4's accepted gyro, accelerometer,
 magnetometer, barometer, airspeed and vision failures included, is UNSUPPORTED.
+
+Uses ``ModeMachine._enter`` (Land on an empty battery); extends ``ModeMachine.prearm_failure``
+and ``ModeMachine._state_machine`` through ``super()``, so ``Autopilot`` lists it before
+``Navigation`` and ``ModeMachine``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 from mavwire.px4 import LAND
 from sim_bridge.autopilot.modes import BATTERY_ENDURANCE_S
-from sim_bridge.autopilot.navigation import Navigation
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, UNSUPPORTED
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 
 C = mavlink
@@ -47,23 +50,8 @@ BATTERY_LOW = 0.15  # PX4's BAT_LOW_THR
 BATTERY_EMERGENCY = 0.05  # PX4's BAT_EMERGEN_THR
 
 
-class Failures(Navigation):
-    """Failure injection (module docstring).
-
-    Parameters
-    ----------
-    *args, **kwargs
-        Passed on to :class:`Navigation`, in the end to :class:`AutopilotState` (``airframe``,
-        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.gps_failure = OK
-        self._gps_stuck_at: tuple[float, float, float] | None = None
-        self._motor_failures: dict[int, tuple[int, float]] = {}  # index -> (type, command)
-        self._battery_off: tuple[float, float] | None = None  # (when, charge then)
-        self._battery_said = False
+class Failures(AutopilotState):
+    """Failure injection (module docstring)."""
 
     def inject_failure(self, p: list[float]) -> int:
         """MAV_CMD_INJECT_FAILURE: param1 unit, param2 type, param3 instance.

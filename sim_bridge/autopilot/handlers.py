@@ -7,6 +7,9 @@ The motor-level command is this emulator's own convention, not PX4's: SET_ACTUAT
 group 0 with ``controls[0..3]`` = motor commands W̃1..W̃4 in [0, 1] (PX4 quad-X order). In MAVLink
 and PX4 ≤ 1.13 group 0 carries normalized roll, pitch and yaw torque and thrust into PX4's mixer;
 PX4 ≥ 1.14 has no MAVLink motor path at all (only uXRCE-DDS ActuatorMotors).
+
+Uses ``ModeMachine._setpoint_received``, ``CommandProtocol._on_command`` (COMMAND_LONG and
+COMMAND_INT) and ``Navigation._on_mission`` (the mission protocol).
 """
 
 from __future__ import annotations
@@ -25,12 +28,13 @@ from sim_bridge.autopilot.params import (
 )
 from sim_bridge.autopilot.replies import Reply
 from sim_bridge.autopilot.setpoints import attitude_setpoint, position_setpoint
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.physics import clamp_motor_list
 from sim_bridge.telemetry import AUTOPILOT_COMPID, StreamTable
 
 
-class MessageHandlers(CommandProtocol):
+class MessageHandlers(AutopilotState):
     """What the emulated autopilot does with each received message (a mixin of ``Autopilot``)."""
 
     def handle(self, msg: mavlink.MAVLink_message, streams: StreamTable) -> list[Reply]:

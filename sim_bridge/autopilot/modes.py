@@ -4,6 +4,10 @@ progress (land detection, disarm after ``COM_DISARM_LAND``), the preflight auto-
 and still on the ground ``PREFLIGHT_LAND_DETECT_S`` + ``COM_DISARM_PRFLT`` after arming:
 disarmed, "Disarmed by auto preflight disarming", as PX4's commander, whose land detector
 confirms the ground about a second after arming), and the setpoint each mode flies.
+
+Uses the shared state only. Its ``_enter``, ``set_mode``, ``prearm_failure``, ``_setpoint``
+and ``_state_machine`` are the ones the orbit, navigation, failures and calibration jobs extend
+through ``super()``; ``Autopilot`` lists it last of the jobs.
 """
 
 from __future__ import annotations

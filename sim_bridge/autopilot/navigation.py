@@ -17,19 +17,23 @@ degrees and the altitude above mean sea level) switches to Hold and, in the air,
 the point at param1 m/s (``MPC_XY_CRUISE`` when not above 0), as MAVSDK's ``goto_location``
 expects; a NaN (or, in COMMAND_INT, 0) latitude and longitude keeps the position, a NaN
 altitude the altitude, a NaN param4 the heading.
+
+Uses the mission storage of the state (:class:`~sim_bridge.autopilot.mission.MissionStore`);
+extends ``ModeMachine._enter``, ``set_mode``, ``prearm_failure``, ``_setpoint`` and
+``_state_machine`` through ``super()``, so ``Autopilot`` lists it before ``OrbitFlight`` and
+``ModeMachine``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 from mavwire.px4 import HOLD, LAND, MISSION, RTL
 from sim_bridge.autopilot.legs import Leg, local_down, local_from_global
-from sim_bridge.autopilot.mission import Item, MissionStore
-from sim_bridge.autopilot.orbit import OrbitFlight
+from sim_bridge.autopilot.mission import Item
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, REJECTED, Reply
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.px4_control import Setpoint
 from sim_bridge.telemetry import AUTOPILOT_COMPID
@@ -56,24 +60,8 @@ class _Run:
     done: bool = False
 
 
-class Navigation(OrbitFlight):
-    """The mission and DO_REPOSITION (module docstring).
-
-    Parameters
-    ----------
-    *args, **kwargs
-        Passed on to :class:`OrbitFlight`, in the end to :class:`AutopilotState` (``airframe``,
-        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.missions = MissionStore()
-        #: messages for every link, sent with the STATUSTEXTs (MISSION_ITEM_REACHED, ...)
-        self.broadcast: list[mavlink.MAVLink_message] = []
-        self._goto: Leg | None = None
-        self._run: _Run | None = None
-        self._mission_done = False
+class Navigation(AutopilotState):
+    """The mission and DO_REPOSITION (module docstring)."""
 
     # ------------------------------------------------------------------ the protocol
     def _on_mission(self, msg: mavlink.MAVLink_message, streams) -> list[Reply]:

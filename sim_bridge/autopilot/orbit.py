@@ -19,18 +19,20 @@ the vehicle circles the centre:
   ``MPC_XY_CRUISE``, facing the centre; on it, the setpoint is PX4's: the tangential velocity
   plus the radial error as a velocity towards the circle, the centripetal acceleration as
   feed-forward, and the yaw of the behaviour (with the yaw rate ``v / r`` as feed-forward).
+
+Extends ``ModeMachine._enter`` and ``ModeMachine._setpoint`` through ``super()``, so
+``Autopilot`` lists it before ``ModeMachine``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 from mavwire.px4 import MAIN_POSCTL
 from sim_bridge.autopilot.legs import Leg, local_down, local_from_global
-from sim_bridge.autopilot.modes import ModeMachine
 from sim_bridge.autopilot.replies import ACCEPTED
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.px4_control import Setpoint
 
 SUB_ORBIT = 1  # PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT
@@ -139,19 +141,8 @@ def circle_setpoint(orbit: OrbitState, pos: tuple[float, float, float],
                     yaw_rate=rate)
 
 
-class OrbitFlight(ModeMachine):
-    """Orbit mode and DO_ORBIT (module docstring).
-
-    Parameters
-    ----------
-    *args, **kwargs
-        Passed on to :class:`ModeMachine`, in the end to :class:`AutopilotState` (``airframe``,
-        ``sysid``, ``tick``, ``physics_rate_hz``, ``options``).
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._orbit: OrbitState | None = None
+class OrbitFlight(AutopilotState):
+    """Orbit mode and DO_ORBIT (module docstring)."""
 
     def orbit(self, p: list[float], frame: int | None) -> int:
         """MAV_CMD_DO_ORBIT: Orbit mode with the command's parameters (module docstring).

@@ -1,9 +1,12 @@
 """What the emulated autopilot knows: its start options, the plant, its controller and parameters,
 the mode and arming state, the offboard setpoint stream, and the STATUSTEXT queue.
 
-:class:`AutopilotState` builds this state; the autopilot's jobs (modes, status, commands, message
-handlers, the physics tick) are mixins over it that :class:`~sim_bridge.autopilot.Autopilot`
-combines.
+:class:`AutopilotState` builds this state, that of each job included (the mission store and
+flight, the orbit, the failures, the calibration). Each job of the autopilot (``modes``,
+``orbit``, ``navigation``, ``failures``, ``calibration``, ``tick``, ``status``, ``commands``,
+``handlers``) is one class over this state alone; what one job takes from another its module
+docstring names, and :class:`~sim_bridge.autopilot.Autopilot` (``vehicle``) combines them in
+the one place, in the order that resolves each method.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,10 +22,16 @@ from airframe import Airframe
 from mavwire.px4 import HOLD
 from mixer.mixer import effectiveness_matrix
 from sim_bridge.autopilot.logs import LogFiles
+from sim_bridge.autopilot.mission import MissionStore
 from sim_bridge.autopilot.params import make_params
 from sim_bridge.link import LinkCounters, mavlink
 from sim_bridge.physics import SlungLoadPlant
 from sim_bridge.px4_control import DEFAULT_GAINS, AttitudeSetpoint, CascadedController, Setpoint
+
+if TYPE_CHECKING:
+    from sim_bridge.autopilot.legs import Leg
+    from sim_bridge.autopilot.navigation import _Run
+    from sim_bridge.autopilot.orbit import OrbitState
 
 
 @dataclass
@@ -59,7 +69,7 @@ class StartOptions:
 
 
 class AutopilotState:
-    """The state of one emulated autopilot, shared by the mixins that act on it.
+    """The state of one emulated autopilot, shared by the jobs that act on it.
 
     Parameters
     ----------
@@ -125,6 +135,23 @@ class AutopilotState:
         # measurement reads its velocities and body rates)
         self._kinematics = ([0.0] * 19, [0.0] * 19)
         self._status: tuple[tuple[object, ...], tuple[int, int, int, int]] = ((), (0, 0, 0, 0))
+        # Orbit mode (orbit): the circle flown, or None
+        self._orbit: OrbitState | None = None
+        # the mission and DO_REPOSITION (navigation)
+        self.missions = MissionStore()
+        #: messages for every link, sent with the STATUSTEXTs (MISSION_ITEM_REACHED, ...)
+        self.broadcast: list[mavlink.MAVLink_message] = []
+        self._goto: Leg | None = None
+        self._run: _Run | None = None
+        self._mission_done = False
+        # the failures injected (failures)
+        self.gps_failure = mavlink.FAILURE_TYPE_OK
+        self._gps_stuck_at: tuple[float, float, float] | None = None
+        self._motor_failures: dict[int, tuple[int, float]] = {}  # index -> (type, command)
+        self._battery_off: tuple[float, float] | None = None  # (when, charge then)
+        self._battery_said = False
+        # the preflight calibration (calibration): (simulated time, text) still to send
+        self._cal: list[tuple[float, str]] = []
 
     @property
     def t(self) -> float:

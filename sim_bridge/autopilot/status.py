@@ -1,5 +1,9 @@
 """What the autopilot reports: the HEARTBEAT's modes and system status as PX4 sets them, the
-landed state, and the :class:`~sim_bridge.telemetry.Snapshot` telemetry is encoded from."""
+landed state, and the :class:`~sim_bridge.telemetry.Snapshot` telemetry is encoded from.
+
+Uses ``ModeMachine.prearm_failure`` (as the other jobs extend it),
+``Failures.battery_fraction`` and ``Failures.gps_position``, and ``Navigation.mission_status``.
+"""
 
 from __future__ import annotations
 
@@ -17,15 +21,15 @@ from mavwire.px4 import (
     TAKEOFF,
     pack_custom_mode,
 )
-from sim_bridge.autopilot.calibration import Calibration
 from sim_bridge.autopilot.failures import OFF
 from sim_bridge.autopilot.orbit import ORBIT
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.physics import SlungLoadPlant
 from sim_bridge.telemetry import Snapshot
 
 
-class StatusReport(Calibration):
+class StatusReport(AutopilotState):
     """The vehicle's status as telemetry reports it (a mixin of ``Autopilot``)."""
 
     def custom_mode(self) -> int:

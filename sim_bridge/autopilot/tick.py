@@ -1,6 +1,10 @@
 """The control period: state machine, then the cascaded controller (or the offboard motor
 command) with the injected motor failures, then the plant's physics with the wind and gust
-disturbance."""
+disturbance.
+
+Uses ``ModeMachine._state_machine`` and ``ModeMachine._setpoint`` (as the other jobs extend
+them) and ``Failures.failed_motors``.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ import numpy as np
 
 from mavwire.px4 import OFFBOARD
 from mixer.mixer import inverse as mix_inverse
-from sim_bridge.autopilot.failures import Failures
+from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.px4_control import VehicleState
 
 #: a disturbance this many times the vehicle's weight is named as the likely cause
@@ -23,7 +27,7 @@ class SimulationDivergedError(RuntimeError):
     cause."""
 
 
-class PhysicsTick(Failures):
+class PhysicsTick(AutopilotState):
     """One control period of the simulated vehicle (a mixin of ``Autopilot``)."""
 
     def _measure(self) -> VehicleState:

@@ -8,17 +8,33 @@ import numpy as np
 
 from airframe import Airframe
 from mavwire.px4 import HOLD
+from sim_bridge.autopilot.calibration import Calibration
+from sim_bridge.autopilot.commands import CommandProtocol
+from sim_bridge.autopilot.failures import Failures
 from sim_bridge.autopilot.handlers import MessageHandlers
+from sim_bridge.autopilot.modes import ModeMachine
+from sim_bridge.autopilot.navigation import Navigation
+from sim_bridge.autopilot.orbit import OrbitFlight
 from sim_bridge.autopilot.state import StartOptions
+from sim_bridge.autopilot.status import StatusReport
 from sim_bridge.autopilot.tick import PhysicsTick
 
 
-class Autopilot(MessageHandlers, PhysicsTick):
+class Autopilot(MessageHandlers, CommandProtocol, StatusReport, Calibration, PhysicsTick, Failures,
+                Navigation, OrbitFlight, ModeMachine):
     """The emulated autopilot of one simulated vehicle, without any networking.
 
     :meth:`handle` takes one received MAVLink message and returns the replies; :meth:`tick`
     advances the simulation by one control period; :meth:`snapshot` is what telemetry reports.
     Home is where the vehicle starts, on the ground.
+
+    Each job is a class over :class:`~sim_bridge.autopilot.state.AutopilotState` alone, and this
+    is the one place they are combined. Their order is the method resolution: a job that extends
+    a method of :class:`ModeMachine` through ``super()`` comes before it, in the order the
+    extensions run: ``prearm_failure`` and ``_state_machine`` go :class:`Calibration`,
+    :class:`Failures`, :class:`Navigation`, :class:`ModeMachine`; ``_enter`` and ``_setpoint``
+    :class:`Navigation`, :class:`OrbitFlight`, :class:`ModeMachine`; ``set_mode``
+    :class:`Navigation`, :class:`ModeMachine`.
 
     Parameters
     ----------
