@@ -46,7 +46,7 @@ from offboard.flight.outputs import ActuatorOutput
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.link import LOCALHOST, Endpoint
 from sim_bridge.runner import SimRunner
-from sim_bridge.telemetry import StreamTable
+from sim_bridge.streams import StreamTable
 
 RATE_HZ = 250.0
 # callgrind's client request (a no-op outside valgrind): collection on/off around the phase

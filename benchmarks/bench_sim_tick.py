@@ -33,7 +33,8 @@ from mavwire.px4 import MAIN_OFFBOARD
 from sim_bridge.autopilot import Autopilot, StartOptions
 from sim_bridge.cli import SimRunner
 from sim_bridge.link import LOCALHOST, Endpoint, mavlink
-from sim_bridge.telemetry import PAYLOAD_COMPID, StreamTable
+from sim_bridge.streams import StreamTable
+from sim_bridge.telemetry import PAYLOAD_COMPID
 
 CLIENT_SYSID, CLIENT_COMPID = 245, 191
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Calibrate a motor and propeller from a thrust-stand file with the ``mixer.calibrate`` API.
+"""Calibrate a motor and propeller from a thrust-stand file with the ``mixer`` calibration API.
 
 Reads one stand export (RCbenchmark/Tyto columns ``ESC signal (µs)``, ``Thrust (gf|kgf|N)``,
 optionally ``Torque (N·m)``; or a plain ``pwm_us,thrust_N[,torque_Nm]`` CSV), leaves out the top
@@ -22,14 +22,9 @@ import tempfile
 from pathlib import Path
 
 from airframe import load_airframe
-from mixer.calibrate import (
-    CalibrationError,
-    airframe_toml,
-    calibrate,
-    hover,
-    px4_params,
-    read_stand_csv,
-)
+from mixer.calibrate import calibrate, hover
+from mixer.calibration_files import airframe_toml, px4_params
+from mixer.stand_csv import CalibrationError, read_stand_csv
 from offboard.cli.args import ArgumentParser
 
 EXAMPLE_FILE = Path(__file__).parent / "data" / "thrust_stand.csv"

@@ -14,18 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mixer.calibrate import (
-    PWM_RANGE_US,
-    Calibration,
-    CalibrationError,
-    Hover,
-    airframe_toml,
-    calibrate,
-    hover,
-    plain_csv,
-    px4_params,
-    read_stand_csv,
-)
+from mixer.calibrate import Calibration, Hover, calibrate, hover
+from mixer.calibration_files import airframe_toml, plain_csv, px4_params
+from mixer.stand_csv import PWM_RANGE_US, CalibrationError, read_stand_csv
 
 PROG = "sls calibrate"
 

@@ -31,7 +31,7 @@ from sim_bridge.impair import ImpairedLink, ImpairSpec, parse_spec
 from sim_bridge.link import LOCALHOST, SIMULATOR_PORT, Endpoint, PortPlan
 from sim_bridge.runner import SimRunner  # noqa: F401 (the runner of sls sim, re-exported)
 from sim_bridge.signing import SigningState
-from sim_bridge.telemetry import StreamTable
+from sim_bridge.streams import StreamTable
 
 MAX_OFFSET_M = 10000.0  # --position, --altitude: how far from the origin a start may be, m
 MAX_FORCE_N = 1000.0  # --wind (each component), --gust: about 60 times the default weight

@@ -38,7 +38,7 @@ from sim_bridge.autopilot import Autopilot
 from sim_bridge.autopilot.orbit import NAV_STATE_ORBIT, ORBIT
 from sim_bridge.autopilot.params import COUNTER_PARAMS, PARAM_INT32, counter_values
 from sim_bridge.link import mavlink
-from sim_bridge.telemetry import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
+from sim_bridge.snapshot import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
 from sim_bridge.ulog import Format, Topic, ULogWriter
 
 FAST_HZ = 50.0  # attitude, position, rates, motors, wrench, load

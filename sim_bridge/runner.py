@@ -34,15 +34,14 @@ from mavwire.spin import lockstep_spin, spin
 from sim_bridge.autopilot import Autopilot, SimulationDivergedError
 from sim_bridge.impair import ImpairedLink
 from sim_bridge.link import Endpoint, mavlink
+from sim_bridge.snapshot import TELEMETRY_CLAMPS, Snapshot
+from sim_bridge.streams import StreamTable
 from sim_bridge.telemetry import (
     AUTOPILOT_COMPID,
     ENCODERS,
     ODOMETRY_PAIR,
     PAYLOAD_COMPID,
-    TELEMETRY_CLAMPS,
     OdometryFrames,
-    Snapshot,
-    StreamTable,
 )
 
 _RESYNC_S = 0.5  # real time: if the simulation falls this far behind, stop catching up

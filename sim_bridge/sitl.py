@@ -39,14 +39,8 @@ from mavwire.px4 import PAYLOAD_COMPID
 from sim_bridge.link import LOCALHOST, Endpoint, mavlink
 from sim_bridge.physics import SlungLoadPlant, clamp_motor_commands
 from sim_bridge.sensors import SensorModel
-from sim_bridge.telemetry import (
-    INT16,
-    INT32,
-    OdometryFrames,
-    Snapshot,
-    payload_heartbeat,
-    saturate,
-)
+from sim_bridge.snapshot import INT16, INT32, Snapshot, saturate
+from sim_bridge.telemetry import OdometryFrames, payload_heartbeat
 
 GPS_PERIOD_S = 0.1
 STATE_PERIOD_S = 0.02

@@ -1,10 +1,9 @@
-"""Telemetry: what the emulated autopilot reports, how it is encoded, and when it is due.
+"""Telemetry encoders: the MAVLink messages the emulated autopilot sends, from its snapshot.
 
-A :class:`Snapshot` is the vehicle as the autopilot reports it after a simulation tick (SI units,
-NED world, FRD body, simulated time since boot). :data:`ENCODERS` turns a snapshot into each
-supported MAVLink message; a :class:`StreamTable` per link decides which messages are due at a
-given simulated time (PX4-like default rates, changed with MAV_CMD_SET_MESSAGE_INTERVAL down to one
-physics step).
+:data:`ENCODERS` turns a :class:`~sim_bridge.snapshot.Snapshot` (the vehicle as the autopilot
+reports it after a simulation tick: SI units, NED world, FRD body, simulated time since boot) into
+each supported MAVLink message; :class:`OdometryFrames` frames the lockstep tick's two ODOMETRY
+straight from the plant's state. When each stream is due is :mod:`sim_bridge.streams`.
 
 The load's position and velocity come from a separate component, the *payload tracker*
 (:data:`PAYLOAD_COMPID`, with a HEARTBEAT of its own), as ODOMETRY in the local NED frame — as a
@@ -16,7 +15,6 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from mavwire.codec import checksum, pymavlink_version, record_type
@@ -31,216 +29,23 @@ from sim_bridge.rigid_body import (
     VEHICLE_POSITION,
     VEHICLE_VELOCITY,
 )
+from sim_bridge.snapshot import (
+    CELLS,
+    HOME_ALT_M,
+    INT8,
+    INT16,
+    INT32,
+    UINT16,
+    UINT16_UNKNOWN,
+    Snapshot,
+    saturate,
+    to_body,
+)
 
 PAYLOAD_STREAM = "PAYLOAD_ODOMETRY"
 
-# PX4 SITL's default home (Zurich), used for the geodetic messages.
-HOME_LAT_DEG = 47.397742
-HOME_LON_DEG = 8.545594
-HOME_ALT_M = 488.0
-EARTH_RADIUS_M = 6371000.0  # the flat-earth map's radius
 _MAG_NED_GAUSS = (0.21, 0.01, 0.42)  # Earth field near the default home
 _NAN4 = (math.nan, 0.0, 0.0, 0.0)  # no orientation
-_CELLS = 4
-_CELL_FULL_V = 4.2
-
-
-class FieldClamps:
-    """How many telemetry values did not fit their wire field (out of its range, or NaN for an
-    integer field) and were saturated, over the process; read as ``SLS_TX_CLAMPED``."""
-
-    def __init__(self) -> None:
-        self.count = 0
-
-
-TELEMETRY_CLAMPS = FieldClamps()
-INT8 = (-128, 127)
-INT16 = (-(1 << 15), (1 << 15) - 1)
-UINT16 = (0, (1 << 16) - 1)
-INT32 = (-(1 << 31), (1 << 31) - 1)
-UINT16_UNKNOWN = UINT16[1]  # MAVLink's "unknown" of a uint16 field (heading, voltage)
-
-
-def saturate(x: float, field: tuple[int, int], unknown: int = 0,
-             to_int: Callable[[float], int] = round) -> int:
-    """``x`` as an integer wire field: rounded to the nearest, saturated to the field's range.
-
-    Parameters
-    ----------
-    x : float
-        The value in the field's units.
-    field : tuple of (int, int)
-        The field's range (:data:`INT8`, :data:`INT16`, :data:`UINT16`, :data:`INT32`).
-    unknown : int
-        What NaN becomes: the field's "unknown" value where MAVLink defines one, else 0.
-    to_int : callable
-        How a value within the range becomes an integer (default: to the nearest; ``int``
-        truncates).
-
-    Returns
-    -------
-    int
-        The value to put on the wire; a saturated one (or NaN) is counted in
-        :data:`TELEMETRY_CLAMPS`.
-    """
-    lo, hi = field
-    if lo <= x <= hi:  # False for NaN
-        return min(max(int(to_int(x)), lo), hi)
-    TELEMETRY_CLAMPS.count += 1
-    if x != x:
-        return unknown
-    return hi if x > hi else lo
-
-
-def _no_prearm_failure() -> str | None:
-    """The pre-arm check of a snapshot that has none: nothing refuses arming."""
-    return None
-
-
-@dataclass(slots=True)
-class Snapshot:
-    """The vehicle after a tick or physics substep, as reported on the wire. Vectors are any
-    float sequences (plain lists or tuples on the hot path; numpy arrays work too).
-
-    Attributes
-    ----------
-    t : float
-        Simulated time since boot (s).
-    position, velocity : sequence of float, shape (3,)
-        Vehicle position (m) and velocity (m/s), local NED.
-    quat : sequence of float, shape (4,)
-        Unit attitude quaternion ``(w, x, y, z)``, body FRD to NED.
-    rates : sequence of float, shape (3,)
-        Body rates ``(p, q, r)`` (rad/s), body FRD.
-    specific_force : sequence of float, shape (3,)
-        Accelerometer reading, body FRD (m/s²); read only by HIGHRES_IMU.
-    load_position, load_velocity : sequence of float, shape (3,)
-        Load position (m) and velocity (m/s), local NED.
-    armed : bool
-        Whether the motors are armed.
-    base_mode : int
-        HEARTBEAT ``base_mode`` (``MAV_MODE_FLAG`` bits).
-    custom_mode : int
-        HEARTBEAT ``custom_mode``: PX4 main mode in bits 16-23, sub mode in bits 24-31.
-    system_status : int
-        ``MAV_STATE``.
-    landed_state : int
-        ``MAV_LANDED_STATE``.
-    battery_remaining : float
-        Remaining charge, fraction in [0, 1].
-    home : sequence of float, shape (3,)
-        Home position, local NED (m).
-    home_yaw : float
-        Heading at home (rad).
-    prearm_check : callable
-        ``() -> str | None``: why arming is refused now; None when it would pass.
-    throttle : float
-        Mean motor command, in [0, 1].
-    mission : tuple of (int, int, int, int)
-        MISSION_CURRENT's ``seq``, ``total``, ``mission_state``, ``mission_mode``.
-    gps_fix : bool
-        False when the GPS has failed (no fix).
-    gps_position : sequence of float, shape (3,), or None
-        Local NED position (m) where a stuck GPS stays; None while the GPS is live.
-    """
-
-    t: float
-    position: Sequence[float]
-    velocity: Sequence[float]
-    quat: Sequence[float]
-    rates: Sequence[float]
-    specific_force: Sequence[float]  # accelerometer, body FRD, m/s² (read only by HIGHRES_IMU)
-    load_position: Sequence[float]
-    load_velocity: Sequence[float]
-    armed: bool
-    base_mode: int
-    custom_mode: int
-    system_status: int
-    landed_state: int
-    battery_remaining: float = 1.0  # fraction
-    home: Sequence[float] = (0.0, 0.0, 0.0)
-    home_yaw: float = 0.0  # heading at home, rad
-    prearm_check: Callable[[], str | None] = _no_prearm_failure  # why arming is refused now
-    throttle: float = 0.0  # mean motor command, in [0, 1]
-    # MISSION_CURRENT's seq, total, mission_state, mission_mode
-    mission: tuple[int, int, int, int] = (0, 0, mavlink.MISSION_STATE_NO_MISSION, 2)
-    gps_fix: bool = True  # False: the GPS has failed (no fix)
-    gps_position: Sequence[float] | None = None  # NED where a stuck GPS stays, m; None: live
-
-    @property
-    def time_boot_ms(self) -> int:
-        """Simulated milliseconds since boot."""
-        return int(round(self.t * 1e3)) & 0xFFFFFFFF
-
-    @property
-    def time_usec(self) -> int:
-        """Simulated microseconds since boot."""
-        return int(round(self.t * 1e6))
-
-    def euler(self) -> tuple[float, float, float]:
-        """ZYX roll, pitch, yaw (rad).
-
-        Returns
-        -------
-        tuple of (float, float, float)
-            Roll, pitch and yaw of :attr:`quat` (rad); pitch in [-pi/2, pi/2], roll and yaw in
-            [-pi, pi].
-        """
-        w, x, y, z = (float(c) for c in self.quat)
-        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        return roll, pitch, yaw
-
-    def body_velocity(self) -> tuple[float, float, float]:
-        """Velocity in the body FRD frame (m/s).
-
-        Returns
-        -------
-        tuple of (float, float, float)
-            ``R(quat)^T velocity`` (m/s), body FRD.
-        """
-        return _to_body(self.quat, self.velocity)
-
-    def geodetic(self, ned: Sequence[float]) -> tuple[int, int, float]:
-        """Latitude, longitude (degE7) and altitude AMSL (m) of a local NED position.
-
-        Parameters
-        ----------
-        ned : sequence of float, shape (3,)
-            Local NED position (m) about the default home (:data:`HOME_LAT_DEG`,
-            :data:`HOME_LON_DEG`, :data:`HOME_ALT_M`), on a flat-earth map.
-
-        Returns
-        -------
-        tuple of (int, int, float)
-            Latitude and longitude (degE7, saturated to int32) and altitude AMSL (m).
-        """
-        lat = HOME_LAT_DEG + math.degrees(ned[0] / EARTH_RADIUS_M)
-        lon = HOME_LON_DEG + math.degrees(
-            ned[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))
-        return saturate(lat * 1e7, INT32), saturate(lon * 1e7, INT32), HOME_ALT_M - float(ned[2])
-
-    def battery_voltage(self) -> float:
-        """Pack voltage (V) of a linear 4S discharge curve.
-
-        Returns
-        -------
-        float
-            Pack voltage (V): 14.0 V empty to 16.8 V full, linear in :attr:`battery_remaining`.
-        """
-        return _CELLS * (3.5 + (_CELL_FULL_V - 3.5) * self.battery_remaining)
-
-
-def _to_body(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
-    """``R(q)^T v``: an NED vector in the body FRD frame of the unit quaternion ``q``."""
-    w, x, y, z = q
-    a, b, c = v
-    return (
-        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
-        2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
-        2 * (x * z + w * y) * a + 2 * (y * z - w * x) * b + (1 - 2 * (x * x + y * y)) * c,
-    )
 
 
 def _f(v: float) -> float:
@@ -370,7 +175,7 @@ def odometry(s: Snapshot) -> tuple:
         covariances, estimator NAIVE, quality 100.
     """
     x, y, z = s.position
-    vx, vy, vz = _to_body(s.quat, s.velocity)
+    vx, vy, vz = to_body(s.quat, s.velocity)
     p, q, r = s.rates
     return _Odometry(
         time_usec=s.time_usec, frame_id=_LOCAL_NED, child_frame_id=_BODY_FRD, x=x, y=y, z=z,
@@ -468,7 +273,7 @@ class OdometryFrames:
         """
         x, y, z = s[VEHICLE_POSITION]
         qw, qx, qy, qz = q = s[QUATERNION]
-        vx, vy, vz = _to_body(q, s[VEHICLE_VELOCITY])
+        vx, vy, vz = to_body(q, s[VEHICLE_VELOCITY])
         p, q, r = s[BODY_RATES]
         f = _ODOMETRY_FRAME.pack(
             0xFD, _ODOMETRY_LEN, 0, 0, seq, self.sysid, AUTOPILOT_COMPID, self._id_low,
@@ -519,7 +324,7 @@ def highres_imu(s: Snapshot) -> mavlink.MAVLink_message:
         body FRD; absolute pressure (hPa, ISA), differential pressure 0, pressure
         altitude (m AMSL), temperature 25 °C, all fields updated.
     """
-    mag = _to_body(s.quat, _MAG_NED_GAUSS)
+    mag = to_body(s.quat, _MAG_NED_GAUSS)
     alt = HOME_ALT_M - float(s.position[2])
     pressure = 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt) ** 5.25588  # 0 above 44 km
     return mavlink.MAVLink_highres_imu_message(
@@ -735,10 +540,10 @@ def battery_status(s: Snapshot) -> mavlink.MAVLink_message:
         Id 0, function ALL, type LIPO, temperature 2500 (cdegC), cell voltages (mV; the 6
         unused 65535), current, consumed charge and energy -1 (unknown), remaining (%).
     """
-    cell = saturate(s.battery_voltage() / _CELLS * 1000, UINT16, UINT16_UNKNOWN, int)
+    cell = saturate(s.battery_voltage() / CELLS * 1000, UINT16, UINT16_UNKNOWN, int)
     return mavlink.MAVLink_battery_status_message(
         0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
-        [cell] * _CELLS + [65535] * 6, -1, -1, -1, saturate(s.battery_remaining * 100, INT8, -1))
+        [cell] * CELLS + [65535] * 6, -1, -1, -1, saturate(s.battery_remaining * 100, INT8, -1))
 
 
 #: Snapshot -> message: a pymavlink message, or a mavwire.codec record for the per-tick streams
@@ -769,155 +574,3 @@ ENCODERS: dict[str, tuple[int, int, Encoder]] = {
     # last on purpose: in lockstep the payload ODOMETRY closes every tick's batch
     PAYLOAD_STREAM: (mavlink.MAVLINK_MSG_ID_ODOMETRY, PAYLOAD_COMPID, payload_odometry),
 }
-
-# Default rates (Hz) per link kind; 0 = off. ``None`` for the payload tracker means "every tick".
-DEFAULT_RATES: dict[str, dict[str, float | None]] = {
-    "offboard": {
-        "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
-        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 10.0,
-        "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0,
-        "HIGHRES_IMU": 50.0, "ODOMETRY": 30.0, "VFR_HUD": 10.0, "ALTITUDE": 10.0,
-        "MISSION_CURRENT": 1.0, PAYLOAD_STREAM: None,
-    },
-    "gcs": {
-        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
-        "BATTERY_STATUS": 0.5, "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 5.0,
-        "LOCAL_POSITION_NED": 50.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
-        "HIGHRES_IMU": 0.0, "ODOMETRY": 0.0, "VFR_HUD": 4.0, "ALTITUDE": 1.0,
-        "MISSION_CURRENT": 1.0, PAYLOAD_STREAM: 10.0,
-    },
-}
-
-
-def stream_for(msg_id: int, compid: int) -> str | None:
-    """The stream a SET_MESSAGE_INTERVAL addressed to ``compid`` for ``msg_id`` changes.
-
-    Parameters
-    ----------
-    msg_id : int
-        MAVLink message id (the command's ``param1``).
-    compid : int
-        Component the command is addressed to; 0 (broadcast) means the autopilot.
-
-    Returns
-    -------
-    str or None
-        The stream's name (a key of :data:`ENCODERS`); None when no stream of that component
-        sends that message.
-    """
-    for name, (mid, comp, _) in ENCODERS.items():
-        if mid == msg_id and (comp == compid or (compid in (0, AUTOPILOT_COMPID)
-                                                 and comp == AUTOPILOT_COMPID)):
-            return name
-    return None
-
-
-class StreamTable:
-    """Per-link message intervals in simulated time, never shorter than one physics substep
-    (``substep``; one tick when not given). :attr:`intervals` is read-only: change it with
-    :meth:`set_interval`; :attr:`fine` is True while some stream is due more often than a tick
-    (then the tick's substeps are observed too).
-
-    Parameters
-    ----------
-    kind : str
-        Link kind, a key of :data:`DEFAULT_RATES` (``"offboard"`` or ``"gcs"``).
-    tick : float
-        Simulation tick (s).
-    substep : float or None
-        Physics substep (s), the shortest interval; None: one tick.
-    """
-
-    def __init__(self, kind: str, tick: float, substep: float | None = None) -> None:
-        self.tick = tick
-        self.substep = tick if substep is None else substep
-        self._defaults = {k: self._interval(v) for k, v in DEFAULT_RATES[kind].items()}
-        self.intervals: dict[str, float] = dict(self._defaults)
-        self._next: dict[str, float] = dict.fromkeys(self.intervals, 0.0)
-        self._streams_on()
-
-    def _streams_on(self) -> None:
-        """Note the streams that are on, ``(name, interval)`` in :data:`ENCODERS` order, and
-        whether one of them is faster than the tick."""
-        self._active = [(name, iv) for name, iv in self.intervals.items() if iv > 0]
-        self.fine = any(iv < self.tick * (1.0 - 1e-9) for _, iv in self._active)
-
-    def _interval(self, hz: float | None) -> float:
-        if hz is None:
-            return self.tick
-        return 0.0 if hz <= 0 else max(1.0 / hz, self.substep)
-
-    def set_interval(self, name: str, interval_us: float, now: float) -> float:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (-1 off, 0 default); returns the interval set (s).
-        A ValueError for NaN or an infinity, leaving the stream as it was.
-
-        Parameters
-        ----------
-        name : str
-            Stream name, a key of :data:`ENCODERS`.
-        interval_us : float
-            Requested interval (µs, the command's ``param2``): negative turns the stream off,
-            0 restores its default rate.
-        now : float
-            Simulated time (s); the stream is next due then.
-
-        Returns
-        -------
-        float
-            The interval set (s), at least one substep; 0.0 when off.
-
-        Raises
-        ------
-        ValueError
-            When ``interval_us`` is NaN or infinite.
-        """
-        if not math.isfinite(interval_us):
-            raise ValueError(f"message interval must be finite, got {interval_us}")
-        if interval_us < 0:
-            self.intervals[name] = 0.0
-        elif interval_us == 0:
-            self.intervals[name] = self._defaults[name]
-        else:
-            self.intervals[name] = max(interval_us * 1e-6, self.substep)
-        self._next[name] = now
-        self._streams_on()
-        return self.intervals[name]
-
-    def interval_us(self, name: str) -> int:
-        """The current interval (µs) of a stream; -1 when off.
-
-        Parameters
-        ----------
-        name : str
-            Stream name, a key of :data:`ENCODERS`.
-
-        Returns
-        -------
-        int
-            The interval (µs), as MESSAGE_INTERVAL reports it; -1 when off.
-        """
-        iv = self.intervals[name]
-        return -1 if iv <= 0 else int(round(iv * 1e6))
-
-    def due(self, now: float) -> list[str]:
-        """Streams due at simulated time ``now`` (in :data:`ENCODERS` order); schedules the next.
-
-        Parameters
-        ----------
-        now : float
-            Simulated time (s).
-
-        Returns
-        -------
-        list of str
-            Names of the streams due, in :data:`ENCODERS` order.
-        """
-        t = now + 1e-9
-        nxt = self._next
-        out = []
-        for name, iv in self._active:
-            if t >= nxt[name]:
-                out.append(name)
-                n = nxt[name] + iv
-                nxt[name] = n if n > t else now + iv
-        return out

@@ -17,8 +17,9 @@ import pytest
 
 import mixer.calibrate as calibration
 from airframe import OPTIONAL, REQUIRED, AirframeError, airframe_from_dict, load_airframe
-from mixer.calibrate import calibrate, parse_stand_csv, top_of_range
+from mixer.calibrate import calibrate, top_of_range
 from mixer.calibrate_cli import main
+from mixer.stand_csv import parse_stand_csv
 from offboard.cli.args import ArgumentParser, finite_float, nonempty_str, positive_float
 
 PACKAGED = Path(__file__).parents[1] / "airframe" / "files" / "default.toml"

@@ -10,14 +10,9 @@ import numpy as np
 import pytest
 
 from airframe import airframe_from_dict
-from mixer.calibrate import (
-    CalibrationError,
-    calibrate,
-    hover,
-    parse_stand_csv,
-    read_stand_csv,
-)
+from mixer.calibrate import calibrate, hover
 from mixer.calibrate_cli import main
+from mixer.stand_csv import CalibrationError, parse_stand_csv, read_stand_csv
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -27,7 +27,7 @@ from sim_bridge.autopilot import (
 )
 from sim_bridge.link import mavlink as mav
 from sim_bridge.px4_control import Setpoint, input_valid
-from sim_bridge.telemetry import StreamTable
+from sim_bridge.streams import StreamTable
 
 AF = load_airframe(None)
 SYSID = 7
@@ -413,7 +413,7 @@ def test_airframe_px4_table_sets_parameter_defaults(tmp_path) -> None:
 # ---------------------------------------------------------------- orbit, failures, calibration
 def _orbit_centre(v: Vehicle, north: float) -> tuple[float, float, tuple[float, float]]:
     """The latitude and longitude ``north`` m north of the vehicle, and that point NED."""
-    from sim_bridge.telemetry import EARTH_RADIUS_M, HOME_LAT_DEG, HOME_LON_DEG
+    from sim_bridge.snapshot import EARTH_RADIUS_M, HOME_LAT_DEG, HOME_LON_DEG
     n, e = v.position[0] + north, v.position[1]
     lat = HOME_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
     lon = HOME_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))

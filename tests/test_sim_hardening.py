@@ -35,13 +35,9 @@ from sim_bridge.cli import main  # noqa: E402
 from sim_bridge.impair import Impairment, ImpairSpec, parse_spec  # noqa: E402
 from sim_bridge.link import Endpoint  # noqa: E402
 from sim_bridge.runner import SimRunner  # noqa: E402
-from sim_bridge.telemetry import (  # noqa: E402
-    ENCODERS,
-    PAYLOAD_COMPID,
-    TELEMETRY_CLAMPS,
-    StreamTable,
-    global_position_int,
-)
+from sim_bridge.snapshot import TELEMETRY_CLAMPS  # noqa: E402
+from sim_bridge.streams import StreamTable  # noqa: E402
+from sim_bridge.telemetry import ENCODERS, PAYLOAD_COMPID, global_position_int  # noqa: E402
 
 AF = load_airframe(None)
 TICK = 1 / 250

@@ -32,14 +32,13 @@ from sim_bridge.autopilot import (  # noqa: E402
 )
 from sim_bridge.cli import SimRunner, _start_options, build_parser, main  # noqa: E402
 from sim_bridge.link import CODEC, Endpoint  # noqa: E402
+from sim_bridge.snapshot import HOME_ALT_M, Snapshot  # noqa: E402
+from sim_bridge.streams import StreamTable  # noqa: E402
 from sim_bridge.telemetry import (  # noqa: E402
     AUTOPILOT_COMPID,
-    HOME_ALT_M,
     PAYLOAD_COMPID,
     PAYLOAD_STREAM,
     OdometryFrames,
-    Snapshot,
-    StreamTable,
     global_position_int,
     home_position,
     odometry,

@@ -21,7 +21,8 @@ from sim_bridge.autopilot.identity import (
 from sim_bridge.autopilot.replies import ACCEPTED, DENIED, FAILED, UNSUPPORTED, Reply
 from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
-from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, PAYLOAD_COMPID, StreamTable, stream_for
+from sim_bridge.streams import StreamTable, stream_for
+from sim_bridge.telemetry import AUTOPILOT_COMPID, ENCODERS, PAYLOAD_COMPID
 
 FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that skips the checks
 

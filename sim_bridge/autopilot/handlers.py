@@ -31,7 +31,8 @@ from sim_bridge.autopilot.setpoints import attitude_setpoint, position_setpoint
 from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.physics import clamp_motor_list
-from sim_bridge.telemetry import AUTOPILOT_COMPID, StreamTable
+from sim_bridge.streams import StreamTable
+from sim_bridge.telemetry import AUTOPILOT_COMPID
 
 
 class MessageHandlers(AutopilotState):

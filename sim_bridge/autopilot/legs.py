@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from sim_bridge.px4_control import Setpoint
-from sim_bridge.telemetry import EARTH_RADIUS_M, HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
+from sim_bridge.snapshot import EARTH_RADIUS_M, HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
 
 
 def local_from_global(lat_deg: float, lon_deg: float) -> tuple[float, float]:

@@ -42,7 +42,7 @@ from sim_bridge.autopilot.replies import ACCEPTED, DENIED, REJECTED, UNSUPPORTED
 from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.px4_control import AttitudeSetpoint, Setpoint
-from sim_bridge.telemetry import HOME_ALT_M
+from sim_bridge.snapshot import HOME_ALT_M
 
 # PX4's AUTO sub modes: take-off, hold, mission, return, land, follow target, precision land,
 # VTOL take-off (1 Ready and 7 Return to ground station are refused by PX4's commander)

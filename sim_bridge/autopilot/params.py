@@ -18,7 +18,7 @@ from airframe import Airframe
 from sim_bridge.autopilot.px4_params import PX4_PARAMS
 from sim_bridge.link import LinkCounters, mavlink
 from sim_bridge.px4_control import DEFAULT_GAINS
-from sim_bridge.telemetry import TELEMETRY_CLAMPS
+from sim_bridge.snapshot import TELEMETRY_CLAMPS
 
 PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32

@@ -1,5 +1,5 @@
 """What the autopilot reports: the HEARTBEAT's modes and system status as PX4 sets them, the
-landed state, and the :class:`~sim_bridge.telemetry.Snapshot` telemetry is encoded from.
+landed state, and the :class:`~sim_bridge.snapshot.Snapshot` telemetry is encoded from.
 
 Uses ``ModeMachine.prearm_failure`` (as the other jobs extend it),
 ``Failures.battery_fraction`` and ``Failures.gps_position``, and ``Navigation.mission_status``.
@@ -26,7 +26,7 @@ from sim_bridge.autopilot.orbit import ORBIT
 from sim_bridge.autopilot.state import AutopilotState
 from sim_bridge.link import mavlink
 from sim_bridge.physics import SlungLoadPlant
-from sim_bridge.telemetry import Snapshot
+from sim_bridge.snapshot import Snapshot
 
 
 class StatusReport(AutopilotState):

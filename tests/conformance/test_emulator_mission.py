@@ -8,7 +8,8 @@ import math
 from airframe import load_airframe
 from mavwire.px4 import HOLD, MISSION
 from sim_bridge.autopilot import Autopilot
-from sim_bridge.telemetry import HOME_LAT_DEG, HOME_LON_DEG, StreamTable
+from sim_bridge.snapshot import HOME_LAT_DEG, HOME_LON_DEG
+from sim_bridge.streams import StreamTable
 
 from .clients import mav
 
