@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
 
@@ -169,3 +170,102 @@ def test_learning_improves_the_loss_within_a_minute(tmp_path):
           f"{learned['ell_median']:.3g} learned")
     assert took < 60.0
     assert learned["ell_median"] * 2.0 <= nominal["ell_median"]
+
+
+def test_learned_law_on_the_track_case_stays_near_the_dea_law():
+    """The thesis' tracking case (3.19) over 3 s: from 3 m off, with the faster-integral gains,
+    the xi of the transient leave the shipped policy's trained domain; the correction is faded
+    out there. Yaw error: dea 2.75 mrad, dea-learned 7.2 mrad (0.59 rad without the guard)."""
+    from airframe import load_airframe
+    from offboard.reproduce import CASES, simulate
+
+    airframe = load_airframe(None)
+    yaw = {kind: np.max(np.abs(simulate(kind, CASES["track"], airframe, 500.0, 3.0)[0][:, 16]))
+           for kind in ("dea", "dea-learned")}
+    assert yaw["dea"] < 0.0055
+    assert yaw["dea-learned"] < 0.0144
+    assert yaw["dea-learned"] < 6.0 * yaw["dea"]
+
+
+def test_the_correction_fades_out_at_the_edge_of_the_trained_domain():
+    """Sweep the cable angle alpha of a state on the figure-8 across the shipped policy's
+    trained domain: the correction goes from all to none with no jump in the command (a switch
+    there would jump the yaw torque by 7.1 N m; the fade's largest step is 0.20 N m per
+    1 mrad of alpha)."""
+    from airframe import load_airframe
+    from sim_bridge.physics import SlungLoadPlant
+
+    airframe, traj = load_airframe(None), thesis_tracking()
+    ctrl = LearnedController(airframe.body, traj, rate_hz=250.0)
+    nominal = DEAController(airframe.body, traj, rate_hz=250.0, compiled_step=False)
+    plant = SlungLoadPlant(airframe, ground_z=None)
+    x = np.zeros(16)
+    x[:3] = traj(0.0)[:3, 0]
+    plant.set_thesis_state(x)
+    ctrl.reset(0.0, x)
+    for k in range(1000):
+        plant.step(1 / 250, wrench=ctrl(k / 250, plant.thesis_state()).u)
+    t, x, xi = 4.0, plant.thesis_state(), np.array(ctrl.xi)
+    u, u_nominal, weight = [], [], []
+    for alpha in x[3] + np.linspace(-0.05, 0.4, 451):
+        y = x.copy()
+        y[3] = alpha
+        ctrl.reset(t, y, xi)
+        nominal.reset(t, y, xi)
+        out = ctrl(t, y)
+        u.append(out.u)
+        weight.append(ctrl.weight)
+        u_nominal.append(nominal(t, y).u)
+        if ctrl.weight == 0.0:
+            assert out.status == "outside the trained domain: nominal law"
+            assert np.array_equal(out.u, u_nominal[-1])
+    u, u_nominal, weight = map(np.array, (u, u_nominal, weight))
+    assert weight[0] == 1.0 and weight[-1] == 0.0 and np.all(np.diff(weight) <= 0.0)
+    assert np.sum((weight > 0.0) & (weight < 1.0)) >= 20
+    edge = np.argmax(weight < 1.0) - 1
+    switch = np.abs(u[edge] - u_nominal[edge])
+    step = np.max(np.abs(np.diff(u, axis=0)), axis=0)
+    step_nominal = np.max(np.abs(np.diff(u_nominal, axis=0)), axis=0)
+    assert switch[3] > 3.5
+    assert step[3] <= 0.4 and step[3] <= 0.06 * switch[3]
+    assert np.all(step <= step_nominal + 0.06 * switch + 1e-9)
+    # the note comes once while the state stays outside; the action stays in its box
+    y = x.copy()
+    y[3] = x[3] + 0.4
+    ctrl.reset(t, y, xi)
+    notes = [ctrl(t + k / 250, y).status for k in range(5)]
+    assert notes[0] == "outside the trained domain: nominal law" and not any(notes[1:])
+    assert np.all(np.abs(_policy(last_bias=5.0)(np.zeros(24))) <= 1.0)
+
+
+def test_policy_file_without_a_trained_domain_loads(tmp_path):
+    from offboard.learning.policy import (
+        DEFAULT_OBS_HIGH,
+        DEFAULT_OBS_LOW,
+        observed_range,
+        shipped_policy_path,
+    )
+
+    p = _policy(0.01)
+    meta = {k: v for k, v in p.meta.items() if k not in ("obs_low", "obs_high")}
+    arrays = {"meta": np.array(json.dumps(meta))}
+    for i, (w, b) in enumerate(p.layers):
+        arrays[f"w{i}"], arrays[f"b{i}"] = w, b
+    np.savez(tmp_path / "old.npz", **arrays)
+    old = load_policy(tmp_path / "old.npz")
+    assert np.array_equal(old.obs_low, DEFAULT_OBS_LOW)
+    assert np.array_equal(old.obs_high, DEFAULT_OBS_HIGH)
+    # the default is the nominal law's range from the initial distribution (1024 episodes):
+    # 16 of them lie within it to 5 % of its span
+    low, high = observed_range(None, {"m_q": 0.8}, episodes=16, seed=1)
+    span = np.subtract(DEFAULT_OBS_HIGH, DEFAULT_OBS_LOW)
+    assert np.all(np.array(low) >= DEFAULT_OBS_LOW - 0.05 * span)
+    assert np.all(np.array(high) <= DEFAULT_OBS_HIGH + 0.05 * span)
+    # the shipped file keeps its own, and a domain that does not fit is one line
+    shipped = load_policy(shipped_policy_path())
+    assert not np.array_equal(shipped.obs_low, DEFAULT_OBS_LOW)
+    meta["obs_low"], meta["obs_high"] = [0.0] * 24, [0.0] * 24
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(PolicyError, match="trained domain"):
+        load_policy(tmp_path / "bad.npz")

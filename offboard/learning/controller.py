@@ -10,20 +10,26 @@ the nominal law evaluated at the corrected reference input v_r' = v_r + s a_beta
 DEAController` (its compensator, error integrals, guards and hover fallback) with v_r replaced
 by v_r' before the law is evaluated; the correction comes from a
 :class:`~offboard.learning.policy.Policy` of the observation the policy was trained on. A
-correction that is not finite is dropped (the nominal law's command, ``status`` says so), and
-so is any correction where the load is farther off its reference than the training episodes
-went (1 m, 2 m/s: the environment's termination bounds).
+correction that is not finite is dropped (the nominal law's command, ``status`` says so).
+
+The correction applies only in the domain the policy was trained on: it is weighted by
+:meth:`~offboard.learning.policy.Policy.domain_weight` of the observation (1 while every scaled
+entry is within the range its episodes covered, falling smoothly to 0 beyond it) and by the same
+fade of the load's position and velocity errors past the environment's termination bounds
+(1 m, 2 m/s). Outside, the law is the nominal one, and ``status`` says so on the step it leaves
+the domain. The action itself is the policy's, within the action box [-1, 1] it was trained in.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from offboard.control.tracking import DEAController, _all_finite
-from offboard.learning.policy import Policy, load_policy, shipped_policy_path
+from offboard.learning.policy import DOMAIN_FADE, Policy, load_policy, shipped_policy_path
 
 
 @dataclass
@@ -50,12 +56,16 @@ class LearnedController(DEAController):
         As DEAController, N.
     trained_error : (float, float)
         The load's position (m) and velocity (m/s) errors beyond which the policy was never
-        trained (the environment's termination bounds): there the nominal law alone.
+        trained (the environment's termination bounds): the correction fades out past them
+        (to zero at 1 + DOMAIN_FADE times the bound), and there the nominal law alone.
 
     Attributes
     ----------
     correction : ndarray, shape (20,)
-        The last action (a_beta, a_alpha); zero when it was dropped.
+        The last action (a_beta, a_alpha) as applied, times ``weight``; zero when dropped.
+    weight : float
+        The last step's share of the correction, in [0, 1]: 1 in the trained domain, 0
+        outside it.
 
     Raises
     ------
@@ -77,29 +87,58 @@ class LearnedController(DEAController):
         self._s = self.policy.output_scale.tolist()
         self.correction = np.zeros(20)
 
+    def reset(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> None:
+        """Start at a time and state, as :meth:`DEAController.reset`, in the trained domain.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray, shape (16,)
+            Thesis state.
+        xi : ndarray, shape (4,), optional
+            Compensator states.
+        """
+        super().reset(t, x, xi)
+        self.weight = 1.0
+        self._outside = False
+
+    def _error_weight(self, e: list[float]) -> float:
+        """The fade of the load's position and velocity errors past ``trained_error``."""
+        past = max(math.sqrt(e[0] ** 2 + e[6] ** 2 + e[12] ** 2) / self.trained_error[0],
+                   math.sqrt(e[1] ** 2 + e[7] ** 2 + e[13] ** 2) / self.trained_error[1]) - 1.0
+        z = min(max(1.0 - past / DOMAIN_FADE, 0.0), 1.0)
+        return z * z * (3.0 - 2.0 * z)
+
     def _corrected(self, xs: list[float], e: list[float],
                    v_r: list[float]) -> tuple[list[float], str]:
-        """Return v_r' = v_r + s a_beta + a_alpha v_r, and a note when a correction is dropped.
+        """Return v_r' = v_r + w (s a_beta + a_alpha v_r), and a note for ``status``.
 
-        v_r itself (no note) where the load is farther off its reference than the policy was
-        trained for, or v_r is not finite (the law's guards take that); v_r with a note when
-        the correction is not finite. ``xs``: the state (16,); ``e``: the output errors and
-        their derivatives (20,), output by output.
+        w: the share of the correction in the trained domain (``weight``). v_r itself where w
+        is 0 (with a note on the step the state leaves the domain), or v_r is not finite (the
+        law's guards take that); v_r with a note when the correction is not finite. ``xs``: the
+        state (16,); ``e``: the output errors and their derivatives (20,), output by output.
         """
-        trained = (e[0] ** 2 + e[6] ** 2 + e[12] ** 2 <= self.trained_error[0] ** 2
-                   and e[1] ** 2 + e[7] ** 2 + e[13] ** 2 <= self.trained_error[1] ** 2)
-        if not (trained and _all_finite(v_r)):
-            self.correction = np.zeros(20)
+        self.correction = np.zeros(20)
+        if not _all_finite(v_r):
             return v_r, ""
-        a = np.asarray(self.policy(self.policy.observe([*xs, *self.xi], v_r)), dtype=float)
+        obs = self.policy.observe([*xs, *self.xi], v_r)
+        w = (self._error_weight(e) if all(map(math.isfinite, e)) else 0.0)
+        w = min(w, float(self.policy.domain_weight(obs)))
+        self.weight = w
+        if w == 0.0:
+            note = "" if self._outside else "outside the trained domain: nominal law"
+            self._outside = True
+            return v_r, note
+        self._outside = False
+        a = np.asarray(self.policy(obs), dtype=float)
         v = np.asarray(v_r)
         if a.shape == (20,):
             with np.errstate(all="ignore"):
-                v_c = v + np.asarray(self._s) * a[:4] + a[4:20].reshape(4, 4) @ v
+                v_c = v + w * (np.asarray(self._s) * a[:4] + a[4:20].reshape(4, 4) @ v)
         if a.shape != (20,) or not np.all(np.isfinite(v_c)):
-            self.correction = np.zeros(20)
             return v_r, "correction not finite: nominal law"
-        self.correction = a
+        self.correction = w * a
         return v_c.tolist(), ""
 
 

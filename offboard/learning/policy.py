@@ -5,9 +5,10 @@ The file (``.npz``, no pickled objects) holds the mean of the actor, a multilaye
 after the last, and ``meta``, a JSON text: ``format`` (:data:`FORMAT`), ``version``
 (:data:`VERSION`), ``env`` (:data:`~offboard.learning.ENV_ID`), ``action`` (``structured``, or
 ``unstructured`` or ``inputs`` for the environment's other actions: :data:`ACTION_SIZES`),
-``obs_scale`` (24 divisors), ``obs_bound``, ``output_scale`` (4), and how it was trained
-(``uncertainty``, ``reward``, ``preset``, ``steps``, ``seed``, ``command``). Flying it needs
-numpy only.
+``obs_scale`` (24 divisors), ``obs_bound``, ``output_scale`` (4), ``obs_low`` and ``obs_high``
+(24 each: the trained domain, the scaled observations its episodes cover, :func:`observed_range`)
+and how it was trained (``uncertainty``, ``reward``, ``preset``, ``steps``, ``seed``,
+``command``). Flying it needs numpy only.
 """
 
 from __future__ import annotations
@@ -33,6 +34,18 @@ OUTPUT_SCALE = (10.0, 10.0, 10.0, 1.0)
 N_OBS, N_ACT = 24, 20
 #: Outputs of the actor per action of the environment (the controller flies ``structured``).
 ACTION_SIZES = {"structured": N_ACT, "unstructured": 4, "inputs": 4}
+#: The trained domain of a file without its own: the scaled observations that the environment's
+#: episodes cover under the nominal law (the actor PPO starts from), from the initial
+#: distribution until the termination bounds or 800 steps, nominal m_q = 0.8 x true
+#: (``observed_range(None, {"m_q": 0.8}, episodes=1024, seed=1)``, rounded outward).
+DEFAULT_OBS_LOW = (-0.217, -0.308, -1.714, -0.53, -0.292, -0.499, -0.266, -0.089, -0.702, -0.729,
+                   -0.861, -0.294, -0.161, -0.544, -0.403, -0.075, -0.315, -0.184, -0.232, -0.614,
+                   -47.992, -69.01, -20.574, -0.092)
+DEFAULT_OBS_HIGH = (0.883, 0.31, -0.289, 0.541, 0.345, 0.515, 0.319, 0.253, 0.713, 0.73, 0.861,
+                    0.267, 0.159, 0.604, 0.358, 0.062, 0.324, 0.187, 0.221, 0.611, 42.356, 68.1,
+                    20.783, 0.106)
+#: Beyond the trained domain the correction fades to zero over this share of each entry's span.
+DOMAIN_FADE = 0.1
 
 
 class PolicyError(ValueError):
@@ -72,6 +85,8 @@ class Policy:
         meta.setdefault("obs_scale", list(OBS_SCALE))
         meta.setdefault("obs_bound", OBS_BOUND)
         meta.setdefault("output_scale", list(OUTPUT_SCALE))
+        meta.setdefault("obs_low", list(DEFAULT_OBS_LOW))
+        meta.setdefault("obs_high", list(DEFAULT_OBS_HIGH))
         self.meta = meta
         n_in = N_OBS
         for i, (w, b) in enumerate(self.layers):
@@ -90,6 +105,16 @@ class Policy:
         self.inv_scale = 1.0 / np.asarray(meta["obs_scale"], dtype=float)
         self.obs_bound = float(meta["obs_bound"])
         self.output_scale = np.asarray(meta["output_scale"], dtype=float)
+        try:
+            self.obs_low, self.obs_high = (np.asarray(meta[k], dtype=float)
+                                           for k in ("obs_low", "obs_high"))
+        except (TypeError, ValueError):
+            self.obs_low = self.obs_high = np.empty(0)
+        if not (self.obs_low.shape == self.obs_high.shape == (N_OBS,)
+                and np.all(np.isfinite(self.obs_low)) and np.all(np.isfinite(self.obs_high))
+                and np.all(self.obs_low < self.obs_high)):
+            raise PolicyError(f"policy trained domain (obs_low, obs_high) must be {N_OBS} finite "
+                              f"pairs, low < high")
 
     def observe(self, xbar: Sequence[float], v_r: Sequence[float]) -> np.ndarray:
         """Return the scaled observation [xbar, v_r] of the environment.
@@ -109,6 +134,45 @@ class Policy:
         obs = np.concatenate([np.asarray(xbar, dtype=float), np.asarray(v_r, dtype=float)])
         obs = np.clip(obs * self.inv_scale, -self.obs_bound, self.obs_bound)
         return np.nan_to_num(obs, nan=0.0)
+
+    def with_domain(self, low: Sequence[float], high: Sequence[float]) -> Policy:
+        """Return this policy with another trained domain (``obs_low``, ``obs_high``).
+
+        Parameters
+        ----------
+        low, high : sequence of float, length 24
+            Bounds of the scaled observation entries (:func:`observed_range`).
+
+        Returns
+        -------
+        Policy
+            The same actor and metadata but for the domain.
+        """
+        return Policy(self.layers, {**self.meta, "obs_low": [float(v) for v in low],
+                                    "obs_high": [float(v) for v in high]})
+
+    def domain_weight(self, obs: np.ndarray) -> np.ndarray:
+        """Return how far the correction applies at a scaled observation: 1 in the trained domain.
+
+        1 while every entry is within [``obs_low``, ``obs_high``]; beyond, it falls smoothly
+        (a smoothstep, continuous with its slope) to 0 at :data:`DOMAIN_FADE` of the entry's
+        span past its bound, the entry farthest out deciding.
+
+        Parameters
+        ----------
+        obs : ndarray, shape (24,) or (N, 24)
+            Scaled observations (:meth:`observe`).
+
+        Returns
+        -------
+        ndarray, shape () or (N,)
+            Weights in [0, 1].
+        """
+        obs = np.asarray(obs, dtype=float)
+        out = np.maximum(self.obs_low - obs, obs - self.obs_high)
+        z = np.clip(1.0 - np.max(out / (DOMAIN_FADE * (self.obs_high - self.obs_low)), axis=-1),
+                    0.0, 1.0)
+        return z * z * (3.0 - 2.0 * z)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Return the actor's mean action, clipped to [-1, 1].
@@ -223,6 +287,45 @@ def load_policy(path: str | Path, action: str = "structured") -> Policy:
         raise PolicyError(f"policy file {path}: {exc}") from None
 
 
+def observed_range(actor: Any, uncertainty: Any, episodes: int = 256, seed: int = 1,
+                   **kwargs: Any) -> tuple[list[float], list[float]]:
+    """Measure the scaled observations that an actor's episodes in the environment cover.
+
+    The episodes start from the environment's initial distribution and run until its
+    termination bounds or ``max_steps``; a policy's trained domain is this range of its own
+    episodes (``obs_low``, ``obs_high``). Needs the ``learn`` extra (the environment).
+
+    Parameters
+    ----------
+    actor : callable, None or "ideal"
+        As :func:`offboard.learning.evaluate.run_episodes` (None: the nominal law).
+    uncertainty : dict
+        As ``make_vec_env``.
+    episodes : int
+        Environments, one episode each.
+    seed : int
+        Seed of the initial conditions (keep it apart from the validation's, 12345).
+    **kwargs
+        Other options of ``make_vec_env``.
+
+    Returns
+    -------
+    low, high : list of float, length 24
+        The smallest and largest value of each scaled observation entry.
+    """
+    from offboard.learning.evaluate import run_episodes
+
+    low, high = np.full(N_OBS, np.inf), np.full(N_OBS, -np.inf)
+
+    def widen(env: Any, obs: np.ndarray, alive: np.ndarray) -> None:
+        seen = obs[alive]
+        low[:] = np.minimum(low, seen.min(axis=0))
+        high[:] = np.maximum(high, seen.max(axis=0))
+
+    run_episodes(actor, uncertainty, episodes, seed, on_step=widen, **kwargs)
+    return low.tolist(), high.tolist()
+
+
 def shipped_policy_path() -> Path:
     """Return the path of the policy that ships with the package.
 
@@ -234,5 +337,6 @@ def shipped_policy_path() -> Path:
     return Path(__file__).with_name("policies") / "m_q-0.8.npz"
 
 
-__all__ = ["ACTION_SIZES", "FORMAT", "N_ACT", "N_OBS", "OBS_BOUND", "OBS_SCALE", "OUTPUT_SCALE",
-           "Policy", "PolicyError", "VERSION", "load_policy", "shipped_policy_path"]
+__all__ = ["ACTION_SIZES", "DEFAULT_OBS_HIGH", "DEFAULT_OBS_LOW", "DOMAIN_FADE", "FORMAT", "N_ACT",
+           "N_OBS", "OBS_BOUND", "OBS_SCALE", "OUTPUT_SCALE", "Policy", "PolicyError", "VERSION",
+           "load_policy", "observed_range", "shipped_policy_path"]

@@ -33,8 +33,12 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from offboard.learning import make_vec_env
 from offboard.learning.evaluate import fly_figure8, run_episodes
-from offboard.learning.policy import Policy
+from offboard.learning.policy import Policy, observed_range
 from offboard.learning.sb3 import SB3VecEnv, ScaledLrPPO, SplitLrPolicy
+
+#: Episodes of the exported policy whose observations make its trained domain (``obs_low``,
+#: ``obs_high`` of the policy file).
+DOMAIN_EPISODES = 128
 
 
 @dataclass(frozen=True)
@@ -401,6 +405,9 @@ class ProgressCallback(BaseCallback):
 def save_run(model: PPO, out: Path, config: TrainConfig) -> None:
     """Write a run's checkpoint (``checkpoint.zip``), configuration and policy file.
 
+    The policy file of the structured action holds its trained domain: the range of the
+    observations of :data:`DOMAIN_EPISODES` of its episodes (``observed_range``).
+
     Parameters
     ----------
     model : PPO
@@ -413,7 +420,13 @@ def save_run(model: PPO, out: Path, config: TrainConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "checkpoint.zip")
     (out / "config.json").write_text(json.dumps(asdict(config), indent=1) + "\n")
-    export_policy(model, config, command=command_line(config, out)).save(out / "policy.npz")
+    policy = export_policy(model, config, command=command_line(config, out))
+    if config.action == "structured":  # its trained domain, which LearnedController keeps to
+        scale = {} if config.output_scale is None else {"output_scale": tuple(config.output_scale)}
+        policy = policy.with_domain(*observed_range(
+            policy, config.uncertainty, DOMAIN_EPISODES, reward=config.reward,
+            extension=config.extension, **scale))
+    policy.save(out / "policy.npz")
 
 
 def command_line(config: TrainConfig, out: Path) -> str:
