@@ -73,7 +73,10 @@ async def _fly(client_port: int, grpc_port: int) -> dict[str, object]:
         await drone.action.disarm()
         out["disarmed"] = await _first(drone.telemetry.armed(), lambda a: not a)
     finally:
+        server = drone._server_process  # MAVSDK kills its server but does not reap it
         drone._stop_mavsdk_server()
+        if server is not None:
+            server.wait(10)
     return out
 
 

@@ -68,7 +68,10 @@ async def mavsdk_system(vehicle: Vehicle, connect_timeout: float = 30.0):
         await first(drone.core.connection_state(), lambda s: s.is_connected, connect_timeout)
         yield drone
     finally:
+        server = drone._server_process  # MAVSDK kills its server but does not reap it
         drone._stop_mavsdk_server()
+        if server is not None:
+            server.wait(10)
 
 
 async def mavsdk_ready(drone: Any, timeout: float = 40.0) -> float:
