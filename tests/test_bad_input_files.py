@@ -115,6 +115,20 @@ def test_long_exclusions_are_summarized(tmp_path, capsys):
     assert len(excluded[0]) < 400
 
 
+def test_reader_gone_ends_quietly(tmp_path):
+    """``sls calibrate FILE | head``: the reader closes the pipe first; no traceback, no error
+    line, the exit status of a process ended by SIGPIPE (141)."""
+    stand = tmp_path / "ramp.csv"
+    stand.write_text(ramp(200), "utf-8")
+    proc = subprocess.Popen([sys.executable, "-m", "offboard", "calibrate", str(stand),
+                             "--out", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # before the summary is printed
+    stderr = proc.stderr.read()
+    assert proc.wait(60) == 141, stderr
+    assert stderr == ""
+
+
 # --- sls calibrate: options -------------------------------------------------------------------
 
 @pytest.mark.parametrize("args, option", [

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 
 from offboard.cli.args import ArgumentParser
@@ -50,7 +52,7 @@ def run_subcommand(module: str, argv: list[str], prog: str) -> int:
     -------
     int
         The subcommand's exit status (None counts as 0), 2 on ValueError or OSError, 130 on
-        an interrupt.
+        an interrupt, 141 (as a process killed by SIGPIPE) when its output's reader went away.
     """
     try:
         mod = importlib.import_module(module)
@@ -58,6 +60,9 @@ def run_subcommand(module: str, argv: list[str], prog: str) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`sls calibrate FILE | head`): end quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit's flush
+        return 128 + signal.SIGPIPE
     except (ValueError, OSError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
