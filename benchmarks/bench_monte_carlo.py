@@ -20,8 +20,9 @@ Usage::
     python benchmarks/bench_monte_carlo.py [--flights 24] [--controllers dea,geometric,cascaded]
         [--jobs 2] [--seed 0] [--duration 20] [--policy FILE] [--out runs/monte-carlo]
 
-``--controllers`` may name any controller ``sls fly --controller`` accepts; ``--policy`` is
-the policy file ``dea-learned`` flies (default the shipped one). About 15 s of wall
+``--controllers`` may name any controller ``sls fly --controller`` accepts, each with options of
+``sls fly`` after ``+`` (``dea+estimate-mass`` flies ``--controller dea --estimate-mass``);
+``--policy`` is the policy file ``dea-learned`` flies (default the shipped one). About 15 s of wall
 time per flight and job on a 2-core machine.
 """
 
@@ -116,6 +117,7 @@ def _stop(proc: subprocess.Popen) -> None:
 def fly(d: Draw, controller: str, slot: int, duration: float, root: Path,
         policy: Path | None = None) -> dict:
     """Fly one draw with one controller on the ports of job ``slot``; its result."""
+    name, *flags = controller.split("+")
     out = root / f"{controller}-{d.seed:03d}"
     out.mkdir(parents=True, exist_ok=True)
     true_af = out / "true.toml"
@@ -132,9 +134,9 @@ def fly(d: Draw, controller: str, slot: int, duration: float, root: Path,
         t0 = time.monotonic()
         flight = _start(
             [sys.executable, "-m", "offboard", "fly", "--connect",
-             f"udpin://127.0.0.1:{client_port}", "--controller", controller, "--trajectory",
-             "figure8", "--duration", str(duration), "--out", str(out / "flight"),
-             "--no-plots", *(["--policy", str(policy)] if policy and controller == "dea-learned"
+             f"udpin://127.0.0.1:{client_port}", "--controller", name, *(f"--{f}" for f in flags),
+             "--trajectory", "figure8", "--duration", str(duration), "--out", str(out / "flight"),
+             "--no-plots", *(["--policy", str(policy)] if policy and name == "dea-learned"
                              else [])], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
             text=True)
         _, stderr = flight.communicate(timeout=600)

@@ -35,7 +35,8 @@ def _start() -> tuple[np.ndarray, object]:
 
 def test_zero_correction_is_the_nominal_law():
     x, traj = _start()
-    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False)
+    # the learned law estimates the mass by default; the nominal law with the same estimate
+    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False, estimate_mass=True)
     learned = LearnedController(Body(), traj, policy=_policy(), rate_hz=250.0)
     nominal.reset(0.0, x)
     learned.reset(0.0, x)
@@ -59,7 +60,7 @@ class _Broken(Policy):
 @pytest.mark.parametrize("bad", [math.nan, math.inf, 1e308])
 def test_non_finite_correction_falls_back_to_the_nominal_law(bad):
     x, traj = _start()
-    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False)
+    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False, estimate_mass=True)
     learned = LearnedController(Body(), traj, policy=_Broken(bad), rate_hz=250.0)
     nominal.reset(0.0, x)
     learned.reset(0.0, x)
@@ -140,6 +141,35 @@ def test_short_training_run(tmp_path):
                                           .replace("1024", "2048"))
     model = train(resumed, tmp_path, resume=True, checkpoint_every=math.inf)
     assert model.num_timesteps == 2048
+
+
+def test_alpha_scale_and_log_reward(tmp_path):
+    """``alpha_scale``: PPO's a_alpha reaches the environment times the scale, and the exported
+    policy gives the environment's units (its a_alpha rows are the actor's times the scale).
+    ``reward_shape="log"``: 1 at no cost, 0.8 at a cost of 9 (one decade of five), 0 from 1e5."""
+    pytest.importorskip("stable_baselines3", reason="needs the learn extra (SB3, torch)")
+    import torch
+
+    from offboard.learning.train import TrainConfig, export_policy, make_env, make_model
+
+    config = TrainConfig(uncertainty={"m_q": 0.8}, envs=4, steps=128, seed=0, alpha_scale=0.1,
+                         reward_shape="log", initial_action=[0.0] * 4 + [0.05] * 16)
+    env = make_env(config)
+    assert env.env.reward_shape == "log"
+    np.testing.assert_allclose(env.action_scale, [1.0] * 4 + [0.1] * 16)
+    model = make_model(config, env)
+    obs = np.random.default_rng(0).normal(size=(3, 24)).astype(np.float32)
+    with torch.no_grad():
+        mean = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean.numpy()
+    np.testing.assert_allclose(mean[:, 4:], 0.5, atol=1e-6)  # 0.05 in PPO's units: 0.5
+    policy = export_policy(model, config)
+    np.testing.assert_allclose(policy(obs)[:, 4:], 0.1 * mean[:, 4:], rtol=1e-5)
+    np.testing.assert_allclose(policy(obs)[:, :4], mean[:, :4], rtol=1e-5, atol=1e-7)
+    assert policy.meta["alpha_scale"] == 0.1 and policy.meta["reward_shape"] == "log"
+    e = env.env
+    e._ell = np.array([0.0, 9.0, 1e5, 1e9]) * e.ell_scale
+    e.reward_kind = "linearization"
+    np.testing.assert_allclose(e._reward(), [1.0, 0.8, 0.0, 0.0])
 
 
 def test_training_is_deterministic_for_a_seed(tmp_path):

@@ -130,8 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # built before anything starts: a policy file that does not load is one line, and the
     # law's first start (its derivation) does not run against a waiting autopilot
-    make = None if ns.controller == "cascaded" else controller_factory(ns.controller, airframe,
-                                                                       ns.rate, ns.policy)
+    make = None if ns.controller == "cascaded" else controller_factory(
+        ns.controller, airframe, ns.rate, ns.policy, ns.estimate_mass)
     if ns.controller in ("dea", "dea-learned"):
         from offboard.control.tracking import spec_gains
 

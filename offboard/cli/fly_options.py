@@ -45,6 +45,9 @@ def build_parser() -> ArgumentParser:
                    default="dea")
     p.add_argument("--policy", metavar="PATH",
                    help="dea-learned: policy file of sls train (default the shipped policy)")
+    p.add_argument("--estimate-mass", action=argparse.BooleanOptionalAction, default=None,
+                   help="dea, dea-learned: build the thrust on an online estimate of the "
+                   "vehicle's mass (default: off for dea, on for dea-learned)")
     p.add_argument("--connect", metavar="URL",
                    help="autopilot link, e.g. udpin://0.0.0.0:14540 (PX4 SITL); default: start "
                    "the embedded simulator")
@@ -169,6 +172,8 @@ def parse(argv: Sequence[str]) -> tuple[argparse.Namespace, str, list[float] | N
             p.error(str(exc))
     _check_sim_airframe(p, ns)
     _check_px4(p, ns)
+    if ns.estimate_mass is not None and ns.controller not in ("dea", "dea-learned"):
+        p.error("--estimate-mass applies to dea and dea-learned")
     if ns.controller == "cascaded" and ns.output is not None:
         p.error("--output applies to dea, dea-learned and geometric (cascaded sends position "
                 "setpoints)")

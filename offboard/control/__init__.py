@@ -1,5 +1,5 @@
-"""The slung-load controllers: the SLS model, the DEA tracking law and its gains, the geometric
-baseline, the interface every controller shares, and the reference trajectories.
+"""The slung-load controllers: the SLS model, the DEA tracking law and its gains, the online mass
+estimate of its thrust, the geometric baseline, the interface every controller shares, and the reference trajectories.
 
 The light names (the controller interface) are imported at once; :class:`DEAController` and
 :class:`GeometricController` on first use, since they bring in the model and its compiled law.
@@ -23,6 +23,7 @@ _LAZY = {
     "DEAGains": "offboard.control.tracking",
     "GeometricController": "offboard.control.geometric",
     "GeometricGains": "offboard.control.geometric",
+    "MassEstimator": "offboard.control.mass_estimate",
     "slung_load": "offboard.control.model",
 }
 
@@ -42,6 +43,7 @@ __all__ = [
     "DEAGains",
     "GeometricController",
     "GeometricGains",
+    "MassEstimator",
     "ModelPlant",
     "Plant",
     "Run",

@@ -32,6 +32,7 @@ from airframe import Airframe, Body
 from offboard.cache import cache_dir, load_pickle, store_pickle
 from offboard.control.gains import ChannelDesign, design_channel, lqr_channel
 from offboard.control.interface import ControlOutput
+from offboard.control.mass_estimate import MassEstimator
 from offboard.control.trajectory import ORDER
 from offboard.dea.law import GeneratedLaw, TrackingStep
 
@@ -297,6 +298,12 @@ class DEAController:
         Run each step as one call of the generated tracking step (:func:`sls_tracking_step`)
         where LLVM is available, else in Python around the generated law (the two agree to
         rounding; the tests compare them).
+    estimate_mass : bool
+        Build the extension's thrust map (the thrust that realizes xi_1, 3.9) on an online
+        estimate of the vehicle's mass (:class:`~offboard.control.mass_estimate.MassEstimator`)
+        instead of the nominal one; the rest of the law keeps the nominal parameters. That is
+        the thesis' plant (its footnote 6: the extension on the true parameters), on which the
+        nominal law tracks despite a mass error.
 
     Attributes
     ----------
@@ -308,6 +315,8 @@ class DEAController:
         The compensator states xi_1..xi_4.
     integral : list of float
         The integrals of the load-position errors, m s.
+    mass : MassEstimator or None
+        The mass estimate (``estimate_mass``), else None.
 
     Raises
     ------
@@ -332,6 +341,7 @@ class DEAController:
     gains: DEAGains | None = None
     min_thrust: float = 0.5  # N, below this the law is considered singular (3.18c)
     compiled_step: bool = True  # one generated call per step where LLVM is available
+    estimate_mass: bool = False
     law: GeneratedLaw = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -378,6 +388,12 @@ class DEAController:
                 raise ValueError(f"unexpected tracking-step monitors {self._step.layout}")
             self._ref = itemgetter(*[i * cols + k for i, r in enumerate((6, 6, 6, 2))
                                      for k in range(r + 1)])
+        self.mass = None
+        if self.estimate_mass:
+            b = self.body
+            self.mass = MassEstimator(m_q=b.m_q, m_p=b.m_p, L=b.L, g=b.g)
+            self._in_mass = self._in.copy()  # the law's input with the estimated mass
+            self._m_q_at = layout.n_state + layout.m + self.law.param_names.index("m_q")
         self.margins = Margins()
         hover = self.law.evaluate(np.zeros(layout.n_state))
         self._det_hover = abs(hover.det)  # scale for the det-Abar guard
@@ -385,8 +401,9 @@ class DEAController:
 
     @property
     def hover_thrust(self) -> float:
-        """Thrust that holds the whole system still, (m_q + m_p) g, N."""
-        return (self.body.m_q + self.body.m_p) * self.body.g
+        """Thrust that holds the whole system still, (m_q + m_p) g, N (m_q estimated or not)."""
+        m_q = self.body.m_q if self.mass is None else self.mass.m_hat
+        return (m_q + self.body.m_p) * self.body.g
 
     def reset(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> None:
         """Start at a time and state.
@@ -404,6 +421,9 @@ class DEAController:
         self.xi = [0.0] * 4 if xi is None else [float(v) for v in np.asarray(xi).reshape(4)]
         self.integral = [0.0] * 3
         self._started = False
+        self._u_last: Sequence[float] = (self.hover_thrust, 0.0, 0.0, 0.0)
+        if self.mass is not None:
+            self.mass.reset()
         self._prepared: tuple[float, list[float], tuple[float, ...] | None] | None = None
 
     def prepare(self, t: float) -> None:
@@ -459,6 +479,8 @@ class DEAController:
             xs = x.tolist()
         if not _all_finite(xs):
             return self._fallback(x, "invalid state (non-finite or wrong shape)")
+        if self.mass is not None:
+            self.mass.update(dt if dt > 0 else 0.0, xs, self._u_last)
         prepared = self._prepared
         dt = dt if dt > 0 else 0.0
         if prepared is not None and prepared[0] == t:
@@ -521,11 +543,22 @@ class DEAController:
         """
         if _all_finite(integral):
             self.integral = integral
+        if self.mass is not None:
+            u = [self._estimated_thrust(xs), *u[1:]]
         reason = self._check(u[0], det, values, _margins(xs) if margins is None else margins)
         if reason:
             return self._fallback(x, reason)
         self.xi = xi
+        self._u_last = u
         return ControlOutput(u)
+
+    def _estimated_thrust(self, xs: list[float]) -> float:
+        """The extension's thrust at (x, xi) with the estimated mass (it does not depend on v_r)."""
+        inp, n = self._in_mass, self._n
+        inp[:16] = xs
+        inp[16:n] = self.xi
+        inp[self._m_q_at] = self.mass.m_hat
+        return float(self.law.raw(inp, self._out)[self._u][0])
 
     def _heun_xi(self, xi_dot: list[float], v_r: list[float]) -> list[float]:
         """Return xi after one period, v_r held (Heun: slope re-evaluated at the Euler guess)."""
@@ -570,4 +603,5 @@ class DEAController:
         if x.shape == (16,) and np.all(np.isfinite(x)):
             J = np.asarray(self.body.J)
             u[1:] = -J * (16.0 * np.array([x[5], x[6], 0.0]) + 8.0 * x[13:16])
+        self._u_last = u.tolist()
         return ControlOutput(u=u, degraded=True, status=reason)

@@ -322,12 +322,17 @@ class MotorGuidance:
         dict
             ``ref`` (4,) (m, rad), ``err`` (m), ``u`` (4,) (ū in N, τ in N·m), the command
             under :attr:`command_key` (here ``W`` (4,), the motor commands), ``sat`` (the
-            command saturated), ``degraded``, ``status``.
+            command saturated), ``degraded``, ``status``; ``mass`` (kg) where the controller
+            estimates the vehicle's mass.
         """
         tau, est, out, cmd, sat = self._last
         ref = self.traj(tau)[:, _VALUE].tolist()
-        return {"ref": ref, "err": _distance(est.values, ref), "u": out.u, self.command_key: cmd,
-                "sat": sat, "degraded": out.degraded or est.singular, "status": out.status}
+        rec = {"ref": ref, "err": _distance(est.values, ref), "u": out.u, self.command_key: cmd,
+               "sat": sat, "degraded": out.degraded or est.singular, "status": out.status}
+        mass = getattr(self.ctrl, "mass", None)
+        if mass is not None:
+            rec["mass"] = mass.m_hat
+        return rec
 
 
 class CascadedGuidance:
@@ -410,7 +415,8 @@ class CascadedGuidance:
 
 
 def controller_factory(name: str, airframe: Airframe, rate_hz: float,
-                       policy: str | None = None) -> Callable[[tr.Trajectory], Controller]:
+                       policy: str | None = None,
+                       estimate_mass: bool | None = None) -> Callable[[tr.Trajectory], Controller]:
     """A constructor of the ``dea``, ``dea-learned`` or ``geometric`` controller, built now.
 
     Parameters
@@ -424,6 +430,10 @@ def controller_factory(name: str, airframe: Airframe, rate_hz: float,
         Control rate, Hz.
     policy : str, optional
         ``dea-learned``: the policy file (default the shipped policy).
+    estimate_mass : bool, optional
+        ``dea`` and ``dea-learned``: the extension's thrust map on an online mass estimate
+        (``estimate_mass`` of :class:`~offboard.control.tracking.DEAController`); default the
+        controller's (off for ``dea``, on for ``dea-learned``).
 
     Returns
     -------
@@ -445,6 +455,8 @@ def controller_factory(name: str, airframe: Airframe, rate_hz: float,
     # Built now, before the flight: the first construction may derive and compile the law
     # (tens of seconds on a new machine), which must not stall the lockstep loop mid-flight.
     extra = {"policy": policy} if name == "dea-learned" else {}
+    if estimate_mass is not None and name in ("dea", "dea-learned"):
+        extra["estimate_mass"] = estimate_mass
     ctrl = cls(airframe.body, tr.hold((0.0, 0.0, 0.0)), rate_hz=rate_hz, **extra)
 
     def make(traj: tr.Trajectory) -> Controller:

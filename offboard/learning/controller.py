@@ -54,6 +54,10 @@ class LearnedController(DEAController):
         As DEAController (the policy was trained with the default).
     min_thrust : float
         As DEAController, N.
+    estimate_mass : bool
+        As DEAController, but on by default: the policies of ``sls train`` are trained on the
+        thesis' plant, whose extension has the vehicle's true parameters (its footnote 6); the
+        mass estimate is what gives the controller that extension as flown.
     trained_error : (float, float)
         The load's position (m) and velocity (m/s) errors beyond which the policy was never
         trained (the environment's termination bounds): the correction fades out past them
@@ -74,6 +78,7 @@ class LearnedController(DEAController):
     """
 
     policy: Policy | str | Path | None = None
+    estimate_mass: bool = True
     trained_error: tuple[float, float] = (1.0, 2.0)
     compiled_step: bool = field(default=False, init=False)
 

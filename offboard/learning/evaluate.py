@@ -247,7 +247,7 @@ def fly_figure8(actor: Actor, uncertainty: Any, seconds: float = 40.0, **kwargs:
 
 def fly_as_flown(policy: Any, uncertainty: dict[str, float], seconds: float = 40.0,
                  d_q: tuple[float, float, float] | None = None,
-                 rate_hz: float = 250.0) -> Flight:
+                 rate_hz: float = 250.0, estimate_mass: bool | None = None) -> Flight:
     """Fly the figure-8 with a controller of nominal parameters against the independent plant.
 
     The DEA controller (``policy`` None) or :class:`~offboard.learning.controller.
@@ -268,6 +268,9 @@ def fly_as_flown(policy: Any, uncertainty: dict[str, float], seconds: float = 40
         Constant force on the vehicle, N (NED).
     rate_hz : float
         Control rate, Hz.
+    estimate_mass : bool, optional
+        The controller's ``estimate_mass`` (default the controller's: off for the DEA law, on
+        for the learned one).
 
     Returns
     -------
@@ -287,11 +290,12 @@ def fly_as_flown(policy: Any, uncertainty: dict[str, float], seconds: float = 40
     nominal = replace(true.body, **{k: float(v) * getattr(true.body, k)
                                     for k, v in uncertainty.items()})
     traj = thesis_tracking()
+    extra = {} if estimate_mass is None else {"estimate_mass": estimate_mass}
     if policy is None:
-        ctrl = DEAController(nominal, traj, rate_hz=rate_hz)
+        ctrl = DEAController(nominal, traj, rate_hz=rate_hz, **extra)
     else:
         from offboard.learning.controller import LearnedController
-        ctrl = LearnedController(nominal, traj, policy=policy, rate_hz=rate_hz)
+        ctrl = LearnedController(nominal, traj, policy=policy, rate_hz=rate_hz, **extra)
     plant = SlungLoadPlant(true, ground_z=None)
     x = reference_states(traj(0.0)[None], true.body.g)[0, :16]
     plant.set_thesis_state(x)
