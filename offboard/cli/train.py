@@ -140,6 +140,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--initial-action", metavar="I=V,...", default=None,
                         help="the correction PPO starts from: entries I (0..19) of the action "
                              "and their values, the others zero (default all zero)")
+    parser.add_argument("--alpha-scale", type=float, default=1.0, metavar="A",
+                        help="the correction a_alpha per unit of PPO's action (default 1, the "
+                             "environment's unit; the shipped policy: 0.1)")
+    parser.add_argument("--reward-shape", choices=("inverse", "log"), default="inverse",
+                        help="1/(1 + cost) or 1 - log10(1 + cost)/5 per step (default inverse; "
+                             "the shipped policy: log)")
     parser.add_argument("--preset", choices=PRESET_NAMES, default="default")
     parser.add_argument("--envs", type=int, default=None,
                         help="environments stepped together (default the preset's)")
@@ -151,6 +157,10 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if (args.out is None) == (args.resume is None):
         parser.error("give --out DIR for a new run or --resume DIR")
+    if not (math.isfinite(args.alpha_scale) and args.alpha_scale > 0):
+        parser.error(f"--alpha-scale must be > 0, got {args.alpha_scale}")
+    if args.action != "structured":
+        args.alpha_scale = 1.0  # no a_alpha to scale
     if importlib.util.find_spec("stable_baselines3") is None:
         raise ValueError("sls train needs the learn extra: pip install -e '.[learn]'")
     from offboard.learning.train import TrainConfig, train
@@ -161,7 +171,8 @@ def main(argv: list[str]) -> int:
                          output_scale=(None if args.output_scale is None
                                        else parse_output_scale(args.output_scale)),
                          initial_action=(None if args.initial_action is None
-                                         else parse_initial_action(args.initial_action)))
+                                         else parse_initial_action(args.initial_action)),
+                         alpha_scale=args.alpha_scale, reward_shape=args.reward_shape)
     out = args.resume or args.out
     try:
         train(config, out, resume=args.resume is not None, stream=sys.stderr)

@@ -37,6 +37,9 @@ from offboard.learning.uncertainty import (
 )
 
 REWARDS = ("linearization", "tracking")
+REWARD_SHAPES = ("inverse", "log")
+#: Decades of the cost over which the log reward falls from 1 to 0.
+LOG_REWARD_DECADES = 5.0
 ACTIONS = ("structured", "unstructured", "inputs")
 TRAJECTORIES = ("figure8", "hover")
 EXTENSIONS = ("true", "nominal")
@@ -158,9 +161,13 @@ class SlungLoadVectorEnv(VectorEnv):
     output_scale : sequence of float, length 4
         The correction of y^(r) per unit of a_beta (m/s^6 on p, rad/s^2 on psi).
     ell_scale : float
-        The loss at which the linearization reward is 1/2.
+        The loss at which the linearization reward is 1/2 (``reward_shape="inverse"``).
     error_scale : float
         The output error (m, rad) at which the tracking reward is 1/2.
+    reward_shape : {"inverse", "log"}
+        The reward of a step's cost c (ell / ``ell_scale``, or the squared output error over
+        ``error_scale``^2): 1 / (1 + c), or 1 - log10(1 + c) / 5 clipped to [0, 1] (0 from
+        c = 1e5 on), which still tells a cost of 1e3 from one of 1e2.
     gains : DEAGains, optional
         Gains of v_r (4.23c); default those of the DEA controller.
     limits : Limits, optional
@@ -187,11 +194,13 @@ class SlungLoadVectorEnv(VectorEnv):
                  physics_rate_hz: float = 1000.0, init_noise: float = 1.0,
                  output_scale: tuple[float, ...] = tuple(OUTPUT_SCALE),
                  ell_scale: float = ELL_SCALE, error_scale: float = 0.1,
+                 reward_shape: str = "inverse",
                  gains: DEAGains | None = None, limits: Limits | None = None,
                  autoreset: bool = True) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.reward_kind = _choice("reward", reward, REWARDS)
+        self.reward_shape = _choice("reward_shape", reward_shape, REWARD_SHAPES)
         self.action_kind = _choice("action", action, ACTIONS)
         self.extension = _choice("extension", extension, EXTENSIONS)
         self.derivatives = _choice("derivatives", derivatives, DERIVATIVES)
@@ -568,7 +577,10 @@ class SlungLoadVectorEnv(VectorEnv):
             e_psi = self._kin[:, k["e_psi"].start]
             cost = (self._kin[:, k["position_error"].start] ** 2 + e_psi * e_psi
                     ) / self.error_scale ** 2
-        r = 1.0 / (1.0 + cost)
+        if self.reward_shape == "log":
+            r = np.clip(1.0 - np.log10(1.0 + cost) / LOG_REWARD_DECADES, 0.0, 1.0)
+        else:
+            r = 1.0 / (1.0 + cost)
         return np.where(np.isfinite(r), r, 0.0)
 
     def _terminated(self) -> np.ndarray:

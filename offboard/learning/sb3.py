@@ -69,11 +69,16 @@ class SB3VecEnv(VecEnv):
     ----------
     env : SlungLoadVectorEnv
         The environments.
+    action_scale : array_like, optional
+        PPO's actions are multiplied by it (per entry, (A,)) before they reach ``env``: the
+        environment's action per unit of PPO's (default 1).
     """
 
-    def __init__(self, env: Any) -> None:
+    def __init__(self, env: Any, action_scale: Any = None) -> None:
         self.env = env
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self.action_scale = (None if action_scale is None
+                             else np.asarray(action_scale, dtype=float))
         self._actions: np.ndarray | None = None
         self._return = np.zeros(env.num_envs)
         self._length = np.zeros(env.num_envs, dtype=np.int64)
@@ -119,7 +124,9 @@ class SB3VecEnv(VecEnv):
         dones : ndarray of bool, shape (N,)
         infos : list of dict
         """
-        obs, rew, term, trunc, info = self.env.step(self._actions)
+        actions = (self._actions if self.action_scale is None
+                   else np.asarray(self._actions, dtype=float) * self.action_scale)
+        obs, rew, term, trunc, info = self.env.step(actions)
         if "ell" in info:
             ell = info["ell"]
             ok = np.isfinite(ell)

@@ -125,6 +125,12 @@ class TrainConfig:
     initial_action : list of float, optional
         The actor's mean action (20) at the start, the correction PPO starts from; default
         zero (the nominal law).
+    alpha_scale : float
+        The correction a_alpha per unit of PPO's action (``structured``): PPO's actions on
+        a_alpha, its exploration included, are multiplied by it before they reach the
+        environment, and the exported policy's output is in the environment's units.
+    reward_shape : str
+        The environment's ``reward_shape`` (``inverse`` or ``log``).
     hyper : dict
         {field of :class:`Preset`: value} replacing the preset's (a sweep's trial).
     envs : int
@@ -146,6 +152,20 @@ class TrainConfig:
     extension: str = "true"
     output_scale: list[float] | None = None
     initial_action: list[float] | None = None
+    alpha_scale: float = 1.0
+    reward_shape: str = "inverse"
+
+    def action_scale(self) -> np.ndarray | None:
+        """The environment's action per unit of PPO's, (20,); None where it is 1.
+
+        Returns
+        -------
+        ndarray or None
+            1 on a_beta, ``alpha_scale`` on a_alpha.
+        """
+        if self.alpha_scale == 1.0:
+            return None
+        return np.concatenate([np.ones(4), np.full(16, float(self.alpha_scale))])
 
     def preset_values(self) -> Preset:
         """Return the preset, with ``envs`` where given.
@@ -199,9 +219,12 @@ def make_env(config: TrainConfig, num_envs: int | None = None, seed: int | None 
     n = num_envs or config.preset_values().envs
     if config.output_scale is not None:
         kwargs.setdefault("output_scale", tuple(config.output_scale))
+    if config.reward_shape != "inverse":
+        kwargs.setdefault("reward_shape", config.reward_shape)
     return SB3VecEnv(make_vec_env(n, uncertainty=config.uncertainty, reward=config.reward,
                                   action=config.action, extension=config.extension,
-                                  seed=config.seed if seed is None else seed, **kwargs))
+                                  seed=config.seed if seed is None else seed, **kwargs),
+                     action_scale=config.action_scale())
 
 
 def make_model(config: TrainConfig, env: VecEnv, logdir: Path | None = None) -> PPO:
@@ -235,8 +258,10 @@ def make_model(config: TrainConfig, env: VecEnv, logdir: Path | None = None) -> 
                        "activation_fn": torch.nn.Tanh, "log_std_init": p.log_std_init,
                        "critic_lr_scale": p.critic_lr / p.actor_lr})
     if config.initial_action is not None:
+        scale = config.action_scale()
+        bias = np.asarray(config.initial_action) / (1.0 if scale is None else scale)
         with torch.no_grad():
-            model.policy.action_net.bias.copy_(torch.as_tensor(config.initial_action))
+            model.policy.action_net.bias.copy_(torch.as_tensor(bias))
     if logdir is not None:
         model.set_logger(configure(str(logdir), log_formats()))
     return model
@@ -276,6 +301,10 @@ def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) ->
     linears.append(model.policy.action_net)
     layers = [(m.weight.detach().cpu().numpy().astype(float),
                m.bias.detach().cpu().numpy().astype(float)) for m in linears]
+    scale = None if config is None else config.action_scale()
+    if scale is not None:  # the output in the environment's units
+        w, b = layers[-1]
+        layers[-1] = (w * scale[:, None], b * scale)
     info: dict[str, Any] = {"env": ENV_ID, "steps": int(model.num_timesteps)}
     if config is not None:
         info.update(uncertainty=config.uncertainty, reward=config.reward, preset=config.preset,
@@ -285,6 +314,8 @@ def export_policy(model: PPO, config: TrainConfig | None = None, **meta: Any) ->
             info["obs_scale"] = OBS_SCALE_INPUTS.tolist()
         if config.output_scale is not None:
             info["output_scale"] = [float(v) for v in config.output_scale]
+        if config.alpha_scale != 1.0 or config.reward_shape != "inverse":
+            info.update(alpha_scale=float(config.alpha_scale), reward_shape=config.reward_shape)
     info.update(meta)
     return Policy(layers, info)
 
@@ -453,6 +484,10 @@ def command_line(config: TrainConfig, out: Path) -> str:
     if config.initial_action is not None:
         action += " --initial-action " + ",".join(
             f"{i}={v:g}" for i, v in enumerate(config.initial_action) if v)
+    if config.alpha_scale != 1.0:
+        action += f" --alpha-scale {config.alpha_scale:g}"
+    if config.reward_shape != "inverse":
+        action += f" --reward-shape {config.reward_shape}"
     return (f"sls train --uncertainty {unc} --reward {config.reward}{action} --preset "
             f"{config.preset}{envs} --steps {config.steps} --seed {config.seed} --out {out}")
 
