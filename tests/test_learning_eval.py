@@ -107,6 +107,23 @@ def test_least_squares_lowers_the_loss():
     assert fitted["full_length"] == 1.0
 
 
+def test_shipped_policy_beats_the_nominal_law_on_a_short_figure8():
+    """The shipped policy on 4 s of the figure-8 under nominal m_q = 0.8 x true (thesis' plant,
+    from the reference's state): the loss (4.28) >= 5x below the nominal law's, as a mean
+    (measured 33x) and as a median (272x); the path within 1 mm of the nominal law's (both 24
+    mm at worst, the start), and every step's command finite."""
+    from offboard.learning.evaluate import fly_figure8
+    from offboard.learning.policy import load_policy
+
+    learned = fly_figure8(load_policy(shipped()), {"m_q": 0.8}, 4.0)
+    nominal = fly_figure8(None, {"m_q": 0.8}, 4.0)
+    assert learned.t[-1] == pytest.approx(4.0) and nominal.t[-1] == pytest.approx(4.0)
+    assert np.all(np.isfinite(learned.ell)) and np.all(np.isfinite(learned.p))
+    assert learned.ell.mean() * 5.0 <= nominal.ell.mean()
+    assert np.median(learned.ell) * 5.0 <= np.median(nominal.ell)
+    assert abs(learned.error.max() - nominal.error.max()) < 1e-3
+
+
 def test_loss_is_the_quadratic_of_the_output_correction():
     """ell(a) = |G (c(a) - c*)|^2 (what the least-squares fit minimizes), against the env."""
     from offboard.learning import make_vec_env

@@ -205,7 +205,8 @@ def test_learning_improves_the_loss_within_a_minute(tmp_path):
 def test_learned_law_on_the_track_case_stays_near_the_dea_law():
     """The thesis' tracking case (3.19) over 3 s: from 3 m off, with the faster-integral gains,
     the xi of the transient leave the shipped policy's trained domain; the correction is faded
-    out there. Yaw error: dea 2.75 mrad, dea-learned 7.2 mrad (0.59 rad without the guard)."""
+    out there. Yaw error: dea 2.75 mrad, dea-learned 4.73 mrad (the previous policy, trained
+    with a_alpha in the environment's units: 7.2 mrad, 0.59 rad without the guard)."""
     from airframe import load_airframe
     from offboard.reproduce import CASES, simulate
 
@@ -213,15 +214,15 @@ def test_learned_law_on_the_track_case_stays_near_the_dea_law():
     yaw = {kind: np.max(np.abs(simulate(kind, CASES["track"], airframe, 500.0, 3.0)[0][:, 16]))
            for kind in ("dea", "dea-learned")}
     assert yaw["dea"] < 0.0055
-    assert yaw["dea-learned"] < 0.0144
-    assert yaw["dea-learned"] < 6.0 * yaw["dea"]
+    assert yaw["dea-learned"] < 0.0095
+    assert yaw["dea-learned"] < 3.0 * yaw["dea"]
 
 
 def test_the_correction_fades_out_at_the_edge_of_the_trained_domain():
     """Sweep the cable angle alpha of a state on the figure-8 across the shipped policy's
     trained domain: the correction goes from all to none with no jump in the command (a switch
-    there would jump the yaw torque by 7.1 N m; the fade's largest step is 0.20 N m per
-    1 mrad of alpha)."""
+    there would jump the yaw torque by 0.39 N m; the fade's largest step is 0.0115 N m per
+    1 mrad of alpha, 3 % of that)."""
     from airframe import load_airframe
     from sim_bridge.physics import SlungLoadPlant
 
@@ -256,8 +257,8 @@ def test_the_correction_fades_out_at_the_edge_of_the_trained_domain():
     switch = np.abs(u[edge] - u_nominal[edge])
     step = np.max(np.abs(np.diff(u, axis=0)), axis=0)
     step_nominal = np.max(np.abs(np.diff(u_nominal, axis=0)), axis=0)
-    assert switch[3] > 3.5
-    assert step[3] <= 0.4 and step[3] <= 0.06 * switch[3]
+    assert switch[3] > 0.2
+    assert step[3] <= 0.02 and step[3] <= 0.06 * switch[3]
     assert np.all(step <= step_nominal + 0.06 * switch + 1e-9)
     # the note comes once while the state stays outside; the action stays in its box
     y = x.copy()

@@ -6,8 +6,9 @@ Writes PNGs and ``evaluation.json`` to ``--out`` and prints the figures: the tra
 least-squares correction (thesis 4.30, fitted here), the policy and the exact correction; the
 figure-8 on the thesis' plant with and without learning (Figs 4.11, 4.12), with a constant
 disturbance (Fig. 4.13) and, for the thesis' footnote 15, the nominal law with exact parameters
-under it; the same controllers against the independent plant with the mismatch as flown; the
-conventional problem (4.32) of a ``--conventional`` run folder (Fig. 4.14).
+under it; the nominal and the learned law against the independent plant with the mismatch as
+flown, each with and without the online mass estimate of the thrust; the conventional problem
+(4.32) of a ``--conventional`` run folder (Fig. 4.14).
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ from offboard.cli.train import parse_uncertainty_text
 
 THESIS_DISTURBANCE = (1.0, -1.5, -1.0)
 CONTROLLERS = ("nominal", "least squares", "learned", "ideal")
+#: The flights against the independent plant: (name, actor, estimate_mass; None: the
+#: controller's default, off for the nominal law, on for the learned one).
+AS_FLOWN = (("nominal", "nominal", None), ("nominal, mass estimate", "nominal", True),
+            ("learned", "learned", None), ("learned, no mass estimate", "learned", False))
 
 
 def _disturbance(text: str) -> tuple[float, float, float]:
@@ -146,14 +151,15 @@ def _flights(actors: dict[str, Any], uncertainty: Any, args: Any, progress: Any,
     fixed = all(isinstance(v, (int, float)) for v in uncertainty.values())
     if fixed and set(uncertainty) <= {"m_q", "m_p", "L", "g"}:
         as_flown = {}
-        for name in ("nominal", "learned"):
+        for name, actor, estimate in AS_FLOWN:
             progress.advance(f"as flown: {name}")
-            as_flown[name] = fly_as_flown(actors[name], uncertainty, args.seconds)
+            as_flown[name] = fly_as_flown(actors[actor], uncertainty, args.seconds,
+                                          estimate_mass=estimate)
         report["as_flown"] = {k: v.summary() for k, v in as_flown.items()}
-        figures.errors(as_flown, "figure-8 as flown: nominal controller, independent plant",
-                       out / "figure8_as_flown_errors.png")
+        figures.errors(as_flown, "figure-8 as flown: controllers of the nominal model, "
+                       "independent plant", out / "figure8_as_flown_errors.png")
     else:
-        progress.advance("as flown: skipped", 2)
+        progress.advance("as flown: skipped", len(AS_FLOWN))
 
 
 def _goals(report: dict[str, Any]) -> dict[str, Any]:
@@ -165,8 +171,11 @@ def _goals(report: dict[str, Any]) -> dict[str, Any]:
              "tracking_tail_m": f["learned"]["tail_error"],
              "tracking_10mm": f["learned"]["tail_error"] <= 0.010}
     if "as_flown" in report:
-        goals["as_flown_tail_m"] = report["as_flown"]["learned"]["tail_error"]
-        goals["as_flown_ran_s"] = report["as_flown"]["learned"]["ran"]
+        flown = report["as_flown"]["learned"]
+        goals["as_flown_tail_m"] = flown["tail_error"]
+        goals["as_flown_ran_s"] = flown["ran"]
+        goals["as_flown_10mm"] = flown["ran"] >= report["seconds"] - 1e-6 and (
+            flown["tail_error"] <= 0.010)
     return goals
 
 
@@ -190,7 +199,8 @@ def _print(report: dict[str, Any]) -> None:
           f"{q['metric_deviation']:.3g}")
     groups = [("figure8", f"figure-8 {report['seconds']:g} s, thesis plant"),
               ("disturbance", f"figure-8 with d_q = {report['disturbance']['d_q']} N"),
-              ("as_flown", "figure-8 as flown (nominal controller, independent plant)")]
+              ("as_flown", "figure-8 as flown (controllers of the nominal model, independent "
+               "plant)")]
     for key, title in groups:
         if key not in report:
             continue
@@ -221,7 +231,10 @@ def _print(report: dict[str, Any]) -> None:
           f"{'met' if g['mean_ell_10x'] else 'not met'}); {100 * g['full_length']:.0f} % full "
           f"length (95 %: {'met' if g['full_length_95'] else 'not met'}); figure-8 last 5 s "
           f"{1e3 * g['tracking_tail_m']:.1f} mm (10 mm: "
-          f"{'met' if g['tracking_10mm'] else 'not met'})")
+          f"{'met' if g['tracking_10mm'] else 'not met'})"
+          + (f"; as flown, last 5 s {1e3 * g['as_flown_tail_m']:.1f} mm, ran "
+             f"{g['as_flown_ran_s']:.2f} s (10 mm: {'met' if g['as_flown_10mm'] else 'not met'})"
+             if "as_flown_tail_m" in g else ""))
 
 
 def main(argv: list[str]) -> int:
@@ -280,7 +293,8 @@ def main(argv: list[str]) -> int:
                               "episodes": args.episodes, "seed": args.seed,
                               "seconds": args.seconds}
     linear = _training(runs, out, report) if runs else {}
-    progress = Progress(1 + len(CONTROLLERS) * 2 + 4 + 2 + (1 if args.conventional else 0),
+    progress = Progress(1 + len(CONTROLLERS) * 2 + 4 + len(AS_FLOWN)
+                        + (1 if args.conventional else 0),
                         "sls evaluate")
     progress.advance("least-squares fit")
     lsq, fit = fit_least_squares(uncertainty, episodes=args.lsq_episodes, seed=args.seed + 1)
