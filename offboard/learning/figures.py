@@ -20,7 +20,8 @@ import numpy as np  # noqa: E402
 from offboard.learning.evaluate import Episodes, Flight  # noqa: E402
 
 _COLORS = {"nominal": "tab:red", "least squares": "tab:green", "learned": "tab:blue",
-           "ideal": "k", "exact, nominal law": "tab:purple"}
+           "ideal": "k", "exact, nominal law": "tab:purple",
+           "nominal, mass estimate": "tab:orange", "learned, no mass estimate": "tab:gray"}
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -152,7 +153,7 @@ def errors(flights: Mapping[str, Flight], title: str, path: Path) -> Path:
     for label, f in flights.items():
         for i, ax in enumerate(axes):
             ax.plot(f.t, 1e3 * (f.p[:, i] - f.p_d[:, i]), lw=1, label=label,
-                    color=_COLORS.get(label))
+                    color=_COLORS.get(label), ls="--" if label.startswith("learned") else "-")
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"p{i + 1} - p{i + 1},d, mm")
         ax.grid(alpha=0.3)
