@@ -204,8 +204,13 @@ def test_small_sweep_on_ray(tmp_path, capsys):
     out = tmp_path / "sweep"
     rc = main(["sweep", "--out", str(out), "--params", "gamma", "--values", "0.9,0.99",
                "--envs", "8", "--steps", "512", "--episodes", "2", "--num-cpus", "2"])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert rc == 0, text
+    done = [line for line in captured.err.splitlines() if line.startswith("sls sweep: [")]
+    assert [line.split("]")[0] for line in done] == ["sls sweep: [1/2", "sls sweep: [2/2"], done
+    assert sorted(line.split(" = ")[1].split(":")[0] for line in done) == ["0.9", "0.99"], done
+    assert all("ell mean" in line for line in done), done
     with (out / "sweep.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert [(r["param"], float(r["value"])) for r in rows] == [("gamma", 0.9), ("gamma", 0.99)]

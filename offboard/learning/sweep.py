@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -194,7 +195,8 @@ def check(trials: list[dict[str, Any]], *, uncertainty: dict[str, Any], preset: 
 
 def run(trials: list[dict[str, Any]], out: Path, *, uncertainty: dict[str, Any],
         preset: str = "default", envs: int | None = None, steps: int = 200_000, seed: int = 0,
-        episodes: int = 32, num_cpus: int = 2, address: str | None = None) -> list[dict[str, Any]]:
+        episodes: int = 32, num_cpus: int = 2, address: str | None = None,
+        stream: Any = None) -> list[dict[str, Any]]:
     """Run a sweep's trials on Ray Tune, one CPU each.
 
     Parameters
@@ -219,6 +221,9 @@ def run(trials: list[dict[str, Any]], out: Path, *, uncertainty: dict[str, Any],
         CPUs of the local Ray instance (ignored with ``address``).
     address : str, optional
         An existing Ray cluster (``ray.init(address=...)``).
+    stream : file, optional
+        Where a line per finished trial goes (its figures, trials done, time so far); default
+        stderr.
 
     Returns
     -------
@@ -246,7 +251,8 @@ def run(trials: list[dict[str, Any]], out: Path, *, uncertainty: dict[str, Any],
                  "episodes": episodes, "out": str(out / "runs")}
         tuner = tune.Tuner(tune.with_resources(trial, {"cpu": 1}), param_space=space,
                            run_config=tune.RunConfig(name="sweep", storage_path=str(out / "ray"),
-                                                     verbose=0))
+                                                     verbose=0,
+                                                     callbacks=[_progress(len(trials), stream)]))
         results = tuner.fit()
         rows = []
         for r in results:
@@ -259,6 +265,33 @@ def run(trials: list[dict[str, Any]], out: Path, *, uncertainty: dict[str, Any],
         ray.shutdown()
     order = {(t["param"], str(t["value"])): i for i, t in enumerate(trials)}
     return sorted(rows, key=lambda r: order.get((r["param"], str(r["value"])), len(order)))
+
+
+def _progress(total: int, stream: Any) -> Any:
+    """A Tune callback that prints a line as each trial ends."""
+    from ray import tune
+
+    class Progress(tune.Callback):
+        def __init__(self) -> None:
+            self.done, self.t0 = 0, time.monotonic()
+
+        def _line(self, trial: Any, what: str) -> None:
+            self.done += 1
+            p = trial.config["point"]
+            print(f"sls sweep: [{self.done}/{total}] set {p['set']} {p['param']} = {p['value']}: "
+                  f"{what}  ({time.monotonic() - self.t0:.0f} s)", file=stream or sys.stderr,
+                  flush=True)
+
+        def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            r = {k: (trial.last_result or {}).get(k, math.nan)
+                 for k in ("ell_mean", "ell_median", "train_s")}
+            self._line(trial, f"ell mean {r['ell_mean']:.3g}, median {r['ell_median']:.3g}, "
+                              f"{r['train_s']:.0f} s of training")
+
+        def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            self._line(trial, "failed")
+
+    return Progress()
 
 
 __all__ = ["COLUMNS", "METRICS", "SETS", "TABLE_4_1", "check", "hyper", "points", "run",
