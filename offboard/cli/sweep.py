@@ -128,6 +128,6 @@ def main(argv: list[str]) -> int:
         if mine:
             fig = 5 + int(s) - 1
             figures.sweep_panels(rows, mine, args.metric, f"sweep, set {s} (Fig. 4.{fig})",
-                                 args.out / f"fig4_{fig}_set{s}.png")
+                                 args.out / f"fig4_{fig}_set{s}.png", nominal[args.metric])
     print(f"wrote {args.out / 'sweep.csv'} and the figures in {args.out}")
     return 0

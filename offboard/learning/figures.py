@@ -7,6 +7,7 @@ Each function writes one file and returns its path; the data come from
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -164,7 +165,7 @@ def errors(flights: Mapping[str, Flight], title: str, path: Path) -> Path:
 
 
 def sweep_panels(trials: Sequence[Mapping[str, Any]], params: Sequence[str], metric: str,
-                 title: str, path: Path) -> Path:
+                 title: str, path: Path, nominal: float | None = None) -> Path:
     """Plot a one-at-a-time sweep: the metric against each parameter's values (Figs 4.5-4.7).
 
     Parameters
@@ -179,11 +180,18 @@ def sweep_panels(trials: Sequence[Mapping[str, Any]], params: Sequence[str], met
         Title.
     path : Path
         The PNG.
+    nominal : float, optional
+        The nominal law's value of the metric, drawn as a dashed line.
 
     Returns
     -------
     Path
         ``path``.
+
+    Notes
+    -----
+    A panel whose positive values span more than two decades has a log scale (a diverged
+    trial's loss would flatten the others).
     """
     n = max(len(params), 1)
     cols = min(n, 3)
@@ -192,7 +200,14 @@ def sweep_panels(trials: Sequence[Mapping[str, Any]], params: Sequence[str], met
     for ax, name in zip(axes.flat, params):
         mine = [t for t in trials if t["param"] == name]
         labels = [str(t["value"]) for t in mine]
-        ax.plot(range(len(mine)), [float(t[metric]) for t in mine], "o-")
+        y = np.array([float(t[metric]) for t in mine])
+        ax.plot(range(len(mine)), y, "o-")
+        if nominal is not None and math.isfinite(nominal):
+            ax.axhline(nominal, color="tab:red", ls="--", lw=1, label="nominal law")
+            ax.legend(fontsize=7)
+        pos = y[np.isfinite(y) & (y > 0)]
+        if pos.size and pos.max() > 100 * pos.min():
+            ax.set_yscale("log")
         ax.set_xticks(range(len(mine)), labels, fontsize=7, rotation=30)
         ax.set_title(name, fontsize=9)
         ax.set_ylabel(metric, fontsize=8)
