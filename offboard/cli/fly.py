@@ -157,6 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.write("header", math.nan, format="sls-flight-log/1", controller=ns.controller,
               trajectory=kind, target=target, duration=ns.duration, rate_hz=ns.rate,
               cable_length=L, airframe=airframe.name,
+              estimate_mass=(ns.controller == "dea-learned" if ns.estimate_mass is None
+                             else ns.estimate_mass),
               sim_airframe=airframes["sim_airframe"], connect=ns.connect,
               signing=ns.key is not None, output=ns.output, cable=ns.cable,
               sim_pid=proc.pid if proc else px4.sim.pid if px4 else None,
