@@ -124,6 +124,25 @@ def test_shipped_policy_beats_the_nominal_law_on_a_short_figure8():
     assert abs(learned.error.max() - nominal.error.max()) < 1e-3
 
 
+@pytest.mark.parametrize("factor", [0.9, 1.25])
+def test_shipped_correction_scaled_by_the_mass_error_serves_other_masses(factor):
+    """The shipped correction (for nominal m_q = 0.8 x true) times the mass error over that one,
+    as ``LearnedController`` scales it: at nominal m_q = 0.9 and 1.25 x true the validation mean
+    loss is >= 5x below the nominal law's (docs: 15x at both, on 100 episodes); unscaled it is
+    above the nominal law's."""
+    from offboard.learning.evaluate import run_episodes
+    from offboard.learning.policy import load_policy
+
+    policy = load_policy(shipped())
+    k = (1.0 / factor - 1.0) / (1.0 / 0.8 - 1.0)
+    scaled = run_episodes(lambda o: k * policy(o), {"m_q": factor}, episodes=16).summary()
+    unscaled = run_episodes(policy, {"m_q": factor}, episodes=16).summary()
+    nominal = run_episodes(None, {"m_q": factor}, episodes=16).summary()
+    assert scaled["ell_mean"] * 5.0 <= nominal["ell_mean"]
+    assert unscaled["ell_mean"] > nominal["ell_mean"]
+    assert scaled["full_length"] == 1.0
+
+
 def test_loss_is_the_quadratic_of_the_output_correction():
     """ell(a) = |G (c(a) - c*)|^2 (what the least-squares fit minimizes), against the env."""
     from offboard.learning import make_vec_env

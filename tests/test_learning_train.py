@@ -35,9 +35,9 @@ def _start() -> tuple[np.ndarray, object]:
 
 def test_zero_correction_is_the_nominal_law():
     x, traj = _start()
-    # the learned law estimates the mass by default; the nominal law with the same estimate
-    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False, estimate_mass=True)
-    learned = LearnedController(Body(), traj, policy=_policy(), rate_hz=250.0)
+    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False)
+    learned = LearnedController(Body(), traj, policy=_policy(), rate_hz=250.0,
+                                estimate_mass=False)
     nominal.reset(0.0, x)
     learned.reset(0.0, x)
     rng = np.random.default_rng(1)
@@ -60,8 +60,9 @@ class _Broken(Policy):
 @pytest.mark.parametrize("bad", [math.nan, math.inf, 1e308])
 def test_non_finite_correction_falls_back_to_the_nominal_law(bad):
     x, traj = _start()
-    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False, estimate_mass=True)
-    learned = LearnedController(Body(), traj, policy=_Broken(bad), rate_hz=250.0)
+    nominal = DEAController(Body(), traj, rate_hz=250.0, compiled_step=False)
+    learned = LearnedController(Body(), traj, policy=_Broken(bad), rate_hz=250.0,
+                                estimate_mass=False)
     nominal.reset(0.0, x)
     learned.reset(0.0, x)
     for k in range(10):
@@ -203,10 +204,11 @@ def test_learning_improves_the_loss_within_a_minute(tmp_path):
 
 
 def test_learned_law_on_the_track_case_stays_near_the_dea_law():
-    """The thesis' tracking case (3.19) over 3 s: from 3 m off, with the faster-integral gains,
-    the xi of the transient leave the shipped policy's trained domain; the correction is faded
-    out there. Yaw error: dea 2.75 mrad, dea-learned 4.73 mrad (the previous policy, trained
-    with a_alpha in the environment's units: 7.2 mrad, 0.59 rad without the guard)."""
+    """The thesis' tracking case (3.19) over 3 s, flown with the model's own vehicle: the mass
+    estimate finds no mass error, so the correction (for nominal m_q = 0.8 x true) is scaled to
+    about none. Yaw error: dea 2.75 mrad, dea-learned 2.75 mrad (4.73 mrad unscaled; the policy
+    shipped before, with a_alpha in the environment's units: 7.2 mrad, 0.59 rad without the
+    trained-domain guard)."""
     from airframe import load_airframe
     from offboard.reproduce import CASES, simulate
 
@@ -214,8 +216,7 @@ def test_learned_law_on_the_track_case_stays_near_the_dea_law():
     yaw = {kind: np.max(np.abs(simulate(kind, CASES["track"], airframe, 500.0, 3.0)[0][:, 16]))
            for kind in ("dea", "dea-learned")}
     assert yaw["dea"] < 0.0055
-    assert yaw["dea-learned"] < 0.0095
-    assert yaw["dea-learned"] < 3.0 * yaw["dea"]
+    assert yaw["dea-learned"] < 1.05 * yaw["dea"]
 
 
 def test_the_correction_fades_out_at_the_edge_of_the_trained_domain():
@@ -227,7 +228,8 @@ def test_the_correction_fades_out_at_the_edge_of_the_trained_domain():
     from sim_bridge.physics import SlungLoadPlant
 
     airframe, traj = load_airframe(None), thesis_tracking()
-    ctrl = LearnedController(airframe.body, traj, rate_hz=250.0)
+    # without the mass estimate: the correction as trained, not scaled by a mass error
+    ctrl = LearnedController(airframe.body, traj, rate_hz=250.0, estimate_mass=False)
     nominal = DEAController(airframe.body, traj, rate_hz=250.0, compiled_step=False)
     plant = SlungLoadPlant(airframe, ground_z=None)
     x = np.zeros(16)
@@ -267,6 +269,25 @@ def test_the_correction_fades_out_at_the_edge_of_the_trained_domain():
     notes = [ctrl(t + k / 250, y).status for k in range(5)]
     assert notes[0] == "outside the trained domain: nominal law" and not any(notes[1:])
     assert np.all(np.abs(_policy(last_bias=5.0)(np.zeros(24))) <= 1.0)
+
+
+def test_correction_scales_with_the_estimated_mass_error():
+    """The shipped policy is for nominal m_q = 0.8 x true: the correction's scale is the
+    estimated mass error over that one, 0 for the model's mass, 1 at 1.25 x, -1 at most."""
+    x, traj = _start()
+    ctrl = LearnedController(Body(), traj, rate_hz=250.0)
+    ctrl.reset(0.0, x)
+    ctrl(0.0, x)
+    assert ctrl.schedule == 0.0 and ctrl.weight == 0.0 and not np.any(ctrl.correction)
+    for ratio, expected in ((1.25, 1.0), (1.125, 0.5), (0.9, -0.4), (0.5, -1.0)):
+        ctrl.mass.update = lambda dt, x, u, r=ratio: r * Body().m_q  # an estimate held there
+        ctrl.mass.m_hat = ratio * Body().m_q
+        ctrl(0.004, x)
+        assert ctrl.schedule == pytest.approx(expected)
+    unscheduled = LearnedController(Body(), traj, rate_hz=250.0, estimate_mass=False)
+    unscheduled.reset(0.0, x)
+    unscheduled(0.0, x)
+    assert unscheduled.schedule == 1.0 and unscheduled.weight > 0.0
 
 
 def test_policy_file_without_a_trained_domain_loads(tmp_path):

@@ -18,6 +18,12 @@ entry is within the range its episodes covered, falling smoothly to 0 beyond it)
 fade of the load's position and velocity errors past the environment's termination bounds
 (1 m, 2 m/s). Outside, the law is the nominal one, and ``status`` says so on the step it leaves
 the domain. The action itself is the policy's, within the action box [-1, 1] it was trained in.
+
+A policy trained for one vehicle-mass error (``uncertainty`` {"m_q": f} in its file: the true
+mass 1/f times the model's) corrects that error. With the mass estimate on, the correction is
+also scaled by the estimated mass error over that one, (m_hat / m_q - 1) / (1/f - 1), clipped to
+[-1, 1]: the ideal correction is, to first order, proportional to the mass error, so the
+scaled one serves other masses, and none at all is applied to a vehicle of the model's mass.
 """
 
 from __future__ import annotations
@@ -68,8 +74,11 @@ class LearnedController(DEAController):
     correction : ndarray, shape (20,)
         The last action (a_beta, a_alpha) as applied, times ``weight``; zero when dropped.
     weight : float
-        The last step's share of the correction, in [0, 1]: 1 in the trained domain, 0
-        outside it.
+        The last step's share of the correction, in [-1, 1]: the trained domain's weight (1 in
+        it, 0 outside) times ``schedule``.
+    schedule : float
+        The last step's scale of the correction by the estimated mass error (1 where the policy
+        was not trained for one vehicle-mass error or the mass is not estimated).
 
     Raises
     ------
@@ -91,6 +100,11 @@ class LearnedController(DEAController):
         super().__post_init__()
         self._s = self.policy.output_scale.tolist()
         self.correction = np.zeros(20)
+        factor = self.policy.meta.get("uncertainty", {})
+        factor = factor.get("m_q") if isinstance(factor, dict) and len(factor) == 1 else None
+        self._trained_ratio = (1.0 / float(factor) if isinstance(factor, (int, float))
+                               and factor > 0 and factor != 1 and self.mass is not None
+                               else None)  # true / model mass the correction is for
 
     def reset(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> None:
         """Start at a time and state, as :meth:`DEAController.reset`, in the trained domain.
@@ -106,6 +120,7 @@ class LearnedController(DEAController):
         """
         super().reset(t, x, xi)
         self.weight = 1.0
+        self.schedule = 1.0
         self._outside = False
 
     def _error_weight(self, e: list[float]) -> float:
@@ -130,8 +145,14 @@ class LearnedController(DEAController):
         obs = self.policy.observe([*xs, *self.xi], v_r)
         w = (self._error_weight(e) if all(map(math.isfinite, e)) else 0.0)
         w = min(w, float(self.policy.domain_weight(obs)))
+        if self._trained_ratio is not None:
+            error = self.mass.m_hat / self.body.m_q - 1.0
+            self.schedule = min(max(error / (self._trained_ratio - 1.0), -1.0), 1.0)
+            w *= self.schedule
         self.weight = w
         if w == 0.0:
+            if self.schedule == 0.0:  # the estimate finds no mass error: nothing to correct
+                return v_r, ""
             note = "" if self._outside else "outside the trained domain: nominal law"
             self._outside = True
             return v_r, note
