@@ -13,9 +13,11 @@ filter (time constant T_f), and m_q is their least-squares ratio with exponentia
 hover. It is the slung-load form of PX4's hover-thrust estimator (``MPC_USE_HTE``): a thrust
 that is off by a mass error reads as an acceleration the model did not predict.
 
-What it assumes: the load's mass and the cable length are the model's; the thrust that acts is
-the one commanded (a thrust-scale error reads as a mass error, as in PX4's estimator); no
-external force (a constant vertical force reads as weight).
+What it assumes: the load's mass and the cable length are the model's; the cable is taut (the
+vehicle's velocity is taken from the load's and the cable's); the thrust that acts is the one
+commanded (a thrust-scale error reads as a mass error, as in PX4's estimator); no external force
+(a constant vertical force reads as weight). The estimate is kept within ``bounds`` of the
+nominal mass, and a state or command that is not finite leaves it as it was.
 """
 
 from __future__ import annotations
