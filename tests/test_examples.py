@@ -94,12 +94,12 @@ def test_swap_controller() -> None:
 
 def test_learned_mass_mismatch() -> None:
     """With the model 20 % light the DEA law leaves the 1 m bound in 1.14 s; with the mass
-    estimate, and the learned law, 7.23 and 7.42 mm in the last 5 s of 20 s (measured)."""
+    estimate, and the learned law, 5.78 and 6.02 mm in the last 5 s of 20 s (measured)."""
     r = run_example("learned_mass_mismatch.py", "--duration", "20")
     assert r.returncode == 0, r.stderr
     assert number(r"dea\s*: the load left the 1 m bound at ([\d.]+) s", r.stdout) < 1.5
     for name in (r"dea, mass estimate\s*", r"dea-learned\s*"):
-        assert number(name + r": ran 20.00 s.*last 5 s\s+([\d.]+) mm", r.stdout) < 8.5
+        assert number(name + r": ran 20.00 s.*last 5 s\s+([\d.]+) mm", r.stdout) < 7.0
     assert r.stdout.count("estimated mass 1.600 kg") == 2
 
 

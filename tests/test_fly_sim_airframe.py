@@ -67,7 +67,7 @@ def test_sim_airframe_refused_in_one_line(tmp_path: Path, args: list[str], said:
 def test_learned_law_with_the_mass_estimate_flies_a_heavier_vehicle(tmp_path: Path) -> None:
     """The issue's goal: the shipped policy (``dea-learned``, which estimates the mass) under
     nominal m_q = 0.8 x true, 20-s figure-8 over MAVLink: max load error after the transient
-    <= 2 cm (docs/flight.md: 1.21 cm; without the estimate 125 cm)."""
+    <= 2 cm (docs/learning.md: 0.88 cm; without the estimate 125 cm)."""
     sim = _heavier(tmp_path / "heavy.toml", 1.25)
     res = _fly(tmp_path / "run", "--trajectory", "figure8", "--controller", "dea-learned",
                "--sim-airframe", str(sim))
@@ -75,4 +75,4 @@ def test_learned_law_with_the_mass_estimate_flies_a_heavier_vehicle(tmp_path: Pa
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["outcome"] == "complete"
     assert summary["max_error_m"] <= 0.02, summary["max_error_m"]
-    assert summary["rms_error_m"] <= 0.01, summary["rms_error_m"]
+    assert summary["rms_error_m"] <= 0.0075, summary["rms_error_m"]

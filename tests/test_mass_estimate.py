@@ -21,14 +21,14 @@ def _hover(est: MassEstimator, thrust: float, seconds: float, dt: float = 0.004)
 
 
 def test_hover_gives_the_mass_that_the_thrust_holds():
-    """Held still by a thrust of (m + m_p) g, the estimate is m within 1 % after 0.5 s (0.8 %) and
-    to 1e-4 after 2 s (4e-5; the memory is 0.3 s), starting from the nominal mass."""
+    """Held still by a thrust of (m + m_p) g, the estimate is m within 0.3 % after 0.5 s (0.17 %)
+    and to 2e-5 after 2 s (9e-6; the memory is 0.3 s), starting from the nominal mass."""
     b = Body()
     est = MassEstimator(m_q=b.m_q, m_p=b.m_p, L=b.L, g=b.g)
     assert est.m_hat == b.m_q
     thrust = (1.25 * b.m_q + b.m_p) * b.g
-    assert _hover(est, thrust, 0.5) == pytest.approx(1.25 * b.m_q, rel=1e-2)
-    assert _hover(est, thrust, 1.5) == pytest.approx(1.25 * b.m_q, rel=1e-4)
+    assert _hover(est, thrust, 0.5) == pytest.approx(1.25 * b.m_q, rel=3e-3)
+    assert _hover(est, thrust, 1.5) == pytest.approx(1.25 * b.m_q, rel=2e-5)
     est.reset()
     assert est.m_hat == b.m_q
 
@@ -73,12 +73,12 @@ def test_controller_with_the_estimate_changes_only_the_thrust():
     assert est.hover_thrust == pytest.approx((m_hat + b.m_p) * b.g)
 
 
-@pytest.mark.parametrize("factor, tail_mm", [(0.8, 5.3), (1.25, 4.1)])
+@pytest.mark.parametrize("factor, tail_mm", [(0.8, 4.94), (1.25, 3.98)])
 def test_as_flown_mass_error_is_tracked_with_the_estimate(factor, tail_mm):
     """The tracking case (40 s) against the independent plant with the true vehicle, the
     controller's mass factor x true: without the estimate the load leaves the 1 m bound in
     1.2 s; with it, the estimate reaches the true mass and the error of the last 5 s is the
-    one docs/learning.md states (5.25 mm and 4.14 mm)."""
+    one docs/learning.md states (4.94 mm and 3.98 mm)."""
     from offboard.learning.evaluate import fly_as_flown
 
     without = fly_as_flown(None, {"m_q": factor}, seconds=3.0).summary()

@@ -85,7 +85,7 @@ class MassEstimator:
     g: float
     filter_s: float = 0.05
     memory_s: float = 0.3
-    prior_s: float = 0.05
+    prior_s: float = 0.01
     bounds: tuple[float, float] = (0.5, 2.0)
     m_hat: float = field(init=False)
 
