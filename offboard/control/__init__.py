@@ -1,5 +1,6 @@
 """The slung-load controllers: the SLS model, the DEA tracking law and its gains, the online mass
-estimate of its thrust, the geometric baseline, the interface every controller shares, and the reference trajectories.
+estimate of its thrust, the geometric baseline, the interface every controller shares, and the
+reference trajectories.
 
 The light names (the controller interface) are imported at once; :class:`DEAController` and
 :class:`GeometricController` on first use, since they bring in the model and its compiled law.
