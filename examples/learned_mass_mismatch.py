@@ -20,48 +20,15 @@ from __future__ import annotations
 import sys
 from dataclasses import replace
 
-import numpy as np
-
 from airframe import load_airframe
 from offboard.cli.args import ArgumentParser
 from offboard.control import DEAController
 from offboard.control.trajectory import thesis_tracking
 from offboard.learning.controller import LearnedController
-from offboard.learning.plant import reference_states
-from sim_bridge.physics import SlungLoadPlant
+from offboard.learning.evaluate import fly_controller
 
 RATE_HZ = 250.0  # control rate, Hz
-BOUND_M = 1.0  # the flight stops where the load is this far off, m
-
-
-def fly(ctrl: DEAController, duration: float) -> np.ndarray:
-    """Fly one controller against the true vehicle; the load's error per step.
-
-    Parameters
-    ----------
-    ctrl : DEAController
-        Built on the model's vehicle, tracking the thesis' figure-8.
-    duration : float
-        Seconds, at most.
-
-    Returns
-    -------
-    numpy.ndarray
-        |p - p_d| after each step, m (until the bound).
-    """
-    true = load_airframe(None)
-    plant = SlungLoadPlant(true, ground_z=None)
-    traj = ctrl.trajectory
-    x = reference_states(traj(0.0)[None], true.body.g)[0, :16]
-    plant.set_thesis_state(x)
-    ctrl.reset(0.0, x)
-    dt, errors = 1.0 / RATE_HZ, []
-    for k in range(round(duration * RATE_HZ)):
-        plant.step(dt, wrench=ctrl(k * dt, plant.thesis_state()).u)
-        errors.append(float(np.linalg.norm(plant.thesis_state()[:3] - traj((k + 1) * dt)[:3, 0])))
-        if errors[-1] > BOUND_M:
-            break
-    return np.asarray(errors)
+BOUND_M = 1.0  # fly_controller stops where the load is this far off, m
 
 
 def main() -> int:
@@ -73,7 +40,8 @@ def main() -> int:
     args = ap.parse_args()
     if not (0.5 <= args.factor <= 2.0 and 5.0 < args.duration <= 120.0):
         ap.error("--factor must be in [0.5, 2] and --duration in (5, 120] s")
-    true = load_airframe(None).body
+    vehicle = load_airframe(None)
+    true = vehicle.body
     model = replace(true, m_q=args.factor * true.m_q)
     print(f"model: vehicle {model.m_q:.3f} kg; flown: {true.m_q:.3f} kg")
     traj = thesis_tracking()
@@ -83,8 +51,8 @@ def main() -> int:
         "dea-learned": LearnedController(model, traj, rate_hz=RATE_HZ),
     }
     for name, ctrl in controllers.items():
-        e = fly(ctrl, args.duration)
-        ran = len(e) / RATE_HZ
+        flight = fly_controller(ctrl, vehicle, args.duration)
+        e, ran = flight.error, float(flight.t[-1])
         mass = f", estimated mass {ctrl.mass.m_hat:.3f} kg" if ctrl.mass is not None else ""
         if e[-1] > BOUND_M:
             print(f"{name:<19}: the load left the {BOUND_M:g} m bound at {ran:.2f} s{mass}")

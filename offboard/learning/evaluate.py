@@ -5,7 +5,8 @@ with an actor (a policy, the least-squares fit of :mod:`offboard.learning.baseli
 the nominal law or ``"ideal"`` for the exact correction) and keeps each episode's figures;
 :func:`fly_figure8` flies the thesis' figure-8 from the reference's state on the thesis' plant
 and keeps the path (Figs 4.11-4.13); :func:`fly_as_flown` flies a controller against the
-independent plant of ``sim_bridge`` with its own (true) parameters, as ``sls fly`` would;
+independent plant of ``sim_bridge`` with its own (true) parameters, as ``sls fly`` would
+(:func:`fly_controller`, any controller already built);
 :func:`read_run` reads a training run's ``progress.csv`` (Figs 4.8, 4.9, 4.14).
 Needs Gymnasium (the ``learn`` extra), not torch.
 """
@@ -280,8 +281,6 @@ def fly_as_flown(policy: Any, uncertainty: dict[str, float], seconds: float = 40
     from airframe import load_airframe
     from offboard.control.tracking import DEAController
     from offboard.control.trajectory import thesis_tracking
-    from offboard.learning.plant import reference_states
-    from sim_bridge.physics import SlungLoadPlant  # in-process composition point
 
     true = load_airframe(None)
     bad = set(uncertainty) - {"m_q", "m_p", "L", "g"}
@@ -296,13 +295,44 @@ def fly_as_flown(policy: Any, uncertainty: dict[str, float], seconds: float = 40
     else:
         from offboard.learning.controller import LearnedController
         ctrl = LearnedController(nominal, traj, policy=policy, rate_hz=rate_hz, **extra)
-    plant = SlungLoadPlant(true, ground_z=None)
-    x = reference_states(traj(0.0)[None], true.body.g)[0, :16]
+    return fly_controller(ctrl, true, seconds, d_q)
+
+
+def fly_controller(ctrl: Any, vehicle: Any, seconds: float = 40.0,
+                   d_q: tuple[float, float, float] | None = None) -> Flight:
+    """Fly a controller against ``sim_bridge``'s plant with a vehicle of its own.
+
+    From the state of the controller's reference at t = 0, at the controller's rate, until
+    ``seconds`` or until the load is 1 m or 2 m/s off the reference (or the state is not
+    finite).
+
+    Parameters
+    ----------
+    ctrl : DEAController or LearnedController
+        Built on the model's vehicle, with its trajectory; reset here.
+    vehicle : airframe.Airframe
+        The vehicle flown.
+    seconds : float
+        Length, s.
+    d_q : tuple of float, optional
+        Constant force on the vehicle, N (NED).
+
+    Returns
+    -------
+    Flight
+        The path, one row per control step (``ell`` NaN: no loss is defined there).
+    """
+    from offboard.learning.plant import reference_states
+    from sim_bridge.physics import SlungLoadPlant  # in-process composition point
+
+    traj = ctrl.trajectory
+    plant = SlungLoadPlant(vehicle, ground_z=None)
+    x = reference_states(traj(0.0)[None], vehicle.body.g)[0, :16]
     plant.set_thesis_state(x)
     ctrl.reset(0.0, x)
-    dt = 1.0 / rate_hz
+    dt = 1.0 / ctrl.rate_hz
     ts, ps = [], []
-    for k in range(round(seconds * rate_hz)):
+    for k in range(round(seconds * ctrl.rate_hz)):
         plant.step(dt, wrench=ctrl(k * dt, plant.thesis_state()).u, d_q=d_q)
         x = plant.thesis_state()
         ts.append((k + 1) * dt)
@@ -411,5 +441,5 @@ class Progress:
               f"{what:<32.32}", end=end, file=self.stream, flush=True)
 
 
-__all__ = ["SETTLE", "Actor", "Episodes", "Flight", "Progress", "fly_as_flown", "fly_figure8",
-           "read_run", "run_episodes"]
+__all__ = ["SETTLE", "Actor", "Episodes", "Flight", "Progress", "fly_as_flown", "fly_controller",
+           "fly_figure8", "read_run", "run_episodes"]
